@@ -1,0 +1,155 @@
+"""Typed configuration for every part of langcost, in one place.
+
+Each dataclass validates itself on construction and names the offending field,
+so a bad flag or environment variable fails at start-up, not mid-episode.
+Pixel figures from the paper are given at its 2048-px image scale and converted
+to metres through :class:`WorldConfig`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass, field, fields
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+PAPER_IMAGE_PX = 2048  # the paper's renders are 2048 x 2048
+
+
+def _check(cond: bool, name: str, msg: str) -> None:
+    if not cond:
+        raise ValueError(f"{name}: {msg}")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The 2-D table-top world: a point robot in a square workspace (metres)."""
+
+    size_m: float = 0.5  # side of the square workspace, STORM's simple_reacher
+    image_px: int = 128  # side of the top-down render given to the model
+    dt: float = 0.1  # control period, seconds
+    a_max: float = 0.3  # acceleration bound per axis, m/s^2
+    v_max: float = 0.1  # speed bound, m/s
+    goal_offset_px: float = 20.0  # goal offset from an edge midpoint, paper px
+    success_px: float = 20.0  # success radius, paper px
+    starts_per_scene: int = 10
+    objects_per_scene: int = 2
+    step_budget: int = 200  # control steps an episode may take
+    directional_step_m: float = 0.1  # displacement of go_up / go_left / ...
+
+    def __post_init__(self) -> None:
+        _check(self.size_m > 0, "size_m", "must be positive")
+        _check(16 <= self.image_px <= 2048, "image_px", "must be in [16, 2048]")
+        _check(self.dt > 0, "dt", "must be positive")
+        _check(self.a_max > 0 and self.v_max > 0, "a_max/v_max", "must be positive")
+        _check(self.starts_per_scene >= 1, "starts_per_scene", "must be >= 1")
+        _check(self.objects_per_scene in (1, 2, 3), "objects_per_scene", "must be 1, 2 or 3")
+        _check(self.step_budget >= 1, "step_budget", "must be >= 1")
+
+    def paper_px_to_m(self, px: float) -> float:
+        """Convert a pixel figure at the paper's 2048-px scale to metres."""
+        return px * self.size_m / PAPER_IMAGE_PX
+
+    @property
+    def success_radius_m(self) -> float:
+        return self.paper_px_to_m(self.success_px)
+
+    @property
+    def goal_offset_m(self) -> float:
+        return self.paper_px_to_m(self.goal_offset_px)
+
+    @property
+    def pixel_m(self) -> float:
+        return self.size_m / self.image_px
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Weights of the planner's cost terms (see :mod:`langcost.planner.costs`)."""
+
+    task: float = 1.0  # Euclidean distance to the goal, per metre
+    bounds: float = 100.0  # C_joint: distance outside the workspace, per metre
+    collision: float = 10.0  # per step inside the binary collision mask
+    speed_limit: float = 20.0  # per m/s above v_max
+    smooth: float = 0.0  # per (m/s^2)^2 of control
+    language: float = 1.0  # goal directive map, per unit of normalised cost
+    constraint: float = 0.5  # constraint maps (stay-away), per unit
+    velocity: float = 1.0  # faster / slower constraints, per unit of speed ratio
+    terminal_scale: float = 5.0  # extra weight on the last horizon step
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            _check(getattr(self, f.name) >= 0, f.name, "weights must be >= 0")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """STORM-style MPPI: K particles, horizon T, acceleration control."""
+
+    particles: int = 500
+    horizon: int = 30
+    temperature: float = 0.02  # lambda of the exponential weights (cost units)
+    gamma: float = 0.98  # discount of the cost-to-go
+    step_size_mean: float = 0.9  # mean update rate
+    step_size_cov: float = 0.3  # covariance update rate
+    init_std: float = 0.3  # initial sampling std, fraction of a_max
+    min_std: float = 0.1
+    max_std: float = 1.0
+    knots: int = 6  # control knots per horizon for smooth samples
+    sample_banks: int = 8  # pre-drawn Halton sample banks, cycled per step
+    seed: int = 0
+    device: str = "cpu"
+    weights: CostWeights = field(default_factory=CostWeights)
+
+    def __post_init__(self) -> None:
+        _check(self.particles >= 4, "particles", "must be >= 4")
+        _check(self.horizon >= 2, "horizon", "must be >= 2")
+        _check(self.temperature > 0, "temperature", "must be positive")
+        _check(0 < self.gamma <= 1, "gamma", "must be in (0, 1]")
+        _check(0 < self.step_size_mean <= 1, "step_size_mean", "must be in (0, 1]")
+        _check(0 <= self.step_size_cov <= 1, "step_size_cov", "must be in [0, 1]")
+        _check(0 < self.min_std <= self.max_std, "min_std", "must be in (0, max_std]")
+        _check(2 <= self.knots <= self.horizon, "knots", "must be in [2, horizon]")
+        _check(self.sample_banks >= 1, "sample_banks", "must be >= 1")
+
+
+@dataclass(frozen=True)
+class Algorithm1Config:
+    """Switching between goal directives and the task cost (paper, Algorithm 1)."""
+
+    eps: float = 0.03  # language cost (normalised to [0, 1]) under which a directive is done
+    constraint_mask_fraction: float = 0.98  # mask "all ones" if this fraction is > 0.5
+    off_mask_cost: float = 1.0  # cost of states the mask rules out (normalised)
+
+    def __post_init__(self) -> None:
+        _check(0 < self.eps < 1, "eps", "must be in (0, 1)")
+        _check(0.5 < self.constraint_mask_fraction <= 1, "constraint_mask_fraction", "must be in (0.5, 1]")
+
+
+def from_env(cls: type[T], prefix: str, **overrides: Any) -> T:
+    """Build a config dataclass from ``PREFIX_FIELD`` environment variables.
+
+    Only scalar fields are read; values are parsed with the field's type so
+    compose.yaml's ``environment:`` maps straight onto the typed config.
+    """
+    kwargs: dict[str, Any] = {}
+    for f in fields(cls):  # type: ignore[arg-type]
+        key = f"{prefix}_{f.name}".upper()
+        if key in os.environ:
+            raw = os.environ[key]
+            typ = f.type if isinstance(f.type, type) else {"int": int, "float": float, "str": str, "bool": bool}.get(
+                str(f.type), str
+            )
+            try:
+                kwargs[f.name] = (raw.lower() in ("1", "true", "yes")) if typ is bool else typ(raw)
+            except ValueError as exc:
+                raise ValueError(f"{key}: cannot parse {raw!r} as {typ.__name__}") from exc
+    kwargs.update({k: v for k, v in overrides.items() if v is not None})
+    return cls(**kwargs)
+
+
+def as_dict(cfg: Any) -> dict[str, Any]:
+    """A plain dict of a config, for logs and checkpoints."""
+    return dataclasses.asdict(cfg)

@@ -1,0 +1,149 @@
+"""Algorithm 1 of the paper: how language costs join the planner's cost.
+
+* A correction whose mask is all ones is a **constraint**: it is appended to
+  a list that only grows (until cleared) and stays active.
+* Any other mask makes it a **goal directive**: the task cost is switched off
+  while it is active; once the language cost at the robot falls under eps the
+  directive is done and the task cost is restored.
+* With no task goal, a directive is the only goal and stays active (the
+  robot holds the directive's minimum instead of drifting).
+
+The masked language cost used by the planner is ``C*M + c_off*(1-M)``: where
+the mask rules a state out it takes the fixed high cost of the training
+targets. With ``c_off = 0`` this is the literal ``C*M``, which would make every
+masked-out state a zero-cost minimum.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from langcost.config import Algorithm1Config
+
+KIND_CONSTRAINT = "constraint"
+KIND_GOAL = "goal"
+
+
+@dataclass(frozen=True)
+class LanguageCost:
+    """One correction's predicted maps, normalised to [0, 1], shape (H, W) each.
+
+    position: C (position cost map); velocity: the velocity map, whose value
+    v encodes speed up (0), slow down (0.5) or no constraint (1), i.e. the
+    paper's 0 / 1 / 2 divided by 2; mask: M.
+    """
+
+    id: str
+    text: str
+    position: np.ndarray
+    velocity: np.ndarray
+    mask: np.ndarray
+
+    def kind(self, cfg: Algorithm1Config) -> str:
+        return classify_mask(self.mask, cfg)
+
+    def masked_cost(self, cfg: Algorithm1Config) -> np.ndarray:
+        """C*M with masked-out states at the off-mask cost."""
+        m = (self.mask > 0.5).astype(np.float32)
+        return (self.position * m + cfg.off_mask_cost * (1 - m)).astype(np.float32)
+
+    def speed_weights(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-position (fast, slow) weights decoded from the velocity map."""
+        m = np.clip(self.velocity, 0, 1) * 2.0  # back to the paper's 0 / 1 / 2
+        fast = np.clip(1 - np.abs(m - 0.0), 0, 1)
+        slow = np.clip(1 - np.abs(m - 1.0), 0, 1)
+        return fast.astype(np.float32), slow.astype(np.float32)
+
+
+def classify_mask(mask: np.ndarray, cfg: Algorithm1Config) -> str:
+    """``constraint`` when the mask is all ones (up to a tolerance), else ``goal``."""
+    frac = float((np.asarray(mask) > 0.5).mean())
+    return KIND_CONSTRAINT if frac >= cfg.constraint_mask_fraction else KIND_GOAL
+
+
+@dataclass
+class CorrectionState:
+    """Algorithm 1's bookkeeping for one environment."""
+
+    cfg: Algorithm1Config = field(default_factory=Algorithm1Config)
+    task_goal: tuple[float, float] | None = None
+    constraints: list[LanguageCost] = field(default_factory=list)
+    directive: LanguageCost | None = None
+    directive_reached: bool = False
+    history: list[dict] = field(default_factory=list)  # applied corrections, in order
+    version: int = 0  # bumped whenever the composed cost changes
+
+    @property
+    def applied_ids(self) -> set[str]:
+        return {h["id"] for h in self.history}
+
+    def apply(self, lc: LanguageCost) -> str:
+        """Add a correction; returns its kind. A correction id seen before is ignored."""
+        kind = lc.kind(self.cfg)
+        if lc.id in self.applied_ids:
+            return kind
+        if kind == KIND_CONSTRAINT:
+            self.constraints.append(lc)
+        else:
+            self.directive = lc
+            self.directive_reached = False
+        self.history.append({"id": lc.id, "text": lc.text, "kind": kind, "state": "active"})
+        self.version += 1
+        return kind
+
+    def set_goal(self, goal: tuple[float, float] | None) -> None:
+        self.task_goal = goal
+        self.version += 1
+
+    def clear(self) -> None:
+        """Drop every correction (constraints and directive); the task goal stays."""
+        self.constraints.clear()
+        self.directive = None
+        self.directive_reached = False
+        for h in self.history:
+            if h["state"] == "active":
+                h["state"] = "cleared"
+        self.version += 1
+
+    def update(self, language_cost_at_robot: float) -> bool:
+        """Called every control step with L(s_t); returns True if the directive just finished."""
+        if self.directive is None or language_cost_at_robot >= self.cfg.eps:
+            return False
+        self.directive_reached = True
+        if self.task_goal is None:
+            return False  # language is the only goal: keep holding it
+        for h in self.history:
+            if self.directive is not None and h["id"] == self.directive.id:
+                h["state"] = "done"
+        self.directive = None
+        self.version += 1
+        return True
+
+    @property
+    def task_active(self) -> bool:
+        return self.task_goal is not None and self.directive is None
+
+    @property
+    def mode(self) -> str:
+        if self.directive is not None:
+            return "directive" if self.task_goal is not None else "language_goal"
+        return "task" if self.task_goal is not None else "idle"
+
+    def composed_maps(self, collision: np.ndarray) -> np.ndarray:
+        """The planner's (C, H, W) map stack for this environment (see costs.MAP_CHANNELS)."""
+        h, w = collision.shape
+        out = np.zeros((5, h, w), np.float32)
+        out[0] = collision
+        if self.directive is not None:
+            out[1] = self.directive.masked_cost(self.cfg)
+            fast, slow = self.directive.speed_weights()
+            out[3] += fast
+            out[4] += slow
+        for c in self.constraints:
+            out[2] += c.position * (c.mask > 0.5)
+            fast, slow = c.speed_weights()
+            out[3] += fast
+            out[4] += slow
+        return out

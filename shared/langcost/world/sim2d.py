@@ -1,0 +1,83 @@
+"""Physics of the 2-D world for N environments at once.
+
+The robot is a point with acceleration control: the double integrator of the
+paper's Preliminaries with acceleration and speed bounds. Objects are solid:
+a step that would end inside a footprint or outside the workspace is refused
+and the robot stops there (as a bumper would), so the planner can get stuck
+behind an object exactly as the paper's hard cases do.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from langcost.config import WorldConfig
+from langcost.world.scene import Scene
+
+
+def boxes_of(scenes: list[Scene]) -> np.ndarray:
+    """(N, O, 4) [x, y, hx, hy] footprints; scenes with fewer objects are padded with empty boxes."""
+    o = max(len(s.objects) for s in scenes)
+    out = np.zeros((len(scenes), o, 4), np.float64)
+    out[:, :, 0] = -10.0  # padding far outside the table
+    for i, s in enumerate(scenes):
+        for j, obj in enumerate(s.objects):
+            hx, hy = obj.half_extents
+            out[i, j] = (obj.x, obj.y, hx, hy)
+    return out
+
+
+def points_in_boxes(xy: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """xy (N, 2), boxes (N, O, 4) -> (N,) True where inside any box."""
+    d = np.abs(xy[:, None, :] - boxes[:, :, 0:2])
+    return ((d[..., 0] <= boxes[..., 2]) & (d[..., 1] <= boxes[..., 3])).any(axis=1)
+
+
+class World2D:
+    """N point robots, each in its own scene; ``step`` advances all of them by dt."""
+
+    def __init__(self, scenes: list[Scene], config: WorldConfig | None = None) -> None:
+        if not scenes:
+            raise ValueError("scenes: need at least one scene")
+        self.config = config or scenes[0].config
+        self.scenes = list(scenes)
+        self.boxes = boxes_of(self.scenes)
+        self.states = np.zeros((len(scenes), 4), np.float64)
+
+    @property
+    def n(self) -> int:
+        return len(self.scenes)
+
+    def set_scene(self, env: int, scene: Scene) -> None:
+        """Replace one environment's scene (its robot is left where it is)."""
+        self.scenes[env] = scene
+        row = boxes_of([scene])[0]
+        if len(row) > self.boxes.shape[1]:
+            raise ValueError(f"scene {scene.seed}: {len(row)} objects, this world holds {self.boxes.shape[1]}")
+        self.boxes[env] = 0.0
+        self.boxes[env, :, 0] = -10.0
+        self.boxes[env, : len(row)] = row
+
+    def set_positions(self, xy: np.ndarray, env_ids: np.ndarray | None = None) -> None:
+        idx = np.arange(self.n) if env_ids is None else np.asarray(env_ids)
+        self.states[idx, 0:2] = np.asarray(xy, np.float64).reshape(len(idx), 2)
+        self.states[idx, 2:4] = 0.0
+
+    def step(self, accel: np.ndarray) -> np.ndarray:
+        """Apply accelerations (N, 2) for one dt; returns (N,) True where a move was blocked."""
+        cfg = self.config
+        a = np.clip(np.asarray(accel, np.float64).reshape(self.n, 2), -cfg.a_max, cfg.a_max)
+        v = self.states[:, 2:4] + a * cfg.dt
+        speed = np.linalg.norm(v, axis=1, keepdims=True)
+        v = np.where(speed > cfg.v_max, v * (cfg.v_max / np.maximum(speed, 1e-12)), v)
+        p = self.states[:, 0:2] + v * cfg.dt
+        s = cfg.size_m
+        out = (p < 0).any(axis=1) | (p > s).any(axis=1)
+        blocked = out | points_in_boxes(p, self.boxes)
+        self.states[:, 0:2] = np.where(blocked[:, None], self.states[:, 0:2], p)
+        self.states[:, 2:4] = np.where(blocked[:, None], 0.0, v)
+        return blocked
+
+    def brake(self, env_ids: np.ndarray) -> None:
+        """Stop the listed robots at once (the watchdog's action)."""
+        self.states[np.asarray(env_ids), 2:4] = 0.0
