@@ -120,7 +120,7 @@ class Scene:
             norm = math.hypot(vx, vy) or 1.0
             vx, vy = vx / norm, vy / norm
 
-            def facing(g: Goal) -> float:
+            def facing(g: Goal, vx: float = vx, vy: float = vy) -> float:
                 dx, dy = EDGE_TYPES[g.type]
                 return dx * vx + dy * vy
 
