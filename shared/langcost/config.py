@@ -153,3 +153,29 @@ def from_env(cls: type[T], prefix: str, **overrides: Any) -> T:
 def as_dict(cfg: Any) -> dict[str, Any]:
     """A plain dict of a config, for logs and checkpoints."""
     return dataclasses.asdict(cfg)
+
+
+@dataclass(frozen=True)
+class FrankaConfig:
+    """The pybullet Franka Panda world.
+
+    The planner works in the same [0, size_m]^2 workspace frame as the 2-D
+    world; ``table_origin`` is where that frame's (0, 0) lies in the robot's
+    base frame (metres), axes aligned with the base's x and y.
+    """
+
+    table_origin: tuple[float, float] = (0.30, -0.25)
+    hand_height_m: float = 0.12  # height of the hand above the table while planning
+    table_height_m: float = 0.0  # table top in the base frame's z
+    physics_hz: int = 240
+    ik_damping: float = 1e-2
+    ik_iterations: int = 5
+    camera_height_m: float = 1.0
+    clutter: bool = False  # add pybullet_data clutter (mug, tray, blocks)
+    unseen_poses: bool = False  # object yaws outside the four used in training
+
+    def __post_init__(self) -> None:
+        _check(self.physics_hz >= 100, "physics_hz", "must be >= 100")
+        _check(self.hand_height_m > 0, "hand_height_m", "must be positive")
+        _check(self.ik_damping > 0, "ik_damping", "must be positive")
+        _check(self.ik_iterations >= 1, "ik_iterations", "must be >= 1")
