@@ -173,9 +173,33 @@ class FrankaConfig:
     camera_height_m: float = 1.0
     clutter: bool = False  # add pybullet_data clutter (mug, tray, blocks)
     unseen_poses: bool = False  # object yaws outside the four used in training
+    joint_margin_rad: float = 0.02  # IK keeps joints this far inside the URDF limits
+    ik_tolerance_m: float = 1e-4  # IK stops once the hand is this close to its target
+    ik_reset_iterations: int = 100  # IK steps allowed for a jump (set_positions), not a tracking step
+    position_gain: float = 0.3  # pybullet POSITION_CONTROL gains of the arm joints
+    velocity_gain: float = 1.0
+    table_margin_m: float = 0.2  # the table extends this far beyond the workspace and the base
+    clutter_count: int = 3  # pybullet_data items added when clutter is on
+    clutter_margin_m: float = 0.03  # clearance of clutter from objects and from each other
+    unseen_yaw_min_deg: float = 15.0  # |yaw offset| range of unseen poses, degrees
+    unseen_yaw_max_deg: float = 75.0
 
     def __post_init__(self) -> None:
         _check(self.physics_hz >= 100, "physics_hz", "must be >= 100")
         _check(self.hand_height_m > 0, "hand_height_m", "must be positive")
         _check(self.ik_damping > 0, "ik_damping", "must be positive")
         _check(self.ik_iterations >= 1, "ik_iterations", "must be >= 1")
+        _check(0 <= self.joint_margin_rad < 0.2, "joint_margin_rad", "must be in [0, 0.2)")
+        _check(self.ik_tolerance_m > 0, "ik_tolerance_m", "must be positive")
+        _check(self.ik_reset_iterations >= self.ik_iterations, "ik_reset_iterations", "must be >= ik_iterations")
+        _check(0 < self.position_gain <= 1, "position_gain", "must be in (0, 1]")
+        _check(0 <= self.velocity_gain <= 1, "velocity_gain", "must be in [0, 1]")
+        _check(self.camera_height_m > 0, "camera_height_m", "must be positive")
+        _check(self.table_margin_m >= 0, "table_margin_m", "must be >= 0")
+        _check(0 <= self.clutter_count <= 8, "clutter_count", "must be in [0, 8]")
+        _check(self.clutter_margin_m >= 0, "clutter_margin_m", "must be >= 0")
+        _check(
+            0 < self.unseen_yaw_min_deg <= self.unseen_yaw_max_deg < 90,
+            "unseen_yaw_min_deg",
+            "need 0 < unseen_yaw_min_deg <= unseen_yaw_max_deg < 90",
+        )

@@ -1,0 +1,207 @@
+"""``langcost datagen``: D_demos and D_cmap, as the paper's Experimental Protocol.
+
+1. The planner evaluation runs from every start to every edge goal; its
+   successful trajectories are demos for their goal's instruction (and for
+   ``behind`` / ``in_front_of`` where the goal is that side of the object as
+   seen from the start). Failures are the hard set.
+2. The planner also runs to the robot-relative displacement goals
+   (``go_up`` ...), whose successes become demos too.
+3. D_cmap adds, per start, ``faster`` / ``slower`` velocity maps and a
+   ``stay_away`` map for each object.
+
+Everything is deterministic from the seed. Output directory:
+  dataset.npz   scene images, per-sample targets and robot positions
+  samples.json  one record per sample (text, type, object, template, expression, split, ...)
+  planner/      the planner evaluation (trajectories, episodes, scenes, split)
+  summary.json, sheet.png
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from langcost.config import PlannerConfig, WorldConfig
+from langcost.data.targets import VELOCITY_FASTER, VELOCITY_NONE, VELOCITY_SLOWER, constant_map, path_targets, stay_away_cost
+from langcost.evaluation.episodes import EpisodeSpec, run_episodes
+from langcost.evaluation.planner_eval import evaluate_planner, length_class, save_trajectories
+from langcost.language.templates import Phrasings, load_phrasings
+from langcost.world.render import PixelMap, render_frame
+
+DATASET_VERSION = 1
+
+
+def _same(a: tuple[float, float] | list[float], b: tuple[float, float] | list[float]) -> bool:
+    return abs(a[0] - b[0]) < 1e-9 and abs(a[1] - b[1]) < 1e-9
+
+
+def generate_dataset(
+    out: Path,
+    envs: int,
+    starts: int,
+    seed: int,
+    px: int = 64,
+    phrasings: Phrasings | None = None,
+    world: WorldConfig | None = None,
+    planner: PlannerConfig | None = None,
+    progress: bool = True,
+) -> dict:
+    from tqdm import tqdm
+
+    t0 = time.time()
+    phr = phrasings or load_phrasings()
+    wcfg = world or WorldConfig(starts_per_scene=starts)
+    ev = evaluate_planner(envs, starts, seed, wcfg, planner, progress=progress)
+    save_trajectories(ev, out / "planner")
+    rng = np.random.default_rng(seed + 11)
+    pm = PixelMap(wcfg.size_m, px)
+
+    # robot-relative displacement goals: planner runs to them as well
+    dir_specs = []
+    for k, sc in enumerate(ev.scenes):
+        for si, st in enumerate(sc.starts):
+            for g in sc.directional_goals(st):
+                dir_specs.append(
+                    EpisodeSpec(sc, st, (g.x, g.y), (g.x, g.y), meta={"scene_index": k, "start_index": si, "type": g.type, "object": None})
+                )
+    bar = tqdm(total=len(dir_specs), desc="directional demos", unit="ep", disable=not progress)
+    dir_results = run_episodes(dir_specs, wcfg, planner, progress=bar.update)
+    bar.close()
+
+    records: list[dict] = []
+    costs: list[np.ndarray] = []
+    masks: list[np.ndarray] = []
+    vel: list[float] = []
+    full: list[bool] = []
+    robot: list[tuple[float, float]] = []
+
+    def add(meta: dict, type_: str, obj: str | None, c: np.ndarray, m: np.ndarray, v: float, everywhere: bool, xy) -> None:
+        ins = phr.make(type_, obj, rng)
+        records.append(
+            {
+                **meta,
+                "type": type_,
+                "object": obj,
+                "text": ins.text,
+                "template_id": ins.template_id,
+                "expression_id": ins.expression_id,
+                "source": "cmap" if everywhere else "demo",
+            }
+        )
+        costs.append(np.round(c * 255).astype(np.uint8))
+        masks.append(m.astype(np.uint8))
+        vel.append(v)
+        full.append(everywhere)
+        robot.append((float(xy[0]), float(xy[1])))
+
+    demo_bar = tqdm(total=len(ev.results) + len(dir_results), desc="targets", unit="demo", disable=not progress)
+    for r in list(ev.results) + dir_results:
+        demo_bar.update(1)
+        if not r.success:
+            continue
+        meta = r.spec.meta
+        k = meta["scene_index"]
+        sc = ev.scenes[k]
+        st = r.spec.start
+        c, m = path_targets(r.trajectory, pm)
+        base = {
+            "scene_index": k,
+            "start_index": meta["start_index"],
+            "split": ev.split[k],
+            "goal": list(r.spec.target),
+            "steps": r.steps,
+            "length": length_class(r.steps),
+        }
+        add(base, meta["type"], meta["object"], c, m, VELOCITY_NONE, False, st)
+        if meta["object"] is not None:
+            for g in sc.robot_relative_goals(st):
+                if g.object == meta["object"] and _same((g.x, g.y), r.spec.target):
+                    add(base, g.type, g.object, c, m, VELOCITY_NONE, False, st)
+    demo_bar.close()
+
+    ones = constant_map(1.0, px)
+    zeros = constant_map(0.0, px)
+    for k, sc in enumerate(ev.scenes):
+        for si, st in enumerate(sc.starts):
+            base = {"scene_index": k, "start_index": si, "split": ev.split[k], "goal": None, "steps": 0, "length": None}
+            add(base, "faster", None, zeros, ones, VELOCITY_FASTER, True, st)
+            add(base, "slower", None, zeros, ones, VELOCITY_SLOWER, True, st)
+            for obj in sc.objects:
+                add(base, "stay_away", obj.key, stay_away_cost((obj.x, obj.y), pm), ones, VELOCITY_NONE, True, st)
+
+    images = np.stack([render_frame(sc, px=px).rgb for sc in ev.scenes])
+    out.mkdir(parents=True, exist_ok=True)
+    arrays = {
+        "images": images,
+        "scene_index": np.array([r["scene_index"] for r in records], np.int32),
+        "robot_xy": np.array(robot, np.float32),
+        "cost": np.stack(costs),
+        "mask": np.stack(masks),
+        "velocity": np.array(vel, np.float32),
+        "cost_everywhere": np.array(full, bool),
+    }
+    np.savez_compressed(out / "dataset.npz", **arrays)
+    (out / "samples.json").write_text(json.dumps(records))
+    fingerprint = dataset_fingerprint(out)
+    by_type: dict[str, int] = {}
+    for r in records:
+        by_type[r["type"]] = by_type.get(r["type"], 0) + 1
+    summary = {
+        "version": DATASET_VERSION,
+        "seed": seed,
+        "envs": len(ev.scenes),
+        "starts": starts,
+        "px": px,
+        "size_m": wcfg.size_m,
+        "phrasings": phr.name,
+        "samples": len(records),
+        "by_type": by_type,
+        "by_split": {s: sum(r["split"] == s for r in records) for s in ("train", "val", "test")},
+        "planner": ev.summary(seed),
+        "fingerprint": fingerprint,
+        "seconds": time.time() - t0,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_sheet(out, arrays, records)
+    return summary
+
+
+def dataset_fingerprint(data_dir: Path) -> str:
+    h = hashlib.sha256()
+    for name in ("dataset.npz", "samples.json"):
+        with open(data_dir / name, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+    return h.hexdigest()[:16]
+
+
+def write_sheet(out: Path, arrays: dict, records: list[dict], n: int = 6) -> Path:
+    """A PNG of a few samples: image with the robot, C, M, one row each."""
+    from langcost.viz import caption, colorize, draw_point, grid, save_png, upscale
+
+    rng = np.random.default_rng(0)
+    kinds = {}
+    for i, r in enumerate(records):
+        kinds.setdefault(r["type"], []).append(i)
+    chosen = [int(rng.choice(v)) for v in list(kinds.values())[:n]]
+    px = arrays["images"].shape[1]
+    pm = PixelMap(0.5, px)
+    panels = []
+    for i in chosen:
+        rec = records[i]
+        img = upscale(arrays["images"][rec["scene_index"]])
+        img = draw_point(img, arrays["robot_xy"][i], pm, (255, 255, 255))
+        if rec["goal"]:
+            img = draw_point(img, rec["goal"], pm, (40, 220, 40))
+        panels += [
+            caption(img, rec["text"]),
+            caption(upscale(colorize(arrays["cost"][i] / 255.0)), f"C ({rec['source']})"),
+            caption(upscale((arrays["mask"][i][..., None] * 255).repeat(3, -1).astype(np.uint8)), "M"),
+        ]
+    sheet = grid(panels, 3)
+    return save_png(cv2.resize(sheet, (sheet.shape[1] // 2 * 2, sheet.shape[0] // 2 * 2)), out / "sheet.png")

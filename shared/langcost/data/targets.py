@@ -1,0 +1,55 @@
+"""Ground-truth cost maps C and masks M, as the paper builds them.
+
+All maps are (H, W) float32 in [0, 1] (the paper's [0, 255] divided by 255).
+
+* Demos: C on the trajectory is the distance still to travel along it, over a
+  fixed scale (the workspace diagonal); off the trajectory C is the fixed high
+  cost 1. M is 1 on the trajectory, drawn at the width the robot sweeps so it
+  is connected on the grid, 0 elsewhere.
+* D_cmap: velocity maps are constant, speed up / slow down / no constraint
+  being the paper's 0 / 1 / 2 (here 0, 0.5, 1); stay-away maps are
+  ``-|s - c|`` from the object's centre, rescaled to [0, 1]; M is all ones.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from langcost.world.render import PixelMap
+
+VELOCITY_FASTER = 0.0
+VELOCITY_SLOWER = 0.5
+VELOCITY_NONE = 1.0
+
+
+def path_targets(traj: np.ndarray, pm: PixelMap, width_px: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Trajectory (M, 2) metres -> (C, M) maps at the PixelMap's resolution."""
+    px = pm.px
+    cr = pm.to_pixel(traj)  # continuous (col, row)
+    mask = np.zeros((px, px), np.uint8)
+    pts = np.round(cr * 16).astype(np.int32).reshape(-1, 1, 2)
+    cv2.polylines(mask, [pts], False, 1, thickness=width_px, lineType=cv2.LINE_8, shift=4)
+    seg = np.linalg.norm(np.diff(traj, axis=0), axis=1)
+    remaining = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])  # along-path distance to the end
+    scale = pm.size_m * np.sqrt(2)
+    rows, cols = np.nonzero(mask)
+    cost = np.ones((px, px), np.float32)
+    if len(rows):
+        centres = np.stack([cols + 0.5, rows + 0.5], axis=1)
+        d2 = ((centres[:, None, :] - cr[None, :, :]) ** 2).sum(-1)  # (pixels, M)
+        nearest = d2.argmin(axis=1)
+        cost[rows, cols] = np.clip(remaining[nearest] / scale, 0, 1)
+    return cost, mask.astype(np.float32)
+
+
+def stay_away_cost(center_xy: tuple[float, float], pm: PixelMap) -> np.ndarray:
+    """``-|s - c|`` over the map, rescaled so the object's centre is 1 and the farthest point 0."""
+    cols, rows = np.meshgrid(np.arange(pm.px) + 0.5, np.arange(pm.px) + 0.5)
+    xy = pm.to_world(np.stack([cols, rows], axis=-1))
+    d = -np.linalg.norm(xy - np.asarray(center_xy)[None, None, :], axis=-1)
+    return ((d - d.min()) / max(d.max() - d.min(), 1e-9)).astype(np.float32)
+
+
+def constant_map(value: float, px: int) -> np.ndarray:
+    return np.full((px, px), value, np.float32)

@@ -1,0 +1,113 @@
+"""The two-stream language-cost network (the paper's Fig. 3).
+
+Shapes: B batch, P = ModelConfig.px.
+  image  (B, 3, P, P) float in [0, 1]
+  state  (B, 1, P, P) the robot's position drawn as a blob
+  text   (B, text_dim) frozen language embedding
+  vision (B, image_dim) frozen image embedding (CLIP only; may be absent)
+
+The U-Net stream encodes image + state; the embeddings are projected and
+tiled over the bottleneck, concatenated with it, and decoded with skip
+connections. ``LanguageCostModel`` holds the cost network (2 output maps:
+position cost, velocity map) and the mask network (1 map of logits).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from langcost.model.config import ModelConfig
+
+
+def _block(c_in: int, c_out: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(c_in, c_out, 3, padding=1),
+        nn.BatchNorm2d(c_out),
+        nn.SiLU(inplace=True),
+        nn.Conv2d(c_out, c_out, 3, padding=1),
+        nn.BatchNorm2d(c_out),
+        nn.SiLU(inplace=True),
+    )
+
+
+class LanguageUNet(nn.Module):
+    """One network of the pair: image + state + embeddings -> ``out_channels`` maps."""
+
+    def __init__(self, cfg: ModelConfig, out_channels: int) -> None:
+        super().__init__()
+        self.cfg = cfg
+        c = cfg.base_channels
+        widths = [c * 2**i for i in range(cfg.depth + 1)]  # per level, bottleneck last
+        self.use_encoder = cfg.ablation != "no-unet-encoder"
+        self.downs = nn.ModuleList()
+        c_prev = 4
+        for w in widths[:-1]:
+            self.downs.append(_block(c_prev, w))
+            c_prev = w
+        self.pool = nn.MaxPool2d(2)
+        self.bottleneck = _block(c_prev, widths[-1])
+        emb_in = cfg.text_dim + cfg.image_dim
+        self.embed = nn.Sequential(nn.Linear(emb_in, 2 * cfg.embed_channels), nn.SiLU(), nn.Linear(2 * cfg.embed_channels, cfg.embed_channels))
+        self.fuse = _block(widths[-1] + cfg.embed_channels, widths[-1])
+        self.ups = nn.ModuleList()
+        self.up_blocks = nn.ModuleList()
+        c_prev = widths[-1]
+        for w in reversed(widths[:-1]):
+            self.ups.append(nn.ConvTranspose2d(c_prev, w, 2, stride=2))
+            skip = w if self.use_encoder else 0
+            self.up_blocks.append(_block(w + skip, w))
+            c_prev = w
+        self.head = nn.Conv2d(c_prev, out_channels, 1)
+
+    def forward(self, image: torch.Tensor, state: torch.Tensor, text: torch.Tensor, vision: torch.Tensor | None) -> torch.Tensor:
+        cfg = self.cfg
+        b, _, p, _ = image.shape
+        if cfg.ablation == "no-vision":
+            image = torch.zeros_like(image)
+            state = torch.zeros_like(state)
+            vision = None
+        if cfg.ablation == "no-language":
+            text = torch.zeros_like(text)
+        emb = text if cfg.image_dim == 0 else torch.cat([text, vision if vision is not None else text.new_zeros(b, cfg.image_dim)], 1)
+        e = self.embed(emb)
+        side = p // 2**cfg.depth
+        e_map = e[:, :, None, None].expand(-1, -1, side, side)
+        skips = []
+        if self.use_encoder:
+            x = torch.cat([image, state], 1)
+            for down in self.downs:
+                x = down(x)
+                skips.append(x)
+                x = self.pool(x)
+            x = self.bottleneck(x)
+        else:  # the decoder sees the embeddings alone (the paper's No-U-Net-Encoder)
+            x = image.new_zeros(b, self.bottleneck[0].out_channels, side, side)
+        x = self.fuse(torch.cat([x, e_map], 1))
+        for up, blk in zip(self.ups, self.up_blocks, strict=True):
+            x = up(x)
+            if self.use_encoder:
+                x = torch.cat([x, skips.pop()], 1)
+            x = blk(x)
+        return self.head(x)
+
+
+class LanguageCostModel(nn.Module):
+    """C and M as two networks. ``forward`` returns raw outputs for training.
+
+    Returns (cost (B, 2, P, P) in [0, 1] after a sigmoid: position and
+    velocity maps; mask_logits (B, 1, P, P)).
+    """
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.cost_net = LanguageUNet(cfg, 2)
+        self.mask_net = LanguageUNet(cfg, 1)
+
+    def forward(
+        self, image: torch.Tensor, state: torch.Tensor, text: torch.Tensor, vision: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        cost = torch.sigmoid(self.cost_net(image, state, text, vision))
+        mask_logits = self.mask_net(image, state, text, vision)
+        return cost, mask_logits
