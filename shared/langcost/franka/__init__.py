@@ -1,0 +1,1 @@
+"""The pybullet Franka Panda world: same API as the 2-D world, same planner on top."""
