@@ -176,6 +176,7 @@ class FrankaConfig:
     joint_margin_rad: float = 0.02  # IK keeps joints this far inside the URDF limits
     ik_tolerance_m: float = 1e-4  # IK stops once the hand is this close to its target
     ik_reset_iterations: int = 100  # IK steps allowed for a jump (set_positions), not a tracking step
+    reach_tolerance_m: float = 2e-3  # IK residual above which a hand target counts as out of reach
     position_gain: float = 0.3  # pybullet POSITION_CONTROL gains of the arm joints
     velocity_gain: float = 1.0
     table_margin_m: float = 0.2  # the table extends this far beyond the workspace and the base
@@ -191,6 +192,7 @@ class FrankaConfig:
         _check(self.ik_iterations >= 1, "ik_iterations", "must be >= 1")
         _check(0 <= self.joint_margin_rad < 0.2, "joint_margin_rad", "must be in [0, 0.2)")
         _check(self.ik_tolerance_m > 0, "ik_tolerance_m", "must be positive")
+        _check(self.reach_tolerance_m >= self.ik_tolerance_m, "reach_tolerance_m", "must be >= ik_tolerance_m")
         _check(self.ik_reset_iterations >= self.ik_iterations, "ik_reset_iterations", "must be >= ik_iterations")
         _check(0 < self.position_gain <= 1, "position_gain", "must be in (0, 1]")
         _check(0 <= self.velocity_gain <= 1, "velocity_gain", "must be in [0, 1]")

@@ -152,7 +152,7 @@ class FrankaWorld:
         self.states[env, 2:4] = vel[:2]
 
     def step(self, accel: np.ndarray) -> np.ndarray:
-        """Apply accelerations (N, 2) for one dt; returns (N,) True where the move was clipped or the arm hit the table."""
+        """Apply accelerations (N, 2) for one dt; returns (N,) True where the move was clipped, out of reach or the arm hit the table."""
         cfg = self.config
         a = np.clip(np.asarray(accel, np.float64).reshape(self.n, 2), -cfg.a_max, cfg.a_max)
         v = self.states[:, 2:4] + a * cfg.dt
@@ -167,10 +167,13 @@ class FrankaWorld:
         return blocked
 
     def _track(self, env: int, target_xy: np.ndarray) -> bool:
-        """Run one dt of physics towards the hand target; True if the arm touched the table."""
+        """Run one dt of physics towards the hand target; True if the arm touched the table or could not reach it."""
         self.targets[env] = target_xy
         res = self.kin.solve(self.q_ref[env], self.to_base(target_xy), DOWN)
-        q0, q1 = self.q_ref[env], res.q
+        q0 = self.q_ref[env]
+        # joint targets never ask for more than the URDF's joint speed over one dt
+        step_max = self.kin.velocity_limit * self.config.dt
+        q1 = q0 + np.clip(res.q - q0, -step_max, step_max)
         dq = (q1 - q0) / self.config.dt
         client = self.clients[env]
         for k in range(1, self.substeps + 1):
@@ -179,7 +182,10 @@ class FrankaWorld:
         self.q_ref[env] = q1
         self._read_state(env)
         contacts = p.getContactPoints(self.bodies[env].robot, self.bodies[env].table, physicsClientId=client)
-        return len(contacts) > 0
+        # the base stands on the table: only the moving links' contacts count as hitting it
+        touched = any(c[3] >= 0 for c in contacts)
+        # a target the IK cannot reach (past the arm's reach) holds the hand back like an obstacle would
+        return touched or res.pos_error_m > self.franka_cfg.reach_tolerance_m
 
     def brake(self, env_ids: np.ndarray) -> None:
         """Stop the listed hands at once: hold the measured joints, velocity zero."""

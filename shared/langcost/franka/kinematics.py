@@ -30,6 +30,8 @@ HOME_Q = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi /
 # Hand pointing at the table with the fingers' closing direction along base y: Rx(pi).
 DOWN = np.diag([1.0, -1.0, -1.0])
 NULLSPACE_GAIN = 0.1  # pull towards HOME_Q inside the task's null space, per IK step
+MAX_STEP_RAD = 0.2  # largest joint change of one IK step: keeps steps near singularities local
+PROJECTOR_REGULARISER = 1e-9  # keeps the null-space projector's solve defined at singularities
 ROT_TOLERANCE_RAD = 1e-3  # orientation error at which IK counts as converged
 
 
@@ -65,6 +67,7 @@ class PandaKinematics:
         self.q_min = self.lower + m
         self.q_max = self.upper - m
         self.home = np.clip(HOME_Q, self.q_min, self.q_max)
+        self.velocity_limit = np.array(self.model.velocityLimit, dtype=np.float64)  # rad/s, from the URDF
 
     # ---- forward --------------------------------------------------------
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -103,12 +106,34 @@ class PandaKinematics:
         return self._step(q, jac, err)
 
     def _step(self, q: np.ndarray, jac: np.ndarray, err: np.ndarray) -> np.ndarray:
-        lam2 = self.cfg.ik_damping**2
-        # one solve gives both the step and the damped pseudo-inverse used for the null-space projector
-        sol = np.linalg.solve(jac @ jac.T + lam2 * np.eye(6), np.column_stack([err, jac]))
-        dq = jac.T @ sol[:, 0]
-        null = np.eye(self.nq) - jac.T @ sol[:, 1:]
-        dq += NULLSPACE_GAIN * null @ (self.home - q)
+        """One DLS step with the joints that would cross a limit locked (active set) and re-solved.
+
+        Plain clamping after the step lets the task push a joint into its
+        limit step after step while the others compensate badly (near the
+        edge of the reach the elbow straightens against its limit and the
+        hand drops); locking it and solving with the rest keeps the step a
+        descent direction for the joints that can still move.
+        """
+        free = np.ones(self.nq, bool)
+        eye6 = np.eye(6)
+        dq = np.zeros(self.nq)
+        for _ in range(self.nq):
+            jf = jac * free
+            jjt = jf @ jf.T
+            dq = jf.T @ np.linalg.solve(jjt + self.cfg.ik_damping**2 * eye6, err)
+            # the projector uses the (all but) undamped pseudo-inverse: a damped one leaks the posture
+            # pull into the task and leaves the hand a fraction of a millimetre off its target
+            null = np.eye(self.nq) - jf.T @ np.linalg.solve(jjt + PROJECTOR_REGULARISER * eye6, jf)
+            dq += NULLSPACE_GAIN * null @ ((self.home - q) * free)
+            dq *= free
+            big = np.abs(dq).max()
+            if big > MAX_STEP_RAD:
+                dq *= MAX_STEP_RAD / big
+            nxt = q + dq
+            hit = free & (((nxt < self.q_min) & (dq < 0)) | ((nxt > self.q_max) & (dq > 0)))
+            if not hit.any():
+                break
+            free &= ~hit
         return np.clip(q + dq, self.q_min, self.q_max)
 
     def solve(

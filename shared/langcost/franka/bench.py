@@ -1,0 +1,84 @@
+"""Timings of the Franka world's parts, so its budget can be checked against the control rate."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from langcost.config import FrankaConfig, WorldConfig
+from langcost.franka.env import FrankaWorld
+from langcost.franka.kinematics import DOWN
+from langcost.world.scene import generate_scene
+
+WARMUP = 2  # untimed calls before each measurement (first renders and solves allocate)
+
+
+def _median_ms(fn: Callable[[], object], repeats: int) -> float:
+    for _ in range(WARMUP):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times) * 1e3)
+
+
+def bench_franka(
+    envs: int = 2,
+    repeats: int = 20,
+    world_cfg: WorldConfig | None = None,
+    franka_cfg: FrankaConfig | None = None,
+) -> dict:
+    """Median timings after warm-up, in milliseconds unless the key says otherwise.
+
+    ``camera_ms`` / ``camera_fps``: one planning frame at ``image_px``;
+    ``ik_ms``: one IK solve for a control step's move (from the current
+    joints to a target ``v_max * dt`` away, as ``step`` does it);
+    ``ik_reset_ms``: one solve from the home posture to the workspace centre
+    (what ``set_positions`` does); ``control_step_ms`` / ``control_hz``: one
+    ``FrankaWorld.step`` for all ``envs`` environments.
+    """
+    wcfg = world_cfg or WorldConfig()
+    fcfg = franka_cfg or FrankaConfig()
+    world = FrankaWorld([generate_scene(seed, wcfg) for seed in range(envs)], wcfg, fcfg)
+    try:
+        centre = np.full(2, wcfg.size_m / 2)
+        world.set_positions(np.tile(centre, (envs, 1)))
+        camera_ms = _median_ms(lambda: world.render(0), repeats)
+
+        kin = world.kin
+        q = world.q_ref[0].copy()
+        near = world.to_base(centre + np.array([wcfg.v_max * wcfg.dt, 0.0]))
+        ik_ms = _median_ms(lambda: kin.solve(q, near, DOWN), repeats)
+        ik_iters = kin.solve(q, near, DOWN).iterations
+        far = world.to_base(centre)
+        ik_reset_ms = _median_ms(lambda: kin.solve(kin.home, far, DOWN, iterations=fcfg.ik_reset_iterations), repeats)
+
+        # a slow circle around the centre: every step is a real move, and the hands stay in reach
+        k = [0]
+
+        def control() -> None:
+            angle = 2 * np.pi * k[0] / max(repeats, 1)
+            k[0] += 1
+            accel = wcfg.a_max * np.tile([np.cos(angle), np.sin(angle)], (envs, 1))
+            world.step(accel)
+
+        control_ms = _median_ms(control, repeats)
+    finally:
+        world.close()
+    return {
+        "envs": envs,
+        "repeats": repeats,
+        "image_px": wcfg.image_px,
+        "camera_ms": camera_ms,
+        "camera_fps": 1000.0 / camera_ms,
+        "ik_ms": ik_ms,
+        "ik_iterations": int(ik_iters),
+        "ik_reset_ms": ik_reset_ms,
+        "control_step_ms": control_ms,
+        "control_hz": 1000.0 / control_ms,
+        "physics_substeps": world.substeps,
+    }
