@@ -217,7 +217,7 @@ class SceneBuilder:
         return body
 
     # ---- objects --------------------------------------------------------
-    def _table_pos(self, x: float, y: float, z: float) -> list[float]:
+    def table_pos(self, x: float, y: float, z: float) -> list[float]:
         ox, oy = self.cfg.table_origin
         return [ox + x, oy + y, self.cfg.table_height_m + z]
 
@@ -280,7 +280,7 @@ class SceneBuilder:
             baseMass=0,
             baseCollisionShapeIndex=col,
             baseVisualShapeIndex=shapes[0],
-            basePosition=self._table_pos(pose.x, pose.y, 0.0),
+            basePosition=self.table_pos(pose.x, pose.y, 0.0),
             baseOrientation=quat,
             linkMasses=[0.0] * n_links,
             linkCollisionShapeIndices=[-1] * n_links,
@@ -304,11 +304,11 @@ class SceneBuilder:
     def clutter_body(self, item: ClutterItem, x: float, y: float, yaw: float) -> int:
         """A pybullet_data model standing on the table at workspace (x, y), fixed in place."""
         quat = p.getQuaternionFromEuler([0, 0, yaw])
-        body = p.loadURDF(item.urdf, self._table_pos(x, y, 0.0), quat, useFixedBase=True,
+        body = p.loadURDF(item.urdf, self.table_pos(x, y, 0.0), quat, useFixedBase=True,
                           globalScaling=item.scale, physicsClientId=self.client)
         # rest it on the table: shift so the lowest point of its box is at the table top
         lo, _ = p.getAABB(body, -1, physicsClientId=self.client)
-        pos = self._table_pos(x, y, 0.0)
+        pos = self.table_pos(x, y, 0.0)
         pos[2] += pos[2] - lo[2]
         p.resetBasePositionAndOrientation(body, pos, quat, physicsClientId=self.client)
         if item.rgba is not None:

@@ -4,7 +4,7 @@ Orthographic projection makes pixel <-> table xy linear, so a frame from here
 uses the same :class:`~langcost.world.render.PixelMap` as the 2-D renders and
 the planner's cost maps line up with the image without any calibration step.
 
-Two pybullet facts this module depends on (measured with pybullet 3.2.7):
+Three pybullet facts this module depends on (measured with pybullet 3.2.7):
 
 * TinyRenderer reads near/far out of the projection matrix as if it were a
   perspective one (``N = m[14] / (m[10] - 1)``, ``F = m[14] / (m[10] + 1)``),
@@ -12,6 +12,10 @@ Two pybullet facts this module depends on (measured with pybullet 3.2.7):
   ``z``. So :func:`ortho_matrix` picks the glOrtho planes that make N and F
   the distances wanted, and :meth:`TopDownCamera.capture` inverts that formula;
   heights come out exact to a micron.
+* TinyRenderer samples each pixel at a grid corner, half a pixel left of and
+  below its centre; the view window is shifted by that half pixel so edges
+  land where PixelMap puts them (measured edge offsets go from [0, 1) px to
+  [-0.5, 0.5) px, the ideal for point sampling).
 * The arm is kept out of the planning image by setting its visual shapes'
   alpha to 0 for the capture: TinyRenderer skips them, so whatever is under
   the arm (an object it is passing over) stays visible with its true height,
@@ -44,12 +48,13 @@ LIGHT = {
 }
 
 
-def ortho_matrix(half_width: float, near: float, far: float) -> list[float]:
+def ortho_matrix(half_width: float, near: float, far: float, shift: tuple[float, float] = (0.0, 0.0)) -> list[float]:
     """Column-major glOrtho for a square view whose TinyRenderer near/far are ``near``/``far``.
 
     TinyRenderer decodes planes N, F from ``m[10]`` and ``m[14]`` with the
     perspective formulas; solve those for the glOrtho planes (n, f) that yield
     the requested N, F (needs ``f - n < 2``, true for any near < far).
+    ``shift`` moves the view window by (dx, dy) in the camera's x/y (metres).
     """
     if not 0 < near < far:
         raise ValueError(f"near/far: need 0 < near < far, got {near}, {far}")
@@ -57,6 +62,8 @@ def ortho_matrix(half_width: float, near: float, far: float) -> list[float]:
     total = near * (2 + span)  # f + n
     m = np.zeros((4, 4))
     m[0, 0] = m[1, 1] = 1.0 / half_width
+    m[0, 3] = -shift[0] / half_width
+    m[1, 3] = -shift[1] / half_width
     m[2, 2] = -2.0 / span
     m[2, 3] = -total / span
     m[3, 3] = 1.0
@@ -98,7 +105,10 @@ class TopDownCamera:
         # up = +y of the workspace: image rows run down -y, columns along +x, as PixelMap says
         self.view = p.computeViewMatrix([cx, cy, self.eye_z], [cx, cy, table], [0.0, 1.0, 0.0])
         h = self.cfg.camera_height_m
-        self.proj = ortho_matrix(size / 2, NEAR_FRACTION * h, FAR_FRACTION * h)
+        # TinyRenderer samples pixel (col, row) at the corner (col, row + 1) of the image grid, not at
+        # its centre: shift the window half a pixel right and up so samples fall on PixelMap's centres
+        half_px = size / self.px / 2
+        self.proj = ortho_matrix(size / 2, NEAR_FRACTION * h, FAR_FRACTION * h, shift=(half_px, half_px))
         self.near, self.far = tiny_near_far(self.proj)
 
     def depth_to_height(self, depth: np.ndarray) -> np.ndarray:

@@ -160,11 +160,17 @@ class FrankaWorld:
         v = np.where(speed > cfg.v_max, v * (cfg.v_max / np.maximum(speed, 1e-12)), v)
         target = self.states[:, 0:2] + v * cfg.dt
         out = (target < 0).any(axis=1) | (target > cfg.size_m).any(axis=1)
-        target = np.clip(target, 0.0, cfg.size_m)
-        blocked = out.copy()
-        for i in range(self.n):
-            blocked[i] |= self._track(i, target[i])
-        return blocked
+        return out | self.track(target)
+
+    def track(self, targets: np.ndarray) -> np.ndarray:
+        """Drive every hand to a given reference (N, 2) over one dt, bypassing the integrator.
+
+        For replaying recorded or planned paths. References are clamped to the
+        workspace; returns (N,) True where the arm touched the table or could
+        not reach its reference.
+        """
+        targets = np.clip(np.asarray(targets, np.float64).reshape(self.n, 2), 0.0, self.config.size_m)
+        return np.array([self._track(i, targets[i]) for i in range(self.n)], dtype=bool)
 
     def _track(self, env: int, target_xy: np.ndarray) -> bool:
         """Run one dt of physics towards the hand target; True if the arm touched the table or could not reach it."""
