@@ -50,12 +50,13 @@ class ClutterItem:
     rgba: tuple[float, float, float, float] | None = None
 
 
+# radii: half the diagonal of each model's bounding box at its scale, rounded up
 CLUTTER_ITEMS: tuple[ClutterItem, ...] = (
-    ClutterItem("objects/mug.urdf", 0.7, 0.05),
+    ClutterItem("objects/mug.urdf", 0.7, 0.06),
     ClutterItem("cube_small.urdf", 0.8, 0.03, (0.3, 0.7, 0.3, 1.0)),
     ClutterItem("jenga/jenga.urdf", 0.6, 0.05),
-    ClutterItem("tray/traybox.urdf", 0.2, 0.085),
-    ClutterItem("lego/lego.urdf", 1.5, 0.03),
+    ClutterItem("tray/traybox.urdf", 0.2, 0.09),
+    ClutterItem("lego/lego.urdf", 1.5, 0.04),
 )
 
 
@@ -125,7 +126,9 @@ def object_poses(scene: Scene, cfg: FrankaConfig) -> list[ObjectPose]:
     Without ``unseen_poses`` this is the scene's own yaw (a multiple of 90).
     With it, each yaw is offset by a seeded angle whose size lies in
     [unseen_yaw_min_deg, unseen_yaw_max_deg], so never a multiple of 90; an
-    offset that would make two footprints overlap is redrawn.
+    offset that would make two footprints overlap is redrawn, and where every
+    draw overlaps (objects placed nearly touching) the least overlapping one
+    is kept.
     """
     poses = [ObjectPose(o.key, o.x, o.y, float(o.yaw_deg)) for o in scene.objects]
     if not cfg.unseen_poses:
@@ -142,9 +145,7 @@ def object_poses(scene: Scene, cfg: FrankaConfig) -> list[ObjectPose]:
                 best, best_overlap = cand, overlap
             if overlap == 0.0:
                 break
-        # objects packed so close that every turn touches a neighbour keep the least overlapping
-        # draw: the bodies are static, the overlap is only visual
-        out.append(best)
+        out.append(best)  # the bodies are static: a residual overlap is only visual
     return out
 
 
@@ -192,6 +193,9 @@ class SceneBuilder:
         self.client = client
         self.cfg = cfg
         self.size_m = size_m
+        # shapes are made once per object kind and shared by its bodies, so swapping scenes
+        # (set_scene, thousands of times in an evaluation) does not pile up shapes in the client
+        self._shapes: dict[str, tuple[int, list[int]]] = {}
         p.setAdditionalSearchPath(pybullet_data.getDataPath(), physicsClientId=client)
 
     # ---- static parts ---------------------------------------------------
@@ -264,16 +268,21 @@ class SceneBuilder:
         parts.append((cyl, spec.accent_rgb, [ACCENT_OFFSET * w, 0, top], accent))
         return parts
 
+    def _object_shapes(self, key: str) -> tuple[int, list[int]]:
+        """(collision box, visual parts) of one object kind, made on first use."""
+        if key not in self._shapes:
+            spec = OBJECTS[key]
+            half = [spec.width_m / 2, spec.depth_m / 2, spec.height_m / 2]
+            col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, collisionFramePosition=[0, 0, half[2]],
+                                         physicsClientId=self.client)
+            # every part is a visual shape placed by its visual frame; the first is the base's (a base
+            # without one would be drawn from its collision box), the rest become fixed links
+            self._shapes[key] = (col, [self._visual(kind, rgb, pos, dims) for kind, rgb, pos, dims in self._parts(key)])
+        return self._shapes[key]
+
     def object_body(self, pose: ObjectPose) -> int:
         """One object as a static multibody of coloured primitives, at its pose on the table."""
-        spec = OBJECTS[pose.key]
-        w, d = spec.width_m, spec.depth_m
-        parts = self._parts(pose.key)
-        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=[w / 2, d / 2, spec.height_m / 2],
-                                     collisionFramePosition=[0, 0, spec.height_m / 2], physicsClientId=self.client)
-        # every part is a visual shape placed by its visual frame; the first is the base's (a base
-        # without one would be drawn from its collision box), the rest are fixed links with their own colours
-        shapes = [self._visual(kind, rgb, pos, dims) for kind, rgb, pos, dims in parts]
+        col, shapes = self._object_shapes(pose.key)
         n_links = len(shapes) - 1
         quat = p.getQuaternionFromEuler([0, 0, math.radians(pose.yaw_deg)])
         body = p.createMultiBody(

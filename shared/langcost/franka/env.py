@@ -8,6 +8,12 @@ height and a straight-down orientation; pinocchio IK turns that into joint
 targets, pybullet POSITION_CONTROL tracks them at ``physics_hz`` for dt, and
 the state is read back from pybullet's measured joints through pinocchio FK.
 Each environment is its own DIRECT client, so environments never interact.
+
+"The hand" is the point between the fingertips (``panda_grasptarget``), held
+``hand_height_m`` above the table. With the default ``table_origin`` the arm
+cannot reach the two far corners of the workspace with the hand pointing
+down (base distance above about 0.81 m, some 3 % of the square); there the
+hand stops at the edge of its reach and ``step`` reports the move as blocked.
 """
 
 from __future__ import annotations
@@ -118,6 +124,11 @@ class FrankaWorld:
             p.resetJointState(robot, j, float(qj), 0.0, physicsClientId=client)
         for j in self.finger_joints:
             p.resetJointState(robot, j, FINGER_OPENING_M, 0.0, physicsClientId=client)
+        # motor targets persist in pybullet: the fingers' is set here once, the arm's every substep
+        p.setJointMotorControlArray(
+            robot, self.finger_joints, p.POSITION_CONTROL,
+            targetPositions=[FINGER_OPENING_M] * len(self.finger_joints), physicsClientId=client,
+        )
         self._command(env, q, np.zeros(self.kin.nq))
 
     def _command(self, env: int, q: np.ndarray, dq: np.ndarray) -> None:
@@ -128,10 +139,6 @@ class FrankaWorld:
             targetPositions=q.tolist(), targetVelocities=dq.tolist(), forces=self.max_forces,
             positionGains=[cfg.position_gain] * self.kin.nq, velocityGains=[cfg.velocity_gain] * self.kin.nq,
             physicsClientId=client,
-        )
-        p.setJointMotorControlArray(
-            robot, self.finger_joints, p.POSITION_CONTROL,
-            targetPositions=[FINGER_OPENING_M] * len(self.finger_joints), physicsClientId=client,
         )
 
     def joint_positions(self, env: int) -> np.ndarray:
@@ -152,7 +159,11 @@ class FrankaWorld:
         self.states[env, 2:4] = vel[:2]
 
     def step(self, accel: np.ndarray) -> np.ndarray:
-        """Apply accelerations (N, 2) for one dt; returns (N,) True where the move was clipped, out of reach or the arm hit the table."""
+        """Apply accelerations (N, 2) for one dt, integrated like World2D from the measured state.
+
+        Returns (N,) True where the reference left the workspace (it is
+        clamped to it), was out of the arm's reach, or the arm touched the table.
+        """
         cfg = self.config
         a = np.clip(np.asarray(accel, np.float64).reshape(self.n, 2), -cfg.a_max, cfg.a_max)
         v = self.states[:, 2:4] + a * cfg.dt

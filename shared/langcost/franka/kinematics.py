@@ -57,6 +57,8 @@ class PandaKinematics:
         lock = [full.getJointId(name) for name in FINGER_JOINTS]
         self.model = pin.buildReducedModel(full, lock, pin.neutral(full))
         self.data = self.model.createData()
+        if tuple(self.model.names[1:]) != ARM_JOINTS:  # q[i] must mean pybullet's joint i
+            raise ValueError(f"{PANDA_URDF}: arm joints {list(self.model.names[1:])}, expected {list(ARM_JOINTS)}")
         if not self.model.existFrame(frame):
             raise ValueError(f"frame: {frame!r} is not in {PANDA_URDF}")
         self.frame = frame
