@@ -190,8 +190,9 @@ def test_height_image_shows_the_objects(world: FrankaWorld) -> None:
         # the arm is really there and really left out of the planning image
         rgb_arm, _, seg = world.camera.capture_raw(world.clients[env])
         assert (seg == world.bodies[env].robot).sum() > 50
-        _, _, seg_hidden = world.camera.capture_raw(world.clients[env], hide=[world.bodies[env].robot])
+        rgb_hidden, _, seg_hidden = world.camera.capture_raw(world.clients[env], hide=[world.bodies[env].robot])
         assert (seg_hidden == world.bodies[env].robot).sum() == 0
+        assert np.array_equal(frame.rgb, rgb_hidden) and not np.array_equal(frame.rgb, rgb_arm)
         hand_px = world.hand_pixel(env)
         assert np.linalg.norm(hand_px - pm.to_pixel(np.array([obj.x, obj.y]))) < 1.0
 
