@@ -108,7 +108,9 @@ def generate_dataset(
         k = meta["scene_index"]
         sc = ev.scenes[k]
         st = r.spec.start
-        c, m = path_targets(r.trajectory, pm)
+        # the episode ends on entering the success radius: finish the path at the goal itself
+        traj = np.concatenate([r.trajectory, np.asarray(r.spec.target, np.float64)[None]], axis=0)
+        c, m = path_targets(traj, pm)
         base = {
             "scene_index": k,
             "start_index": meta["start_index"],

@@ -2,10 +2,15 @@
 
 All maps are (H, W) float32 in [0, 1] (the paper's [0, 255] divided by 255).
 
-* Demos: C on the trajectory is the distance still to travel along it, over a
-  fixed scale (the workspace diagonal); off the trajectory C is the fixed high
+* Demos: C on the trajectory is the distance still to travel along it, r,
+  as sqrt(r / diagonal): a monotone rescaling of the paper's distance that
+  keeps a usable slope in the last centimetres, where a linear ramp is
+  nearly flat and the planner wanders. Off the trajectory C is the fixed high
   cost 1. M is 1 on the trajectory, drawn at the width the robot sweeps so it
-  is connected on the grid, 0 elsewhere.
+  is connected on the grid, and on a small disc around the goal (C there is
+  the Euclidean distance to the goal), so the goal does not sit on the
+  mask's edge, where interpolation with the off-mask cost would push the
+  minimum back along the path.
 * D_cmap: velocity maps are constant, speed up / slow down / no constraint
   being the paper's 0 / 1 / 2 (here 0, 0.5, 1); stay-away maps are
   ``-|s - c|`` from the object's centre, rescaled to [0, 1]; M is all ones.
@@ -23,23 +28,29 @@ VELOCITY_SLOWER = 0.5
 VELOCITY_NONE = 1.0
 
 
-def path_targets(traj: np.ndarray, pm: PixelMap, width_px: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """Trajectory (M, 2) metres -> (C, M) maps at the PixelMap's resolution."""
+def path_targets(traj: np.ndarray, pm: PixelMap, width_px: int = 2, goal_disc_px: float = 1.6) -> tuple[np.ndarray, np.ndarray]:
+    """Trajectory (M, 2) metres ending at the goal -> (C, M) maps at the PixelMap's resolution."""
     px = pm.px
     cr = pm.to_pixel(traj)  # continuous (col, row)
     mask = np.zeros((px, px), np.uint8)
     pts = np.round(cr * 16).astype(np.int32).reshape(-1, 1, 2)
     cv2.polylines(mask, [pts], False, 1, thickness=width_px, lineType=cv2.LINE_8, shift=4)
+    cols, rows = np.meshgrid(np.arange(px) + 0.5, np.arange(px) + 0.5)
+    to_goal_px = np.hypot(cols - cr[-1, 0], rows - cr[-1, 1])
+    disc = to_goal_px <= goal_disc_px
+    mask[disc] = 1
     seg = np.linalg.norm(np.diff(traj, axis=0), axis=1)
     remaining = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])  # along-path distance to the end
     scale = pm.size_m * np.sqrt(2)
-    rows, cols = np.nonzero(mask)
+    r_idx, c_idx = np.nonzero(mask)
     cost = np.ones((px, px), np.float32)
-    if len(rows):
-        centres = np.stack([cols + 0.5, rows + 0.5], axis=1)
+    if len(r_idx):
+        centres = np.stack([c_idx + 0.5, r_idx + 0.5], axis=1)
         d2 = ((centres[:, None, :] - cr[None, :, :]) ** 2).sum(-1)  # (pixels, M)
-        nearest = d2.argmin(axis=1)
-        cost[rows, cols] = np.clip(remaining[nearest] / scale, 0, 1)
+        r = remaining[d2.argmin(axis=1)]
+        euclid = to_goal_px[r_idx, c_idx] * (pm.size_m / px)
+        r = np.where(disc[r_idx, c_idx], np.minimum(r, euclid), r)
+        cost[r_idx, c_idx] = np.sqrt(np.clip(r / scale, 0, 1))
     return cost, mask.astype(np.float32)
 
 

@@ -1,0 +1,192 @@
+"""Goal-as-language: the language cost is the planner's only goal (Algorithm 1, first case).
+
+Episodes come from a dataset directory (``langcost datagen``): each solvable
+demo of the chosen split (or each hard episode) becomes an instruction for
+its goal; no xy goal reaches the planner. Success: within the success radius
+of the instruction's true goal within the step budget.
+
+Constraint types keep the xy goal and add the correction as a constraint:
+``faster`` / ``slower`` succeed when the goal is still reached and the mean
+speed is at least 20% above / below the same episode without the correction;
+``stay_away`` when the goal is still reached and the closest approach to the
+object grows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from langcost.config import PlannerConfig, WorldConfig
+from langcost.evaluation.episodes import EpisodeResult, EpisodeSpec, run_episodes
+from langcost.language.templates import Phrasings, load_phrasings
+from langcost.model.inference import CostPredictor, Prediction
+from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL
+from langcost.world.render import render_frame
+from langcost.world.scene import CONSTRAINT_TYPES, Scene
+
+SPEED_MARGIN = 0.2
+
+
+@dataclasses.dataclass
+class Task:
+    scene: Scene
+    start: tuple[float, float]
+    type: str
+    object: str | None
+    goal: tuple[float, float]
+    length: str | None
+    text: str = ""
+
+
+def load_tasks(data_dir: Path, split: str, suite: str) -> tuple[list[Task], list[Scene]]:
+    """Tasks of one split: solvable demos, hard planner failures, or both."""
+    scenes = [Scene.from_dict(d) for d in json.loads((data_dir / "planner" / "scenes.json").read_text())]
+    tasks: list[Task] = []
+    if suite in ("solvable", "all"):
+        for r in json.loads((data_dir / "samples.json").read_text()):
+            if r["split"] != split and split != "all":
+                continue
+            sc = scenes[r["scene_index"]]
+            st = sc.starts[r["start_index"]]
+            if r["source"] == "demo":
+                tasks.append(Task(sc, st, r["type"], r["object"], tuple(r["goal"]), r["length"]))
+            else:
+                tasks.append(Task(sc, st, r["type"], r["object"], (np.nan, np.nan), None))
+    if suite in ("hard", "all"):
+        for e in json.loads((data_dir / "planner" / "episodes.json").read_text()):
+            if e["success"] or (e["split"] != split and split != "all"):
+                continue
+            sc = scenes[e["scene_index"]]
+            tasks.append(Task(sc, tuple(e["start"]), e["type"], e["object"], tuple(e["goal"]), None))
+    return tasks, scenes
+
+
+def _constraint_goal(scene: Scene, start: tuple[float, float]) -> tuple[float, float] | None:
+    """An xy goal for a constraint episode: the edge goal farthest from the start."""
+    goals = scene.edge_goals()
+    if not goals:
+        return None
+    g = max(goals, key=lambda g: np.hypot(g.x - start[0], g.y - start[1]))
+    return (g.x, g.y)
+
+
+def evaluate_goal_as_language(
+    predictor: CostPredictor,
+    data_dir: str | Path,
+    split: str = "test",
+    suite: str = "solvable",
+    phrasings: Phrasings | None = None,
+    seed: int = 0,
+    max_episodes: int = 0,
+    world: WorldConfig | None = None,
+    planner: PlannerConfig | None = None,
+    progress: bool = True,
+) -> dict:
+    from tqdm import tqdm
+
+    t0 = time.time()
+    wcfg = world or WorldConfig()
+    data_dir = Path(data_dir)
+    tasks, _ = load_tasks(data_dir, split, suite)
+    rng = np.random.default_rng(seed)
+    if max_episodes and len(tasks) > max_episodes:
+        tasks = [tasks[i] for i in sorted(rng.choice(len(tasks), max_episodes, replace=False))]
+    phr = phrasings or load_phrasings()
+    for t in tasks:
+        t.text = phr.make(t.type, t.object, rng).text
+
+    # one forward pass per distinct text, over every task that uses it
+    by_text: dict[str, list[int]] = defaultdict(list)
+    for i, t in enumerate(tasks):
+        by_text[t.text].append(i)
+    preds: list[Prediction | None] = [None] * len(tasks)
+    images: dict[int, np.ndarray] = {}
+    for text, idx in tqdm(by_text.items(), desc="inference", unit="text", disable=not progress):
+        ims = []
+        for i in idx:
+            key = id(tasks[i].scene)
+            if key not in images:
+                images[key] = render_frame(tasks[i].scene, px=wcfg.image_px).rgb
+            ims.append(images[key])
+        out = predictor.predict(text, np.stack(ims), np.array([tasks[i].start for i in idx]), wcfg.size_m)
+        for i, p in zip(idx, out, strict=True):
+            if predictor.cfg.ablation == "no-mask":  # no mask to read the kind from: use the instruction's
+                p = dataclasses.replace(p, kind=KIND_CONSTRAINT if tasks[i].type in CONSTRAINT_TYPES else KIND_GOAL)
+            preds[i] = p
+
+    specs: list[EpisodeSpec] = []
+    for i, (t, p) in enumerate(zip(tasks, preds, strict=True)):
+        assert p is not None
+        lc = p.language_cost(f"eval-{i}", t.text, wcfg.image_px)
+        if t.type in CONSTRAINT_TYPES:
+            goal = _constraint_goal(t.scene, t.start)
+            if goal is None:
+                continue
+            meta = {"task": i, "with": True}
+            specs.append(EpisodeSpec(t.scene, t.start, goal, goal, [lc], meta))
+            specs.append(EpisodeSpec(t.scene, t.start, goal, goal, [], {"task": i, "with": False}))
+        else:
+            specs.append(EpisodeSpec(t.scene, t.start, t.goal, None, [lc], {"task": i, "with": True, "kind": p.kind}))
+    bar = tqdm(total=len(specs), desc="goal-as-language", unit="ep", disable=not progress)
+    results = run_episodes(specs, wcfg, planner, progress=bar.update)
+    bar.close()
+
+    paired: dict[int, dict[bool, EpisodeResult]] = defaultdict(dict)
+    for r in results:
+        paired[r.spec.meta["task"]][r.spec.meta["with"]] = r
+    rows = []
+    for i, pair in sorted(paired.items()):
+        t = tasks[i]
+        r = pair[True]
+        if t.type in ("faster", "slower"):
+            base = pair[False]
+            ratio = r.mean_speed / max(base.mean_speed, 1e-9)
+            ok = r.success and (ratio >= 1 + SPEED_MARGIN if t.type == "faster" else ratio <= 1 - SPEED_MARGIN)
+            extra = {"speed_ratio": ratio}
+        elif t.type == "stay_away":
+            base = pair[False]
+            assert t.object is not None
+            grow = r.min_object_distance[t.object] - base.min_object_distance[t.object]
+            ok = r.success and grow > 0
+            extra = {"approach_growth_m": grow}
+        else:
+            ok = r.success
+            extra = {"predicted_kind": r.spec.meta.get("kind")}
+        rows.append({"type": t.type, "object": t.object, "text": t.text, "length": t.length, "success": bool(ok),
+                     "steps": r.steps, "final_distance": r.final_distance, **extra})
+    return {
+        "mode": "goal-as-language",
+        "suite": suite,
+        "split": split,
+        "seed": seed,
+        "phrasings": phr.name,
+        "model": str(predictor.blob.get("meta", {}).get("encoder_id")),
+        "model_ablation": predictor.cfg.ablation,
+        "model_path": str(getattr(predictor, "path", "")),
+        **summarise(rows),
+        "seconds": time.time() - t0,
+        "rows": rows,
+    }
+
+
+def summarise(rows: list[dict]) -> dict:
+    """episodes, success_rate, and by_type with short / medium / long splits."""
+    by_type: dict[str, dict] = {}
+    for typ in sorted({r["type"] for r in rows}):
+        rs = [r for r in rows if r["type"] == typ]
+        entry = {"episodes": len(rs), "success_rate": float(np.mean([r["success"] for r in rs]))}
+        for length in ("short", "medium", "long"):
+            lr = [r for r in rs if r["length"] == length]
+            entry[length] = {"episodes": len(lr), "success_rate": float(np.mean([r["success"] for r in lr])) if lr else None}
+        by_type[typ] = entry
+    return {
+        "episodes": len(rows),
+        "success_rate": float(np.mean([r["success"] for r in rows])) if rows else 0.0,
+        "by_type": by_type,
+    }

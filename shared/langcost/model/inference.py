@@ -1,0 +1,109 @@
+"""Batched inference: one text and N observations in, N language costs out.
+
+The text is encoded once (and cached); all N (image, robot state) pairs go
+through C and M in one forward pass. This is what the inference service and
+the evaluations call.
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from langcost.config import Algorithm1Config
+from langcost.model.checkpoint import load_checkpoint
+from langcost.model.encoders import CachedEncoder, make_encoder
+from langcost.planner.correction import LanguageCost, classify_mask
+from langcost.world.render import PixelMap, robot_state_map
+
+MAX_TEXT_CHARS = 512
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """One environment's output, maps (P, P) in [0, 1] at the model's resolution."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    mask: np.ndarray  # probability that a state is on the path
+    kind: str  # "constraint" (mask all ones) or "goal"
+
+    def language_cost(self, id: str, text: str, px: int) -> LanguageCost:
+        """Resize to the planner's map size and wrap as Algorithm 1's LanguageCost."""
+
+        def rs(m: np.ndarray) -> np.ndarray:
+            return cv2.resize(m.astype(np.float32), (px, px), interpolation=cv2.INTER_LINEAR)
+
+        mask = (rs(self.mask) > 0.5).astype(np.float32) if self.kind == "goal" else np.ones((px, px), np.float32)
+        return LanguageCost(id=id, text=text, position=rs(self.position), velocity=rs(self.velocity), mask=mask)
+
+
+def validate_text(text: object) -> str:
+    """Reject what a user could not have meant; returns the stripped text."""
+    if not isinstance(text, str):
+        raise ValueError(f"text: expected a string, got {type(text).__name__}")
+    t = text.strip()
+    if not t:
+        raise ValueError("text: empty correction")
+    if len(t) > MAX_TEXT_CHARS:
+        raise ValueError(f"text: {len(t)} characters, at most {MAX_TEXT_CHARS}")
+    return t
+
+
+class CostPredictor:
+    """The shipped (or any) checkpoint with its encoder, ready for batched calls."""
+
+    def __init__(self, checkpoint: str | Path | None = None, device: str = "cpu", encoder: CachedEncoder | None = None,
+                 algo: Algorithm1Config | None = None) -> None:
+        self.model, self.blob = load_checkpoint(checkpoint, device)
+        self.cfg = self.model.cfg
+        self.device = torch.device(device)
+        self.algo = algo or Algorithm1Config()
+        self.encoder = encoder or make_encoder(self.cfg.encoder, self.cfg.encoder_model, self.cfg.encoder_pretrained)
+        want = self.blob["meta"].get("encoder_id")
+        if want and want != self.encoder.id:
+            raise ValueError(f"checkpoint was trained with encoder {want!r}, got {self.encoder.id!r}")
+        self._lock = threading.Lock()  # torch modules are not safe to call from several threads at once
+
+    @property
+    def px(self) -> int:
+        return self.cfg.px
+
+    def prepare_image(self, image: np.ndarray) -> np.ndarray:
+        """Any-size RGB uint8 (H, W, 3) -> the model's (P, P, 3)."""
+        im = np.asarray(image)
+        if im.ndim != 3 or im.shape[2] != 3 or im.dtype != np.uint8:
+            raise ValueError(f"image: expected (H, W, 3) uint8, got {im.shape} {im.dtype}")
+        if im.shape[0] != self.px or im.shape[1] != self.px:
+            im = cv2.resize(im, (self.px, self.px), interpolation=cv2.INTER_AREA)
+        return im
+
+    @torch.no_grad()
+    def predict(self, text: str, images: np.ndarray | list[np.ndarray], robot_xy: np.ndarray, size_m: float = 0.5) -> list[Prediction]:
+        """text, images (N, H, W, 3) uint8, robot_xy (N, 2) metres -> N predictions, one forward pass."""
+        text = validate_text(text)
+        ims = np.stack([self.prepare_image(im) for im in images])
+        xy = np.asarray(robot_xy, np.float32).reshape(-1, 2)
+        if len(xy) != len(ims):
+            raise ValueError(f"robot_xy: {len(xy)} positions for {len(ims)} images")
+        n = len(ims)
+        t_emb = torch.from_numpy(self.encoder.encode_text([text])).expand(n, -1)
+        v_emb = torch.from_numpy(self.encoder.encode_image(ims)) if self.encoder.image_dim else None
+        image = torch.from_numpy(ims).permute(0, 3, 1, 2).float().div_(255.0)
+        state = torch.from_numpy(robot_state_map(xy, PixelMap(size_m, self.px)))[:, None]
+        with self._lock:
+            cost, logits = self.model(image.to(self.device), state.to(self.device), t_emb.to(self.device),
+                                      v_emb.to(self.device) if v_emb is not None else None)
+        cost = cost.cpu().numpy()
+        prob = torch.sigmoid(logits).cpu().numpy()[:, 0]
+        out = []
+        for i in range(n):
+            mask = np.ones_like(prob[i]) if self.cfg.ablation == "no-mask" else prob[i]
+            kind = classify_mask(mask, self.algo)
+            out.append(Prediction(position=cost[i, 0], velocity=cost[i, 1], mask=mask, kind=kind))
+        return out
