@@ -119,7 +119,9 @@ class PlannerConfig:
 class Algorithm1Config:
     """Switching between goal directives and the task cost (paper, Algorithm 1)."""
 
-    eps: float = 0.03  # language cost (normalised to [0, 1]) under which a directive is done
+    # language cost (normalised to [0, 1]) under which a directive is done; with demo
+    # costs sqrt(r / diagonal), 0.15 means about 1.6 cm of path still to go
+    eps: float = 0.15
     constraint_mask_fraction: float = 0.98  # mask "all ones" if this fraction is > 0.5
     off_mask_cost: float = 1.0  # cost of states the mask rules out (normalised)
 

@@ -27,7 +27,14 @@ import cv2
 import numpy as np
 
 from langcost.config import PlannerConfig, WorldConfig
-from langcost.data.targets import VELOCITY_FASTER, VELOCITY_NONE, VELOCITY_SLOWER, constant_map, path_targets, stay_away_cost
+from langcost.data.targets import (
+    VELOCITY_FASTER,
+    VELOCITY_NONE,
+    VELOCITY_SLOWER,
+    constant_map,
+    path_targets,
+    stay_away_cost,
+)
 from langcost.evaluation.episodes import EpisodeSpec, run_episodes
 from langcost.evaluation.planner_eval import evaluate_planner, length_class, save_trajectories
 from langcost.language.templates import Phrasings, load_phrasings
@@ -50,13 +57,14 @@ def generate_dataset(
     world: WorldConfig | None = None,
     planner: PlannerConfig | None = None,
     progress: bool = True,
+    min_hard: int = 50,
 ) -> dict:
     from tqdm import tqdm
 
     t0 = time.time()
     phr = phrasings or load_phrasings()
     wcfg = world or WorldConfig(starts_per_scene=starts)
-    ev = evaluate_planner(envs, starts, seed, wcfg, planner, progress=progress)
+    ev = evaluate_planner(envs, starts, seed, wcfg, planner, min_hard=min_hard, progress=progress)
     save_trajectories(ev, out / "planner")
     rng = np.random.default_rng(seed + 11)
     pm = PixelMap(wcfg.size_m, px)

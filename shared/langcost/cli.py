@@ -1,0 +1,244 @@
+"""``langcost``: data generation, training, evaluation, benchmarks, pictures and the services.
+
+Examples::
+
+    langcost datagen --envs 100 --starts 10 --seed 0 --out data/default
+    langcost train --data data/default --out runs/model.pt
+    langcost eval --mode planner --envs 100 --starts 10 --seed 0 --json out/planner.json
+    langcost eval --mode goal-as-language --suite solvable --split test --data data/default
+    langcost bench planner --json out/bench-planner.json
+    langcost render --seed 3 --out scene.png
+    langcost predict --seed 3 --start 0 --text "go to the left of the bleach" --out predict.png
+    langcost up --envs 16            # the whole stack as local processes
+
+Every command exits non-zero on failure and prints what went wrong.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import sys
+from pathlib import Path
+
+# service sub-commands live in the services package; each module has main(argv) -> int
+SERVICE_COMMANDS = {
+    "router": ("services.router", "run the zenoh router"),
+    "sim": ("services.sim", "run the simulator (2-D world or pybullet Franka)"),
+    "perception": ("services.perception", "turn camera frames into observations"),
+    "inference": ("services.inference", "answer corrections with batched language-cost inference"),
+    "control": ("services.control", "batched MPPI control with Algorithm 1"),
+    "up": ("services.up", "run the compose.yaml services as local processes"),
+}
+
+
+def _write_json(obj: dict, path: str | None) -> None:
+    text = json.dumps(obj, indent=2)
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(text + "\n")
+
+
+def _print_result(obj: dict, as_json: bool, keys: list[str]) -> None:
+    if as_json:
+        print(json.dumps(obj, indent=2))
+        return
+    for k in keys:
+        if k in obj:
+            v = obj[k]
+            print(f"{k:>28}: {v:.4f}" if isinstance(v, float) else f"{k:>28}: {v}")
+
+
+def cmd_datagen(a: argparse.Namespace) -> int:
+    from langcost.data.datagen import generate_dataset
+    from langcost.language.templates import load_phrasings
+
+    summary = generate_dataset(Path(a.out), a.envs, a.starts, a.seed, px=a.px, phrasings=load_phrasings(a.phrasings), progress=not a.quiet)
+    _print_result(summary, a.json, ["samples", "envs", "fingerprint", "seconds"])
+    print(f"wrote {a.out}/dataset.npz, samples.json, sheet.png", file=sys.stderr)
+    return 0
+
+
+def cmd_train(a: argparse.Namespace) -> int:
+    from langcost.model.config import ModelConfig, TrainConfig
+    from langcost.model.train import train
+
+    mc = ModelConfig(encoder=a.encoder, encoder_model=a.clip_model, encoder_pretrained=a.clip_pretrained, ablation=a.ablation,
+                     base_channels=a.base_channels)
+    tc = TrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, seed=a.seed, max_minutes=a.max_minutes, threads=a.threads)
+    meta = train(a.data, a.out, mc, tc, resume=a.resume, progress=not a.quiet, limit_samples=a.limit)
+    out = {"checkpoint": a.out, "minutes": meta["minutes"], **meta["val_metrics"]}
+    _print_result(out, a.json, list(out))
+    return 0
+
+
+def _predictor(path: str | None):
+    from langcost.model.inference import CostPredictor
+
+    return CostPredictor(path)
+
+
+def cmd_eval(a: argparse.Namespace) -> int:
+    import torch
+
+    torch.set_num_threads(a.threads)
+    if a.mode == "planner":
+        from langcost.evaluation.planner_eval import evaluate_planner, save_trajectories
+
+        ev = evaluate_planner(a.envs, a.starts, a.seed, min_hard=a.min_hard, progress=not a.quiet)
+        res = ev.summary(a.seed)
+        if a.out:
+            save_trajectories(ev, Path(a.out))
+        keys = ["episodes", "success_rate", "hard_fraction", "hard_episodes", "lengths", "seconds"]
+    elif a.mode == "goal-as-language":
+        from langcost.evaluation.language_eval import evaluate_goal_as_language
+        from langcost.language.templates import load_phrasings
+
+        res = evaluate_goal_as_language(
+            _predictor(a.model), a.data, a.split, a.suite, load_phrasings(a.phrasings), a.seed, a.max_episodes, progress=not a.quiet
+        )
+        if not a.rows:
+            res.pop("rows", None)
+        keys = ["episodes", "success_rate", "seconds"]
+        if not a.json:
+            for t, v in res["by_type"].items():
+                print(f"{t:>14}: {v['success_rate']:.2f} of {v['episodes']}")
+    else:
+        mod = importlib.import_module("langcost.evaluation.corrections")
+        res = mod.run_cli(a)
+        keys = ["episodes", "success_rate", "seconds"]
+    _write_json(res, a.json_out)
+    _print_result(res, a.json, keys)
+    return 0
+
+
+def cmd_bench(a: argparse.Namespace) -> int:
+    import langcost.bench as bench
+
+    if a.target == "stack":
+        return importlib.import_module("services.bench_stack").main(a.rest + (["--json", a.json_out] if a.json_out else []))
+    res = bench.run(a.target, a)
+    _write_json(res, a.json_out)
+    print(json.dumps(res, indent=2))
+    return 0
+
+
+def cmd_render(a: argparse.Namespace) -> int:
+    from langcost.pictures import render_scene_png
+
+    path = render_scene_png(a.seed, a.out, plan=not a.no_plan, goal_index=a.goal)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_predict(a: argparse.Namespace) -> int:
+    from langcost.pictures import predict_png
+
+    path, kind = predict_png(_predictor(a.model), a.seed, a.start, a.text, a.out)
+    print(f"{kind}: wrote {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="langcost", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("datagen", help="generate D_demos and D_cmap (runs the planner evaluation first)")
+    d.add_argument("--envs", type=int, default=100, help="scenes (more are added until 50 hard cases exist)")
+    d.add_argument("--starts", type=int, default=10, help="start positions per scene")
+    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--px", type=int, default=64, help="side of the model's image and target maps")
+    d.add_argument("--phrasings", default=None, help="phrasings JSON (default: the shipped training set)")
+    d.add_argument("--out", required=True, help="output directory")
+    d.add_argument("--json", action="store_true", help="print the summary as JSON")
+    d.add_argument("--quiet", action="store_true", help="no progress bars")
+    d.set_defaults(func=cmd_datagen)
+
+    t = sub.add_parser("train", help="train the language-cost model (C and M)")
+    t.add_argument("--data", required=True, help="dataset directory from `langcost datagen`")
+    t.add_argument("--out", required=True, help="checkpoint path (.pt); OUT.state is kept for --resume")
+    t.add_argument("--ablation", default="none", choices=["none", "no-language", "no-vision", "no-unet-encoder", "no-mask"])
+    t.add_argument("--encoder", default="minilm", choices=["minilm", "clip"])
+    t.add_argument("--clip-model", default="", help="open_clip model name, with --encoder clip")
+    t.add_argument("--clip-pretrained", default="", help="open_clip tag or local checkpoint path, with --encoder clip")
+    t.add_argument("--epochs", type=int, default=8)
+    t.add_argument("--batch-size", type=int, default=32)
+    t.add_argument("--base-channels", type=int, default=16)
+    t.add_argument("--lr", type=float, default=2e-3)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=2)
+    t.add_argument("--max-minutes", type=float, default=0.0, help="stop after this many minutes (0: no limit)")
+    t.add_argument("--limit", type=int, default=0, help="use only this many training samples (0: all)")
+    t.add_argument("--resume", action="store_true", help="continue from OUT.state")
+    t.add_argument("--json", action="store_true")
+    t.add_argument("--quiet", action="store_true")
+    t.set_defaults(func=cmd_train)
+
+    e = sub.add_parser("eval", help="evaluate the planner, goal-as-language, or corrections")
+    e.add_argument("--mode", required=True, choices=["planner", "goal-as-language", "single-correction", "two-corrections", "composition"])
+    e.add_argument("--envs", type=int, default=100)
+    e.add_argument("--starts", type=int, default=10)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--min-hard", type=int, default=50, help="planner mode: add scenes until this many hard cases exist")
+    e.add_argument("--data", default="data/default", help="dataset directory (goal-as-language, corrections)")
+    e.add_argument("--suite", default="solvable", choices=["solvable", "hard", "all"])
+    e.add_argument("--split", default="test", choices=["train", "val", "test", "all"])
+    e.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
+    e.add_argument("--ablation", default=None, help="label only: the ablation the --model was trained with")
+    e.add_argument("--phrasings", default=None, help="phrasings JSON replacing the training templates")
+    e.add_argument("--world", default="2d", choices=["2d", "franka"])
+    e.add_argument("--max-episodes", type=int, default=0, help="evaluate a seeded subset of this size (0: all)")
+    e.add_argument("--threads", type=int, default=2)
+    e.add_argument("--out", default=None, help="planner mode: directory for every trajectory")
+    e.add_argument("--json", dest="json_out", default=None, metavar="OUT", help="write the result JSON here")
+    e.add_argument("--print-json", dest="json", action="store_true", help="print the whole result as JSON")
+    e.add_argument("--rows", action="store_true", help="keep the per-episode rows in the JSON")
+    e.add_argument("--quiet", action="store_true")
+    e.set_defaults(func=cmd_eval)
+
+    b = sub.add_parser("bench", help="benchmarks: planner, inference, stack, franka")
+    b.add_argument("target", choices=["planner", "inference", "stack", "franka"])
+    b.add_argument("--json", dest="json_out", default=None, metavar="OUT")
+    b.add_argument("--repeats", type=int, default=20)
+    b.add_argument("--model", default=None)
+    b.add_argument("rest", nargs=argparse.REMAINDER, help="further flags for `bench stack`")
+    b.set_defaults(func=cmd_bench)
+
+    r = sub.add_parser("render", help="draw a scene, its goals and a planned trajectory")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--goal", type=int, default=0, help="which edge goal to plan to")
+    r.add_argument("--no-plan", action="store_true")
+    r.add_argument("--out", required=True)
+    r.set_defaults(func=cmd_render)
+
+    pr = sub.add_parser("predict", help="draw the scene with the predicted C, M and C*M for a text")
+    pr.add_argument("--seed", type=int, default=0)
+    pr.add_argument("--start", type=int, default=0)
+    pr.add_argument("--text", required=True)
+    pr.add_argument("--model", default=None)
+    pr.add_argument("--out", required=True)
+    pr.set_defaults(func=cmd_predict)
+
+    for name, (_, help_text) in SERVICE_COMMANDS.items():
+        s = sub.add_parser(name, help=help_text, add_help=False)
+        s.add_argument("rest", nargs=argparse.REMAINDER)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in SERVICE_COMMANDS:
+        return int(importlib.import_module(SERVICE_COMMANDS[argv[0]][0]).main(argv[1:]) or 0)
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (FileNotFoundError, ValueError, KeyError) as exc:
+        print(f"langcost {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

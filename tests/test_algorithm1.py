@@ -1,0 +1,139 @@
+"""Algorithm 1: constraints accumulate, goal directives switch the task cost off and back on."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from langcost.config import Algorithm1Config, WorldConfig
+from langcost.evaluation.episodes import EpisodeSpec, run_episodes
+from langcost.planner.controller import BatchedController
+from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL, CorrectionState, LanguageCost, classify_mask
+from langcost.planner.costs import CH
+from langcost.world.scene import PlacedObject, Scene
+
+PX = 16
+ONES = np.ones((PX, PX), np.float32)
+ALGO = Algorithm1Config()
+
+
+def lc(id_: str, mask: np.ndarray | None = None, position: float | np.ndarray = 0.2, velocity: float = 1.0) -> LanguageCost:
+    pos = np.full((PX, PX), position, np.float32) if np.isscalar(position) else position
+    return LanguageCost(id_, id_, pos, np.full((PX, PX), velocity, np.float32), ONES if mask is None else mask)
+
+
+def path_mask() -> np.ndarray:
+    m = np.zeros((PX, PX), np.float32)
+    m[8, :] = 1
+    return m
+
+
+def test_mask_of_ones_is_a_constraint_anything_else_a_goal() -> None:
+    assert classify_mask(ONES, ALGO) == KIND_CONSTRAINT
+    assert classify_mask(path_mask(), ALGO) == KIND_GOAL
+    almost = ONES.copy()
+    almost[0, 0] = 0  # one pixel off: still "all ones" within the tolerance
+    assert classify_mask(almost, ALGO) == KIND_CONSTRAINT
+
+
+def test_constraints_only_accumulate_and_stay() -> None:
+    st = CorrectionState(task_goal=(0.4, 0.4))
+    assert st.apply(lc("slower", velocity=0.5)) == KIND_CONSTRAINT
+    assert st.apply(lc("away", position=0.7)) == KIND_CONSTRAINT
+    assert [c.id for c in st.constraints] == ["slower", "away"]
+    assert st.task_active and st.mode == "task"
+    assert not st.update(0.0)  # L under eps ends directives, never constraints
+    assert len(st.constraints) == 2
+
+
+def test_goal_directive_switches_task_off_until_reached() -> None:
+    st = CorrectionState(task_goal=(0.4, 0.4))
+    st.apply(lc("c1"))
+    assert st.apply(lc("left", mask=path_mask())) == KIND_GOAL
+    assert not st.task_active and st.mode == "directive"
+    assert not st.update(ALGO.eps * 2)  # not there yet
+    assert st.directive is not None
+    assert st.update(ALGO.eps / 2)  # reached: task cost restored
+    assert st.directive is None and st.task_active and st.mode == "task"
+    assert [h["state"] for h in st.history] == ["active", "done"]
+    assert [c.id for c in st.constraints] == ["c1"]  # constraints survive the directive
+
+
+def test_without_task_the_language_cost_is_the_only_goal() -> None:
+    st = CorrectionState(task_goal=None)
+    st.apply(lc("left", mask=path_mask()))
+    assert st.mode == "language_goal"
+    assert not st.update(0.0)
+    assert st.directive is not None and st.directive_reached  # keeps holding the directive's minimum
+
+
+def test_new_directive_replaces_the_old_one_and_ids_apply_once() -> None:
+    st = CorrectionState(task_goal=(0.1, 0.1))
+    st.apply(lc("a", mask=path_mask()))
+    st.apply(lc("b", mask=path_mask()))
+    assert st.directive is not None and st.directive.id == "b"
+    v = st.version
+    st.apply(lc("b", mask=path_mask()))
+    assert st.version == v and len(st.history) == 2
+
+
+def test_clear_drops_corrections_and_keeps_the_task() -> None:
+    st = CorrectionState(task_goal=(0.1, 0.1))
+    st.apply(lc("c"))
+    st.apply(lc("g", mask=path_mask()))
+    st.clear()
+    assert st.constraints == [] and st.directive is None and st.task_goal == (0.1, 0.1)
+    assert {h["state"] for h in st.history} == {"cleared"}
+
+
+def test_composed_maps_put_each_term_in_its_channel() -> None:
+    st = CorrectionState(task_goal=(0.1, 0.1))
+    st.apply(lc("away", position=0.3))
+    st.apply(lc("away2", position=0.2))
+    st.apply(lc("slow", position=0.0, velocity=0.5))
+    g = lc("g", mask=path_mask(), position=0.1)
+    st.apply(g)
+    coll = np.zeros((PX, PX), np.float32)
+    coll[0, 0] = 1
+    maps = st.composed_maps(coll)
+    assert maps[CH["collision"], 0, 0] == 1
+    assert maps[CH["constraint"]] == pytest.approx(np.full((PX, PX), 0.5))
+    assert maps[CH["slow"]].min() == pytest.approx(1.0)  # the "slower" map decodes to full slow weight
+    assert maps[CH["goal"], 8, 3] == pytest.approx(0.1)  # on the mask: C
+    assert maps[CH["goal"], 0, 3] == pytest.approx(ALGO.off_mask_cost)  # off the mask: the fixed high cost
+
+
+def test_controller_switches_the_task_cost_per_environment() -> None:
+    ctl = BatchedController(np.zeros((2, PX, PX), np.float32), world=WorldConfig())
+    ctl.set_goal(0, (0.4, 0.4))
+    ctl.set_goal(1, (0.4, 0.4))
+    ctl.apply(1, lc("g", mask=path_mask(), position=0.5))
+    states = np.array([[0.1, 0.1, 0, 0], [0.1, 0.1, 0, 0]], float)
+    ctl.step(states)
+    assert ctl.cost_state.task_on.tolist() == [1.0, 0.0]
+    assert ctl.cost_state.goal_on.tolist() == [0.0, 1.0]
+    # make the directive's cost at the robot zero: Algorithm 1 restores the task on the next step
+    ctl.corrections[1].directive = lc("g", mask=ONES * 1, position=0.0)
+    ctl.corrections[1].version += 1
+    out = ctl.step(states)
+    assert out.directive_done.tolist() == [False, True]
+    assert ctl.cost_state.task_on.tolist() == [1.0, 1.0]
+
+
+def test_directive_detour_then_task_goal_reached() -> None:
+    """A goal directive leads the robot to a waypoint; then the task cost takes it home."""
+    w = WorldConfig()
+    scene = Scene(seed=0, objects=[PlacedObject("spam", 0.45, 0.05, 0)], starts=[(0.1, 0.1)], config=w)
+    px = w.image_px
+    cols, rows = np.meshgrid(np.arange(px) + 0.5, np.arange(px) + 0.5)
+    wx, wy = cols * w.pixel_m, w.size_m - rows * w.pixel_m
+    waypoint = np.array([0.1, 0.4])
+    dist = np.hypot(wx - waypoint[0], wy - waypoint[1])
+    directive = LanguageCost("up", "go up", np.sqrt(np.clip(dist / 0.7, 0, 1)).astype(np.float32), np.ones((px, px), np.float32),
+                             (dist < 0.2).astype(np.float32) + (np.abs(wx - 0.1) < 0.02) * (wy < 0.4))
+    modes: list[str] = []
+    res = run_episodes([EpisodeSpec(scene, (0.1, 0.1), (0.4, 0.4), (0.4, 0.4), [directive])], budget=200,
+                       on_step=lambda slot, spec, st, pos, t: modes.append(st.mode))[0]
+    assert res.success
+    assert modes[0] == "directive" and modes[-1] == "task"
+    # the robot went up first (the detour), not straight to the task goal
+    assert res.trajectory[:, 1].max() > 0.38 and res.trajectory[np.argmax(res.trajectory[:, 1]), 0] < 0.2

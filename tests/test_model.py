@@ -1,0 +1,154 @@
+"""The language-cost model: shapes, loss masking, a tiny training run, checkpoints, encoders, batched inference."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from langcost.model.checkpoint import load_checkpoint, save_checkpoint
+from langcost.model.config import ABLATIONS, ModelConfig, TrainConfig
+from langcost.model.data import load_dataset, make_batch
+from langcost.model.encoders import CachedEncoder, ClipEncoder, make_encoder
+from langcost.model.train import losses, train
+from langcost.model.unet import LanguageCostModel
+
+TINY = dict(px=32, base_channels=4, depth=3, text_dim=8, embed_channels=8)
+
+
+def _inputs(b: int = 2, px: int = 32, text_dim: int = 8) -> tuple[torch.Tensor, ...]:
+    g = torch.Generator().manual_seed(0)
+    return torch.rand(b, 3, px, px, generator=g), torch.rand(b, 1, px, px, generator=g), torch.rand(b, text_dim, generator=g)
+
+
+@pytest.mark.parametrize("ablation", ABLATIONS)
+def test_output_shapes_for_every_variant(ablation: str) -> None:
+    m = LanguageCostModel(ModelConfig(**TINY, ablation=ablation))
+    with torch.no_grad():
+        cost, logits = m(*_inputs())
+    assert cost.shape == (2, 2, 32, 32) and logits.shape == (2, 1, 32, 32)
+    assert float(cost.min()) >= 0 and float(cost.max()) <= 1
+
+
+def test_no_language_ignores_the_text_and_full_model_does_not() -> None:
+    im, st, tx = _inputs()
+    for ablation, same in (("no-language", True), ("none", False)):
+        torch.manual_seed(0)
+        m = LanguageCostModel(ModelConfig(**TINY, ablation=ablation)).eval()
+        with torch.no_grad():
+            a = m(im, st, tx)[0]
+            b = m(im, st, torch.rand_like(tx) * 10)[0]
+        assert torch.equal(a, b) == same
+
+
+def test_clip_image_embedding_is_used() -> None:
+    m = LanguageCostModel(ModelConfig(**{**TINY, "image_dim": 8})).eval()
+    im, st, tx = _inputs()
+    with torch.no_grad():
+        assert not torch.equal(m(im, st, tx, torch.zeros(2, 8))[0], m(im, st, tx, torch.ones(2, 8) * 10)[0])
+
+
+def _batch(everywhere: bool) -> dict[str, torch.Tensor]:
+    im, st, tx = _inputs()
+    mask = torch.zeros(2, 32, 32)
+    mask[:, 10:12, :] = 1
+    return {"image": im, "state": st, "text": tx, "vision": None, "cost": torch.rand(2, 32, 32), "mask": mask,
+            "velocity": torch.ones(2), "everywhere": torch.tensor([everywhere, everywhere])}
+
+
+def test_demo_cost_loss_sees_only_trajectory_pixels_and_cmap_sees_all() -> None:
+    m = LanguageCostModel(ModelConfig(**TINY)).eval()
+    for everywhere in (False, True):
+        b = _batch(everywhere)
+        with torch.no_grad():
+            base = float(losses(m, b, 3.0)["pos"])
+        off = b["mask"] == 0
+        b["cost"] = torch.where(off, 1 - b["cost"], b["cost"])  # change the target off the path only
+        with torch.no_grad():
+            changed = float(losses(m, b, 3.0)["pos"])
+        assert (abs(changed - base) > 1e-4) == everywhere
+
+
+def test_no_mask_ablation_has_no_mask_loss() -> None:
+    m = LanguageCostModel(ModelConfig(**TINY, ablation="no-mask"))
+    assert float(losses(m, _batch(False), 3.0)["mask"]) == 0.0
+
+
+def test_checkpoint_round_trip(tmp_path: Path) -> None:
+    m = LanguageCostModel(ModelConfig(**TINY)).eval()
+    p = save_checkpoint(tmp_path / "m.pt", m, {"encoder_id": "x", "data_fingerprint": "abc", "val_metrics": {"mask_iou": 0.5}})
+    m2, blob = load_checkpoint(p)
+    assert blob["meta"]["data_fingerprint"] == "abc" and m2.cfg == m.cfg
+    inp = _inputs()
+    a, b = m(*inp), m2(*inp)
+    assert torch.allclose(a[0], b[0], atol=2e-2) and torch.allclose(a[1], b[1], atol=5e-2)  # weights stored as float16
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(Exception):  # noqa: B017 - torch raises its own unpickling error types
+        load_checkpoint(tmp_path / "bad.pt")
+
+
+def test_datagen_writes_consistent_samples(tiny_dataset: Path) -> None:
+    z = np.load(tiny_dataset / "dataset.npz")
+    recs = json.loads((tiny_dataset / "samples.json").read_text())
+    assert len(recs) == len(z["cost"]) == len(z["mask"]) == len(z["robot_xy"])
+    types = {r["type"] for r in recs}
+    assert {"faster", "slower", "stay_away"} <= types and types & {"above", "below", "left_of", "right_of"}
+    for r, m, cost_everywhere in zip(recs, z["mask"], z["cost_everywhere"], strict=True):
+        assert {"template_id", "expression_id", "text", "split"} <= set(r)
+        assert bool(cost_everywhere) == (r["source"] == "cmap")
+        assert (m.min() == 1) == (r["source"] == "cmap")  # D_cmap masks are all ones; demo masks are paths
+    assert (tiny_dataset / "sheet.png").stat().st_size > 1000
+    assert json.loads((tiny_dataset / "summary.json").read_text())["fingerprint"]
+
+
+def test_tiny_training_run_lowers_the_loss(tiny_dataset: Path, tmp_path: Path) -> None:
+    meta = train(tiny_dataset, tmp_path / "m.pt", ModelConfig(px=32, base_channels=4, depth=3),
+                 TrainConfig(epochs=4, batch_size=8, lr=3e-3, threads=1), progress=False)
+    first, last = meta["history"][0]["train"]["loss"], meta["history"][-1]["train"]["loss"]
+    assert last < first
+    assert meta["encoder_id"].startswith("minilm") and meta["data_fingerprint"]
+    # resuming a finished run trains no further and keeps the history
+    meta2 = train(tiny_dataset, tmp_path / "m.pt", ModelConfig(px=32, base_channels=4, depth=3),
+                  TrainConfig(epochs=4, batch_size=8, lr=3e-3, threads=1), resume=True, progress=False)
+    assert len(meta2["history"]) == 4
+
+
+def test_minilm_encoder_is_offline_normalised_and_cached(tmp_path: Path) -> None:
+    enc = make_encoder("minilm", cache=tmp_path / "cache.npz")
+    e = enc.encode_text(["go to the left of the bleach", "go faster", "go to the left of the bleach"])
+    assert e.shape == (3, 384)
+    assert np.allclose(np.linalg.norm(e, axis=1), 1, atol=1e-4)
+    assert np.allclose(e[0], e[2])
+    enc.save()
+    again = CachedEncoder(enc.inner, tmp_path / "cache.npz")
+    assert len(again._cache) == 2
+
+
+def test_clip_encoder_loads_a_local_checkpoint(tmp_path: Path) -> None:
+    import open_clip
+
+    cfg = {"embed_dim": 32, "vision_cfg": {"image_size": 32, "layers": 1, "width": 32, "patch_size": 16, "head_width": 16},
+           "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1}}
+    (tmp_path / "lc-test-clip.json").write_text(json.dumps(cfg))
+    open_clip.add_model_config(tmp_path)
+    torch.manual_seed(0)
+    ref = open_clip.create_model("lc-test-clip")
+    torch.save(ref.state_dict(), tmp_path / "clip.pt")
+    enc = CachedEncoder(ClipEncoder("lc-test-clip", str(tmp_path / "clip.pt")))
+    assert enc.text_dim == enc.image_dim == 32
+    t = enc.encode_text(["go left", "go right"])
+    i = enc.encode_image(np.zeros((2, 64, 64, 3), np.uint8))
+    assert t.shape == (2, 32) and i.shape == (2, 32)
+    # the weights really came from the file: same text embedding as the reference model
+    with torch.no_grad():
+        r = ref.encode_text(open_clip.get_tokenizer("lc-test-clip")(["go left"]))
+    assert np.allclose(t[0], (r / r.norm()).numpy()[0], atol=1e-5)
+
+
+def test_dataset_batches_have_documented_shapes(tiny_dataset: Path) -> None:
+    ds = load_dataset(tiny_dataset, make_encoder("minilm"))
+    b = make_batch(ds, np.arange(4))
+    assert b["image"].shape == (4, 3, 32, 32) and b["state"].shape == (4, 1, 32, 32)
+    assert b["text"].shape == (4, 384) and b["cost"].shape == (4, 32, 32)
