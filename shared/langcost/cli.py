@@ -10,6 +10,7 @@ Examples::
     langcost render --seed 3 --out scene.png
     langcost predict --seed 3 --start 0 --text "go to the left of the bleach" --out predict.png
     langcost up --envs 16            # the whole stack as local processes
+    langcost report --quick --out report/
 
 Every command exits non-zero on failure and prints what went wrong.
 """
@@ -220,6 +221,9 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--out", required=True)
     pr.set_defaults(func=cmd_predict)
 
+    rep = sub.add_parser("report", help="run the whole evaluation suite and write REPORT.md", add_help=False)
+    rep.add_argument("rest", nargs=argparse.REMAINDER)
+
     for name, (_, help_text) in SERVICE_COMMANDS.items():
         s = sub.add_parser(name, help=help_text, add_help=False)
         s.add_argument("rest", nargs=argparse.REMAINDER)
@@ -230,6 +234,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in SERVICE_COMMANDS:
         return int(importlib.import_module(SERVICE_COMMANDS[argv[0]][0]).main(argv[1:]) or 0)
+    if argv and argv[0] == "report":
+        return int(importlib.import_module("langcost.evaluation.report").main(argv[1:]) or 0)
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

@@ -11,6 +11,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.planner.controller import BatchedController
 from langcost.planner.correction import CorrectionState, LanguageCost

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from langcost.config import PlannerConfig, WorldConfig
 from langcost.evaluation.episodes import EpisodeResult, EpisodeSpec, footprint_distance, run_episodes
 from langcost.world.scene import Scene, generate_scene
