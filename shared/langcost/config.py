@@ -166,7 +166,7 @@ class FrankaConfig:
     base frame (metres), axes aligned with the base's x and y.
     """
 
-    table_origin: tuple[float, float] = (0.30, -0.25)
+    table_origin: tuple[float, float] = (0.25, -0.25)  # the whole square is reachable hand-down
     hand_height_m: float = 0.12  # height of the hand above the table while planning
     table_height_m: float = 0.0  # table top in the base frame's z
     physics_hz: int = 240
