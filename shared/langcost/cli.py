@@ -97,7 +97,8 @@ def cmd_eval(a: argparse.Namespace) -> int:
         from langcost.language.templates import load_phrasings
 
         res = evaluate_goal_as_language(
-            _predictor(a.model), a.data, a.split, a.suite, load_phrasings(a.phrasings), a.seed, a.max_episodes, progress=not a.quiet
+            _predictor(a.model), a.data, a.split, a.suite, load_phrasings(a.phrasings), a.seed, a.max_episodes, progress=not a.quiet,
+            world_kind=a.world,
         )
         if not a.rows:
             res.pop("rows", None)

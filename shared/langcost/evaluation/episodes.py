@@ -12,12 +12,48 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
+from langcost.config import Algorithm1Config, FrankaConfig, PlannerConfig, WorldConfig
 from langcost.planner.controller import BatchedController
 from langcost.planner.correction import CorrectionState, LanguageCost
-from langcost.world.render import collision_mask
+from langcost.world.render import Frame, collision_mask, mask_from_height, render_frame
 from langcost.world.scene import Scene
 from langcost.world.sim2d import World2D
+
+WORLDS = ("2d", "franka")
+
+
+class WorldAdapter:
+    """What the runner needs of a world: physics plus the camera's view of one environment.
+
+    In 2-D the collision mask is the scene's exact footprint mask; in the
+    Franka world it comes from the overhead camera's height channel, as
+    perception would make it.
+    """
+
+    def __init__(self, kind: str, scenes: list[Scene], wcfg: WorldConfig, fcfg: FrankaConfig | None = None) -> None:
+        if kind not in WORLDS:
+            raise ValueError(f"world: {kind!r} is not one of {WORLDS}")
+        self.kind = kind
+        if kind == "2d":
+            self.sim = World2D(scenes, wcfg)
+        else:
+            from langcost.franka.env import FrankaWorld
+
+            self.sim = FrankaWorld(scenes, wcfg, fcfg or FrankaConfig())
+
+    def frame(self, slot: int) -> Frame:
+        if self.kind == "2d":
+            return render_frame(self.sim.scenes[slot])
+        return self.sim.render(slot)
+
+    def collision(self, slot: int) -> np.ndarray:
+        if self.kind == "2d":
+            return collision_mask(self.sim.scenes[slot])
+        return mask_from_height(self.frame(slot).height)
+
+    def close(self) -> None:
+        if hasattr(self.sim, "close"):
+            self.sim.close()
 
 
 @dataclass
@@ -78,12 +114,14 @@ def run_episodes(
     budget: int | None = None,
     progress: Callable[[int], None] | None = None,
     on_step: StepHook | None = None,
+    world_kind: str = "2d",
 ) -> list[EpisodeResult]:
     """Run every spec to success or the step budget; results in the order given.
 
     ``on_step(slot, spec, correction_state, position, t)`` is called after
     every step of every running episode; a simulated user can apply
-    corrections through it.
+    corrections through it. ``world_kind`` picks the 2-D world or the
+    pybullet Franka world (same planner, same Algorithm 1).
     """
     wcfg = world or WorldConfig()
     pcfg = planner or PlannerConfig()
@@ -93,7 +131,8 @@ def run_episodes(
     budget = budget or wcfg.step_budget
     n = min(batch, len(specs))
     radius = wcfg.success_radius_m
-    sim = World2D([specs[i].scene for i in range(n)], wcfg)
+    adapter = WorldAdapter(world_kind, [specs[i].scene for i in range(n)], wcfg)
+    sim = adapter.sim
     coll = np.stack([collision_mask(specs[i].scene) for i in range(n)])
     ctl = BatchedController(coll, pcfg, wcfg, algo)
     slot_spec: list[int | None] = [None] * n
@@ -114,7 +153,7 @@ def run_episodes(
         slot_spec[slot] = i
         sim.set_scene(slot, sp.scene)
         sim.set_positions(np.array([sp.start]), np.array([slot]))
-        ctl.set_collision(slot, collision_mask(sp.scene))
+        ctl.set_collision(slot, adapter.collision(slot))
         ctl.corrections[slot] = CorrectionState(cfg=ctl.algo, task_goal=sp.task_goal)
         for lc in sp.corrections:
             ctl.apply(slot, lc)
@@ -166,4 +205,5 @@ def run_episodes(
                 finish(slot, True)
             elif t_in[slot] >= budget:
                 finish(slot, bool(reached))
+    adapter.close()
     return [r for r in results if r is not None]

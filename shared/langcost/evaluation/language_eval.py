@@ -44,6 +44,34 @@ class Task:
     text: str = ""
 
 
+class SceneCamera:
+    """The overhead camera image of a scene, in the 2-D world or the Franka world (cached per scene)."""
+
+    def __init__(self, world_kind: str, wcfg: WorldConfig) -> None:
+        self.kind, self.wcfg = world_kind, wcfg
+        self._cache: dict[int, np.ndarray] = {}
+        self._franka = None
+
+    def rgb(self, scene: Scene) -> np.ndarray:
+        key = id(scene)
+        if key not in self._cache:
+            if self.kind == "2d":
+                self._cache[key] = render_frame(scene, px=self.wcfg.image_px).rgb
+            else:
+                if self._franka is None:
+                    from langcost.franka.env import FrankaWorld
+
+                    self._franka = FrankaWorld([scene], self.wcfg)
+                else:
+                    self._franka.set_scene(0, scene)
+                self._cache[key] = self._franka.render(0).rgb
+        return self._cache[key]
+
+    def close(self) -> None:
+        if self._franka is not None:
+            self._franka.close()
+
+
 def load_tasks(data_dir: Path, split: str, suite: str) -> tuple[list[Task], list[Scene]]:
     """Tasks of one split: solvable demos, hard planner failures, or both."""
     scenes = [Scene.from_dict(d) for d in json.loads((data_dir / "planner" / "scenes.json").read_text())]
@@ -87,7 +115,9 @@ def evaluate_goal_as_language(
     world: WorldConfig | None = None,
     planner: PlannerConfig | None = None,
     progress: bool = True,
+    world_kind: str = "2d",
 ) -> dict:
+    """Run the evaluation; ``world_kind="franka"`` renders and plans in the pybullet Franka world."""
     from tqdm import tqdm
 
     t0 = time.time()
@@ -106,14 +136,9 @@ def evaluate_goal_as_language(
     for i, t in enumerate(tasks):
         by_text[t.text].append(i)
     preds: list[Prediction | None] = [None] * len(tasks)
-    images: dict[int, np.ndarray] = {}
+    camera = SceneCamera(world_kind, wcfg)
     for text, idx in tqdm(by_text.items(), desc="inference", unit="text", disable=not progress):
-        ims = []
-        for i in idx:
-            key = id(tasks[i].scene)
-            if key not in images:
-                images[key] = render_frame(tasks[i].scene, px=wcfg.image_px).rgb
-            ims.append(images[key])
+        ims = [camera.rgb(tasks[i].scene) for i in idx]
         out = predictor.predict(text, np.stack(ims), np.array([tasks[i].start for i in idx]), wcfg.size_m)
         for i, p in zip(idx, out, strict=True):
             if predictor.cfg.ablation == "no-mask":  # no mask to read the kind from: use the instruction's
@@ -134,8 +159,9 @@ def evaluate_goal_as_language(
         else:
             specs.append(EpisodeSpec(t.scene, t.start, t.goal, None, [lc], {"task": i, "with": True, "kind": p.kind}))
     bar = tqdm(total=len(specs), desc="goal-as-language", unit="ep", disable=not progress)
-    results = run_episodes(specs, wcfg, planner, progress=bar.update)
+    results = run_episodes(specs, wcfg, planner, progress=bar.update, world_kind=world_kind)
     bar.close()
+    camera.close()
 
     paired: dict[int, dict[bool, EpisodeResult]] = defaultdict(dict)
     for r in results:
@@ -162,6 +188,7 @@ def evaluate_goal_as_language(
                      "steps": r.steps, "final_distance": r.final_distance, **extra})
     return {
         "mode": "goal-as-language",
+        "world": world_kind,
         "suite": suite,
         "split": split,
         "seed": seed,
