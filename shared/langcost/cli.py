@@ -127,9 +127,12 @@ def cmd_bench(a: argparse.Namespace) -> int:
 
 
 def cmd_render(a: argparse.Namespace) -> int:
-    from langcost.pictures import render_scene_png
+    from langcost.pictures import hard_cases_png, render_scene_png
 
-    path = render_scene_png(a.seed, a.out, plan=not a.no_plan, goal_index=a.goal)
+    if a.hard_from:
+        path = hard_cases_png(a.hard_from, a.out)
+    else:
+        path = render_scene_png(a.seed, a.out, plan=not a.no_plan, goal_index=a.goal)
     print(f"wrote {path}")
     return 0
 
@@ -211,6 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--goal", type=int, default=0, help="which edge goal to plan to")
     r.add_argument("--no-plan", action="store_true")
+    r.add_argument("--hard-from", default=None, metavar="DATA", help="draw hard planner episodes of a dataset instead")
     r.add_argument("--out", required=True)
     r.set_defaults(func=cmd_render)
 

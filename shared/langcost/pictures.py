@@ -64,3 +64,29 @@ def predict_png(predictor, seed: int, start_index: int, text: str, out: str | Pa
         caption(draw_path(upscale(colorize(cm)), traj, pm, (255, 80, 80)), "C*M and the planned path"),
     ]
     return save_png(grid(panels, 4), out), pred.kind
+
+
+def hard_cases_png(data_dir: str | Path, out: str | Path, n: int = 6) -> Path:
+    """A few of the planner's hard episodes: start (white), goal (green), where it stalled."""
+    import json
+
+    from langcost.world.scene import Scene
+
+    d = Path(data_dir) / "planner"
+    scenes = [Scene.from_dict(s) for s in json.loads((d / "scenes.json").read_text())]
+    eps = [e for e in json.loads((d / "episodes.json").read_text()) if not e["success"]]
+    if not eps:
+        raise ValueError(f"{d}: no hard episodes")
+    step = max(1, len(eps) // n)
+    chosen = eps[::step][:n]
+    trajs = np.load(d / "trajectories.npz")
+    panels = []
+    for e in chosen:
+        sc = scenes[e["scene_index"]]
+        pm = PixelMap(sc.config.size_m, sc.config.image_px)
+        img = upscale(render_frame(sc).rgb)
+        img = draw_path(img, trajs[f"ep{e['episode']:05d}"], pm, (255, 255, 255), 2)
+        img = draw_point(img, e["start"], pm, START_RGB)
+        img = draw_point(img, e["goal"], pm, GOAL_RGB)
+        panels.append(caption(img, f"scene {e['scene_index']}: {e['type']} {e['object']}, {e['final_distance'] * 100:.1f} cm short"))
+    return save_png(grid(panels, 3), out)
