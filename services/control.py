@@ -1,0 +1,169 @@
+"""``langcost control``: batched MPPI control with Algorithm 1, one planner call for all its envs.
+
+Listens to lc/env/{id}/state (plans once every env has a new state),
+lc/env/{id}/observation (collision masks from perception) and
+lc/env/{id}/lcost (applied once per correction id, in order, the moment it
+arrives); publishes lc/env/{id}/cmd and lc/env/{id}/status (mode, corrections
+in order with when each was applied, distance to goal, reached). Serves
+lc/env/{id}/goal, lc/env/{id}/status, lc/env/{id}/costmap and
+lc/control/clear. Without --envs / LC_CONTROL_ENVS it controls every env the
+simulator announces (lc/alive/env/*).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
+from langcost.stack import protocol as P
+from langcost.stack.configs import ControlConfig, load, parse_env_list
+from langcost.stack.control_step import ControlCore
+from langcost.stack.runtime import (
+    Item,
+    Service,
+    add_common_args,
+    check_env_matches,
+    log_config,
+    query_envs,
+    run_main,
+    setup_logging,
+    zenoh_from_args,
+)
+from langcost.stack.session import QueryFailed, alive, live_envs, query
+from langcost.stack.sim_step import StepError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="langcost control", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--envs", default=None, help="env ids, e.g. 0-15 or 0,2,3 (LC_CONTROL_ENVS; default: discover)")
+    p.add_argument("--particles", type=int, default=None, help="MPPI particles (LC_PLANNER_PARTICLES, default 500)")
+    add_common_args(p)
+    return p
+
+
+def discover(svc: Service, timeout: float) -> list[int]:
+    """Env ids from the simulator's liveliness tokens (it declares them before its own)."""
+    deadline = time.monotonic() + timeout
+    svc.log.info("waiting for the simulator's env tokens (lc/alive/env/*)")
+    while not svc.stop.is_set():
+        if alive(svc.session, "sim", timeout=1.0):
+            envs = live_envs(svc.session)
+            if envs:
+                return envs
+        if time.monotonic() > deadline:
+            raise ValueError(f"envs: no simulator announced environments within {timeout:.0f} s (set LC_CONTROL_ENVS)")
+        svc.wait(0.2)
+    return []
+
+
+class ControlService:
+    def __init__(self, svc: Service, core: ControlCore) -> None:
+        self.svc, self.core = svc, core
+
+    def publish_status(self, envs: list[int]) -> None:
+        now = time.time()
+        for e in envs:
+            self.svc.publish(P.key("status", env=e), self.core.status(e, now))
+
+    def handle(self, item: Item) -> None:
+        svc, core = self.svc, self.core
+        try:
+            if item.tag == "state":
+                env = P.env_of("state", item.key)
+                st = P.EnvState.decode(item.payload)
+                check_env_matches("state", env, st.env)
+                core.on_state(st, item.received)
+            elif item.tag == "observation":
+                env = P.env_of("observation", item.key)
+                obs = P.Observation.decode(item.payload)
+                check_env_matches("observation", env, obs.env)
+                core.on_observation(obs)
+            elif item.tag == "lcost":
+                env = P.env_of("lcost", item.key)
+                lc = P.LanguageCostMsg.decode(item.payload)
+                check_env_matches("lcost", env, lc.env)
+                kind, new = core.on_lcost(lc, item.received)
+                if new:
+                    svc.counters.inc("applied")
+                    svc.log.info("env %d: applied %s %s %r", env, kind, lc.id, lc.text[:80])
+            elif item.tag == "goal":
+                env = P.env_of("goal", item.key)
+                req = P.GoalRequest.decode(item.payload)
+                core.set_goal(env, req.goal)
+                svc.log.info("env %d: task goal %s", env, req.goal)
+                svc.reply(item, P.key("goal", env=env), core.status(env))
+            elif item.tag == "clear":
+                req = P.ClearRequest.decode(item.payload)
+                envs = core.clear(req.envs)
+                svc.log.info("cleared corrections of envs %s", envs)
+                svc.reply(item, P.key("clear"), P.EnvList(envs=tuple(envs)))
+            elif item.tag in ("status", "costmap"):
+                P.expect_empty(item.payload, P.KEY_TEMPLATES[item.tag])
+                envs = query_envs(item.tag, item.key, core.envs)
+                for e in envs:
+                    core._row(e)
+                if not envs:
+                    raise StepError(f"no env of this control matches {item.key}")
+                make = core.status if item.tag == "status" else core.costmaps
+                svc.reply_many(item, [(P.key(item.tag, env=e), make(e)) for e in envs])
+        except (P.ProtocolError, StepError) as e:
+            svc.reject(item, e)
+
+    def run(self) -> None:
+        svc, core = self.svc, self.core
+        period = core.world.dt
+        while not svc.stop.is_set():
+            for item in svc.inbox.take(min(0.02, period / 4)):
+                self.handle(item)
+            if core.changed:  # a correction, goal or clear shows in the status at once, not at the next step
+                self.publish_status(sorted(core.changed))
+                core.changed.clear()
+            if core.due():
+                for cmd in core.step():
+                    svc.publish(P.key("cmd", env=cmd.env), cmd)
+                svc.counters.inc("steps")
+                self.publish_status(core.status_due())
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    log = setup_logging("control", args.log_level)
+
+    def body() -> int:
+        import torch
+
+        zc = zenoh_from_args(args)
+        cfg = load(ControlConfig, "control", envs=args.envs, instance=args.instance)
+        world_cfg = load(WorldConfig, "world")
+        planner_cfg = load(PlannerConfig, "planner", particles=args.particles)
+        algo_cfg = load(Algorithm1Config, "algo")
+        log_config(log, zenoh=zc, control=cfg, world=world_cfg, planner=planner_cfg, algo=algo_cfg)
+        torch.set_num_threads(cfg.threads)
+        with Service("control", cfg.instance, zc, log) as svc:
+            envs = parse_env_list(cfg.envs) or discover(svc, cfg.discover_timeout_s)
+            if not envs:
+                return 0
+            core = ControlCore(envs, cfg, planner_cfg, world_cfg, algo_cfg)
+            for name, depth, lossless in (("state", 1, False), ("observation", cfg.observation_queue, False),
+                                          ("lcost", cfg.lcost_queue, True)):
+                svc.subscribe(name, depth=depth, lossless=lossless)
+            for name in ("goal", "clear", "status", "costmap"):
+                svc.serve(name)
+            try:
+                for obs in query(svc.session, P.pattern("latest"), None, P.Observation, timeout=2.0):
+                    if obs.env in core.row:
+                        core.on_observation(obs)
+            except (QueryFailed, P.ProtocolError) as e:
+                log.info("no observations from perception yet (%s)", e)
+            svc.announce()
+            log.info("controlling envs %s with %d particles", envs if len(envs) <= 8 else f"{envs[0]}-{envs[-1]}", planner_cfg.particles)
+            ControlService(svc, core).run()
+        return 0
+
+    return run_main(log, body)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

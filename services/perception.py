@@ -1,0 +1,93 @@
+"""``langcost perception``: camera frames -> observations.
+
+Listens to lc/env/{id}/camera (only the latest frame per env is kept) and
+lc/env/{id}/state; publishes lc/env/{id}/observation: the model's image, the
+robot position, the collision mask from the height channel (the camera, not
+the simulator's object list) and the pixel map. Serves the latest
+observation, with the newest robot position, at lc/perception/latest/{id}.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from langcost.stack import protocol as P
+from langcost.stack.configs import PerceptionConfig, load
+from langcost.stack.perception_step import PerceptionCore
+from langcost.stack.runtime import (
+    Item,
+    Service,
+    add_common_args,
+    check_env_matches,
+    log_config,
+    query_envs,
+    run_main,
+    setup_logging,
+    zenoh_from_args,
+)
+from langcost.stack.session import QueryFailed, query
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="langcost perception", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--height-threshold", type=float, default=None, help="obstacle height, metres (default 0.02)")
+    add_common_args(p)
+    return p
+
+
+def handle(svc: Service, core: PerceptionCore, item: Item) -> None:
+    try:
+        if item.tag == "camera":
+            env = P.env_of("camera", item.key)
+            frame = P.CameraFrame.decode(item.payload)
+            check_env_matches("camera", env, frame.env)
+            obs = core.on_frame(frame)
+            svc.publish(P.key("observation", env=env), obs, block=True)
+            svc.counters.inc("observations")
+        elif item.tag == "state":
+            env = P.env_of("state", item.key)
+            st = P.EnvState.decode(item.payload)
+            check_env_matches("state", env, st.env)
+            core.on_state(st)
+        elif item.tag == "latest":
+            P.expect_empty(item.payload, "lc/perception/latest/{env}")
+            envs = query_envs("latest", item.key, sorted(core.observations))
+            obs = [(e, core.latest(e)) for e in envs]
+            missing = [e for e, o in obs if o is None]
+            if missing or not obs:
+                svc.reply_error(item, f"no observation for env {missing[0]} yet" if missing else "no observations yet")
+                return
+            svc.reply_many(item, [(P.key("latest", env=e), o) for e, o in obs if o is not None])
+    except P.ProtocolError as e:
+        svc.reject(item, e)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    log = setup_logging("perception", args.log_level)
+
+    def body() -> int:
+        zc = zenoh_from_args(args)
+        cfg = load(PerceptionConfig, "perception", height_threshold_m=args.height_threshold, instance=args.instance)
+        log_config(log, zenoh=zc, perception=cfg)
+        core = PerceptionCore(cfg)
+        with Service("perception", cfg.instance, zc, log) as svc:
+            svc.subscribe("camera", depth=cfg.camera_queue)
+            svc.subscribe("state", depth=1)
+            svc.serve("latest")
+            svc.announce()
+            try:  # frames now rather than at the simulator's next camera step
+                query(svc.session, P.key("capture"), P.CaptureRequest(), P.EnvList, timeout=2.0)
+            except QueryFailed as e:
+                log.warning("capture request failed: %s", e)
+            while not svc.stop.is_set():
+                for item in svc.inbox.take(0.2):
+                    handle(svc, core, item)
+        return 0
+
+    return run_main(log, body)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

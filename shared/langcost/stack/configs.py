@@ -1,0 +1,202 @@
+"""Typed configuration of each service, read from ``LC_*`` environment variables.
+
+Every field maps to ``LC_<SERVICE>_<FIELD>`` (``from_env``), so compose.yaml's
+``environment:`` and a shell's exports configure the same dataclasses; command
+line flags override both. Each config validates itself and names the field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+from langcost.config import _check, from_env
+
+T = TypeVar("T")
+
+DEFAULT_PORT = 7447
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+WORLDS = ("2d", "franka")
+
+# service -> environment prefix of its config
+PREFIXES = {
+    "zenoh": "LC_ZENOH",
+    "router": "LC_ROUTER",
+    "sim": "LC_SIM",
+    "perception": "LC_PERCEPTION",
+    "inference": "LC_INFERENCE",
+    "control": "LC_CONTROL",
+    "world": "LC_WORLD",
+    "planner": "LC_PLANNER",
+    "algo": "LC_ALGO",
+    "franka": "LC_FRANKA",
+}
+
+
+def endpoints(text: str) -> list[str]:
+    """``"tcp/a:1, tls/b:2"`` -> ``["tcp/a:1", "tls/b:2"]`` (empty entries dropped)."""
+    return [e.strip() for e in text.split(",") if e.strip()]
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    """How a process joins the zenoh network. Default: a client of the loopback router."""
+
+    connect: str = DEFAULT_ENDPOINT  # comma-separated endpoints to connect to (clients)
+    listen: str = ""  # comma-separated endpoints to listen on (the router: tcp/127.0.0.1:7447)
+    user: str = ""  # user/password authentication (both or neither)
+    password: str = ""
+    dictionary_file: str = ""  # router: "user:password" lines it accepts
+    tls_root_ca: str = ""  # TLS: CA certificate that signed the router's certificate
+    tls_cert: str = ""  # TLS: this side's certificate (the router's; a client's with mTLS)
+    tls_key: str = ""  # TLS: this side's private key
+    tls_mtls: bool = False  # require client certificates
+    lease_ms: int = 0  # transport lease; a hung peer's liveliness ends after it (0: zenoh's 10 s)
+
+    def __post_init__(self) -> None:
+        for name in ("connect", "listen"):
+            for ep in endpoints(getattr(self, name)):
+                _check("/" in ep, name, f"endpoint {ep!r} must look like proto/host:port")
+        _check(bool(self.user) == bool(self.password), "user", "set both user and password, or neither")
+        _check(self.lease_ms == 0 or self.lease_ms >= 500, "lease_ms", "must be 0 (default) or >= 500")
+        _check(not (self.tls_cert and not self.tls_key), "tls_key", "a TLS certificate needs its private key")
+
+    def redacted(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        if d["password"]:
+            d["password"] = "***"
+        return d
+
+
+@dataclass(frozen=True)
+class RouterConfig:
+    instance: str = "0"
+
+    def __post_init__(self) -> None:
+        _check_instance(self.instance)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The simulator: which world, how many environments, how fast."""
+
+    world: str = "2d"
+    envs: int = 4
+    seed: int = 0  # env i shows the scene generate_scene(seed + i)
+    rate_hz: float = 0.0  # steps per second; 0: real time (1 / WorldConfig.dt)
+    camera_every: int = 10  # publish camera frames every this many steps (0: only on request)
+    watchdog_ticks: int = 5  # brake a robot whose commands stopped for more than this many steps
+    image_px: int = 0  # camera side in pixels (0: WorldConfig.image_px)
+    trajectory_max: int = 4000  # positions kept per env for snapshots
+    max_ticks: int = 0  # stop after this many steps (0: run until stopped)
+    instance: str = "0"
+
+    def __post_init__(self) -> None:
+        _check(self.world in WORLDS, "world", f"must be one of {WORLDS}")
+        _check(1 <= self.envs <= 4096, "envs", "must be in [1, 4096]")
+        _check(0 <= self.seed < 2**31, "seed", "must be in [0, 2^31)")
+        _check(0 <= self.rate_hz <= 1000, "rate_hz", "must be in [0, 1000]")
+        _check(self.camera_every >= 0, "camera_every", "must be >= 0")
+        _check(self.watchdog_ticks >= 1, "watchdog_ticks", "must be >= 1")
+        _check(self.image_px == 0 or 16 <= self.image_px <= 2048, "image_px", "must be 0 or in [16, 2048]")
+        _check(self.trajectory_max >= 1, "trajectory_max", "must be >= 1")
+        _check(self.max_ticks >= 0, "max_ticks", "must be >= 0")
+        _check_instance(self.instance)
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    height_threshold_m: float = 0.02  # taller than this is an obstacle (mask_from_height)
+    camera_queue: int = 1  # frames kept per env between steps (1: only the latest)
+    instance: str = "0"
+
+    def __post_init__(self) -> None:
+        _check(0 < self.height_threshold_m < 1, "height_threshold_m", "must be in (0, 1)")
+        _check(1 <= self.camera_queue <= 64, "camera_queue", "must be in [1, 64]")
+        _check_instance(self.instance)
+
+
+@dataclass(frozen=True)
+class InferenceConfig:
+    checkpoint: str = ""  # model checkpoint (empty: the shipped langcost/weights/default.pt)
+    device: str = "cpu"
+    threads: int = 1  # torch threads
+    cost_px: int = 128  # side of the published maps (the planner's map size)
+    batch_window_ms: float = 3.0  # wait this long for more requests to share a model call
+    max_batch_requests: int = 64
+    observation_queue: int = 1  # observations kept per env (1: only the latest)
+    fetch_timeout_s: float = 1.0  # asking perception for observations it has not published yet
+    max_preview_envs: int = 4
+    instance: str = "0"
+
+    def __post_init__(self) -> None:
+        _check(self.threads >= 1, "threads", "must be >= 1")
+        _check(16 <= self.cost_px <= 1024, "cost_px", "must be in [16, 1024]")
+        _check(0 <= self.batch_window_ms <= 1000, "batch_window_ms", "must be in [0, 1000]")
+        _check(self.max_batch_requests >= 1, "max_batch_requests", "must be >= 1")
+        _check(1 <= self.observation_queue <= 64, "observation_queue", "must be in [1, 64]")
+        _check(self.fetch_timeout_s > 0, "fetch_timeout_s", "must be positive")
+        _check(1 <= self.max_preview_envs <= 16, "max_preview_envs", "must be in [1, 16]")
+        _check_instance(self.instance)
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    envs: str = ""  # env ids to control, "0,1,2" or "0-63" (empty: every env the sim announces)
+    map_px: int = 128  # planner map side; incoming masks and maps are resized to it
+    status_every: int = 5  # publish each env's status every this many steps (and at once on change)
+    step_timeout: float = 0.5  # plan with partial states after this fraction of dt
+    discover_timeout_s: float = 60.0  # waiting for the sim's env tokens
+    lcost_queue: int = 16  # corrections kept per env before control reads them (never only the latest)
+    observation_queue: int = 1
+    threads: int = 1
+    instance: str = "0"
+
+    def __post_init__(self) -> None:
+        parse_env_list(self.envs)  # raises naming the field
+        _check(16 <= self.map_px <= 1024, "map_px", "must be in [16, 1024]")
+        _check(self.status_every >= 1, "status_every", "must be >= 1")
+        _check(0 < self.step_timeout <= 2, "step_timeout", "must be in (0, 2]")
+        _check(self.discover_timeout_s > 0, "discover_timeout_s", "must be positive")
+        _check(1 <= self.lcost_queue <= 1024, "lcost_queue", "must be in [1, 1024]")
+        _check(1 <= self.observation_queue <= 64, "observation_queue", "must be in [1, 64]")
+        _check(self.threads >= 1, "threads", "must be >= 1")
+        _check_instance(self.instance)
+
+
+def _check_instance(instance: str) -> None:
+    ok = 1 <= len(instance) <= 64 and all(c.isalnum() or c in "_-" for c in instance)
+    _check(ok, "instance", "must be 1-64 characters of letters, digits, _ and -")
+
+
+def parse_env_list(text: str) -> list[int]:
+    """``"0,2,5-7"`` -> ``[0, 2, 5, 6, 7]``; ValueError naming ``envs`` otherwise."""
+    out: list[int] = []
+    for part in (p.strip() for p in text.split(",")):
+        if not part:
+            continue
+        try:
+            if "-" in part:
+                a, b = (int(x) for x in part.split("-", 1))
+                _check(0 <= a <= b <= 65535, "envs", f"bad range {part!r}")
+                out.extend(range(a, b + 1))
+            else:
+                v = int(part)
+                _check(0 <= v <= 65535, "envs", f"bad env id {part!r}")
+                out.append(v)
+        except ValueError as exc:
+            if str(exc).startswith("envs"):
+                raise
+            raise ValueError(f"envs: cannot parse {part!r} (use 0,1,2 or 0-63)") from None
+    return sorted(set(out))
+
+
+def load(cls: type[T], service: str, **overrides: Any) -> T:
+    """``cls`` from its service's environment variables, then non-None overrides (command-line flags)."""
+    return from_env(cls, PREFIXES[service], **overrides)
+
+
+def env_var(service: str, field_name: str) -> str:
+    """The environment variable of one config field, e.g. ``LC_SIM_ENVS``."""
+    return f"{PREFIXES[service]}_{field_name}".upper()

@@ -1,0 +1,196 @@
+"""Control without the network: one BatchedController for every env this service owns.
+
+States, observations (collision masks from perception) and language costs come
+in; commands and statuses go out. A language cost is applied once per
+correction id (Algorithm 1's no-op on repeats), the moment it arrives, and its
+timestamps are kept so a status can say when each correction took effect.
+An env without a collision mask yet is held still rather than planned blind.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import cv2
+import numpy as np
+
+from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
+from langcost.planner.controller import BatchedController
+from langcost.planner.correction import LanguageCost
+from langcost.stack import protocol as P
+from langcost.stack.configs import ControlConfig
+from langcost.stack.inference_step import fmt_envs
+from langcost.stack.sim_step import StepError
+
+
+def resize_map(m: np.ndarray, px: int, nearest: bool = False) -> np.ndarray:
+    """A square map at ``px`` (float32), nearest-neighbour for binary masks."""
+    m = np.asarray(m, np.float32)
+    if m.shape == (px, px):
+        return m.copy()
+    return cv2.resize(m, (px, px), interpolation=cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR)
+
+
+class ControlCore:
+    """Algorithm 1 plus batched MPPI for a fixed list of env ids."""
+
+    def __init__(self, env_ids: list[int], cfg: ControlConfig, planner: PlannerConfig | None = None,
+                 world: WorldConfig | None = None, algo: Algorithm1Config | None = None,
+                 clock: Callable[[], float] = time.time) -> None:
+        if not env_ids:
+            raise ValueError("envs: control needs at least one env")
+        self.envs = list(env_ids)
+        self.row = {e: i for i, e in enumerate(self.envs)}
+        self.cfg = cfg
+        self.world = world or WorldConfig()
+        self.clock = clock
+        n, px = len(self.envs), cfg.map_px
+        self.ctrl = BatchedController(np.zeros((n, px, px), np.float32), planner or PlannerConfig(), self.world, algo)
+        self.states: list[P.EnvState | None] = [None] * n
+        self.fresh = np.zeros(n, bool)
+        self.first_fresh: float | None = None
+        self.observed = np.zeros(n, bool)
+        self.language_cost = np.ones(n)
+        self.meta: list[dict[str, dict[str, float]]] = [{} for _ in range(n)]
+        self.changed: set[int] = set()
+        self.steps = 0
+
+    # ---- inputs -------------------------------------------------------------
+    def _row(self, env: int) -> int:
+        try:
+            return self.row[env]
+        except KeyError:
+            raise StepError(f"unknown env {env}: this control runs envs {fmt_envs(self.envs)}") from None
+
+    def on_state(self, st: P.EnvState, now: float | None = None) -> None:
+        r = self._row(st.env)
+        old = self.states[r]
+        if old is not None and old.scene_seed != st.scene_seed:
+            # a new scene: its old corrections and mask mean nothing here
+            self.ctrl.clear(r)
+            self.ctrl.set_collision(r, np.zeros((self.cfg.map_px,) * 2, np.float32))
+            self.ctrl.reset_plan([r])
+            self.observed[r] = False
+            self.changed.add(st.env)
+        self.states[r] = st
+        if not self.fresh.any():
+            self.first_fresh = self.clock() if now is None else now
+        self.fresh[r] = True
+
+    def on_observation(self, obs: P.Observation) -> bool:
+        """Take the collision mask; False when it shows a scene the env no longer has."""
+        r = self._row(obs.env)
+        st = self.states[r]
+        if st is not None and st.scene_seed != obs.scene_seed:
+            return False
+        self.ctrl.set_collision(r, (resize_map(obs.collision, self.cfg.map_px, nearest=True) > 0.5).astype(np.float32))
+        if not self.observed[r]:
+            self.changed.add(obs.env)
+        self.observed[r] = True
+        return True
+
+    def on_lcost(self, msg: P.LanguageCostMsg, received: float | None = None) -> tuple[str, bool]:
+        """Apply a language cost; returns (kind, newly applied). A repeated id changes nothing."""
+        r = self._row(msg.env)
+        corr = self.ctrl.corrections[r]
+        px = self.cfg.map_px
+        lc = LanguageCost(id=msg.id, text=msg.text, position=resize_map(msg.position, px),
+                          velocity=resize_map(msg.velocity, px), mask=(resize_map(msg.mask, px, nearest=True) > 0.5).astype(np.float32))
+        if msg.id in corr.applied_ids:
+            return lc.kind(corr.cfg), False
+        received = self.clock() if received is None else received
+        kind = self.ctrl.apply(r, lc)
+        self.meta[r][msg.id] = {"said": msg.said_stamp, "received": received, "applied": self.clock(),
+                                "inference_ms": msg.inference_ms, "published": msg.published_stamp}
+        self.changed.add(msg.env)
+        return kind, True
+
+    def set_goal(self, env: int, goal: tuple[float, float] | None) -> None:
+        r = self._row(env)
+        s = self.world.size_m
+        if goal is not None and not (0 <= goal[0] <= s and 0 <= goal[1] <= s):
+            raise StepError(f"goal ({goal[0]:.3f}, {goal[1]:.3f}) is outside the workspace [0, {s}]^2")
+        self.ctrl.set_goal(r, goal)
+        self.changed.add(env)
+
+    def clear(self, envs: tuple[int, ...]) -> list[int]:
+        targets = list(dict.fromkeys(envs)) if envs else list(self.envs)
+        rows = [self._row(e) for e in targets]
+        for r in rows:
+            self.ctrl.clear(r)
+        self.changed.update(targets)
+        return targets
+
+    # ---- the loop -----------------------------------------------------------
+    def due(self, now: float | None = None) -> bool:
+        """Plan once every env has a new state, or once the step timeout passed with some."""
+        if not self.fresh.any():
+            return False
+        if self.fresh.all():
+            return True
+        now = self.clock() if now is None else now
+        return self.first_fresh is not None and now - self.first_fresh >= self.cfg.step_timeout * self.world.dt
+
+    def step(self, now: float | None = None) -> list[P.Command]:
+        """One MPPI call for all envs; commands for the envs that sent a new state."""
+        now = self.clock() if now is None else now
+        states = np.zeros((len(self.envs), 4), np.float64)
+        for r, st in enumerate(self.states):
+            if st is not None:
+                states[r] = (*st.position, *st.velocity)
+        out = self.ctrl.step(states)
+        self.language_cost = np.asarray(out.language_cost, np.float64)
+        for r in np.flatnonzero(out.directive_done):
+            self.changed.add(self.envs[r])
+        a_max, dt = self.world.a_max, self.world.dt
+        cmds = []
+        for r in np.flatnonzero(self.fresh):
+            st = self.states[r]
+            if st is None:
+                continue
+            # no collision mask yet: stop rather than plan blind
+            hold = np.clip(-np.asarray(st.velocity) / dt, -a_max, a_max)
+            accel = out.actions[r] if self.observed[r] else hold
+            cmds.append(P.Command(env=self.envs[r], tick=st.tick, stamp=now, accel=(float(accel[0]), float(accel[1]))))
+        self.fresh[:] = False
+        self.first_fresh = None
+        self.steps += 1
+        return cmds
+
+    def status_due(self) -> list[int]:
+        """Envs whose status should go out now: all every ``status_every`` steps, else the changed ones."""
+        envs = list(self.envs) if self.steps % self.cfg.status_every == 0 else sorted(self.changed)
+        self.changed.clear()
+        return envs
+
+    def status(self, env: int, now: float | None = None) -> P.Status:
+        r = self._row(env)
+        corr = self.ctrl.corrections[r]
+        st = self.states[r]
+        pos = st.position if st is not None else (0.0, 0.0)
+        goal = corr.task_goal
+        dist = float(np.hypot(pos[0] - goal[0], pos[1] - goal[1])) if goal is not None and st is not None else None
+        if corr.directive is not None:
+            reached = bool(corr.directive_reached)
+        else:
+            reached = dist is not None and dist <= self.world.success_radius_m
+        infos = []
+        for h in corr.history:
+            m = self.meta[r].get(h["id"], {})
+            infos.append(P.CorrectionInfo(id=h["id"], text=h["text"], kind=h["kind"], state=h["state"],
+                                          said_stamp=m.get("said", 0.0), received_stamp=m.get("received", 0.0),
+                                          applied_stamp=m.get("applied", 0.0), inference_ms=m.get("inference_ms", 0.0),
+                                          published_stamp=m.get("published", 0.0)))
+        lang = float(self.language_cost[r]) if corr.directive is not None else 1.0
+        return P.Status(env=env, tick=st.tick if st is not None else 0, stamp=self.clock() if now is None else now, mode=corr.mode,
+                        goal=None if goal is None else (float(goal[0]), float(goal[1])), position=pos, distance_to_goal=dist,
+                        reached=reached, language_cost=lang, active=tuple(h["id"] for h in corr.history if h["state"] == "active"),
+                        corrections=tuple(infos[-1024:]), observed=bool(self.observed[r]))
+
+    def costmaps(self, env: int) -> P.CostMaps:
+        r = self._row(env)
+        maps = self.ctrl.corrections[r].composed_maps(self.ctrl.collision[r])
+        directive = self.ctrl.corrections[r].directive is not None
+        return P.CostMaps(env=env, size_m=self.world.size_m, goal=maps[1] if directive else np.zeros_like(maps[1]),
+                          constraint=maps[2], collision=(self.ctrl.collision[r] > 0.5).astype(np.uint8))

@@ -1,0 +1,190 @@
+"""Inference without the network: correction requests in, one model call per text, per-env maps and acks out.
+
+Requests that arrive together (within the service's batch window) and share a
+text share one ``CostPredictor.predict`` call over the union of their
+environments. Every targeted environment gets an ack: ok with the kind, or
+the error for that env (unknown id, no observation yet, bad text, model
+failure), so a correction is never dropped silently.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from langcost.model.inference import Prediction, validate_text
+from langcost.stack import protocol as P
+from langcost.stack.configs import InferenceConfig
+
+
+class PredictorLike(Protocol):
+    @property
+    def px(self) -> int: ...
+
+    def predict(self, text: str, images: np.ndarray, robot_xy: np.ndarray, size_m: float = 0.5) -> list[Prediction]: ...
+
+
+def fmt_envs(envs: Iterable[int]) -> str:
+    """``[0, 1, 2, 5]`` -> ``"0-2, 5"`` for messages."""
+    xs = sorted(set(envs))
+    if not xs:
+        return "none"
+    parts, start, prev = [], xs[0], xs[0]
+    for x in xs[1:] + [None]:  # type: ignore[operator]
+        if x is not None and x == prev + 1:
+            prev = x
+            continue
+        parts.append(str(start) if start == prev else f"{start}-{prev}")
+        if x is not None:
+            start = prev = x
+    return ", ".join(parts)
+
+
+@dataclass
+class Pending:
+    request: P.CorrectRequest
+    received: float  # inference clock at arrival
+
+
+@dataclass
+class Answer:
+    """What the service sends for one request: the maps to publish (first), then the reply."""
+
+    request: P.CorrectRequest
+    reply: P.CorrectReply
+    lcosts: list[P.LanguageCostMsg] = field(default_factory=list)
+
+
+class InferenceCore:
+    """Latest observations and states per env, and the batching of requests into model calls."""
+
+    def __init__(self, predictor: PredictorLike, cfg: InferenceConfig, clock: Callable[[], float] = time.time) -> None:
+        self.predictor, self.cfg, self.clock = predictor, cfg, clock
+        self.observations: dict[int, P.Observation] = {}
+        self.states: dict[int, P.EnvState] = {}
+        self.model_calls = 0
+
+    # ---- inputs -----------------------------------------------------------
+    def on_observation(self, obs: P.Observation) -> None:
+        old = self.observations.get(obs.env)
+        if old is None or obs.tick >= old.tick or obs.scene_seed != old.scene_seed:
+            self.observations[obs.env] = obs
+
+    def on_state(self, st: P.EnvState) -> None:
+        old = self.states.get(st.env)
+        if old is None or st.tick >= old.tick or st.scene_seed != old.scene_seed:
+            self.states[st.env] = st
+
+    def known_envs(self) -> set[int]:
+        return set(self.observations) | set(self.states)
+
+    def targets(self, req: P.CorrectRequest) -> list[int]:
+        """The request's envs in order without repeats; empty means every env with an observation."""
+        return list(dict.fromkeys(req.envs)) if req.envs else sorted(self.observations)
+
+    def missing(self, pending: Iterable[Pending]) -> list[int]:
+        """Targeted envs without an observation (the service asks perception for them)."""
+        out: set[int] = set()
+        for p in pending:
+            out.update(e for e in self.targets(p.request) if e not in self.observations)
+        return sorted(out)
+
+    def robot_xy(self, env: int) -> tuple[float, float]:
+        """The freshest position: the latest state if it is newer than the observation's."""
+        obs = self.observations[env]
+        st = self.states.get(env)
+        if st is not None and st.tick >= obs.tick and st.scene_seed == obs.scene_seed:
+            return st.position
+        return obs.robot_xy
+
+    def env_error(self, env: int) -> str:
+        if env in self.states:
+            return f"env {env}: no observation yet (perception has not published one)"
+        return f"unknown env {env} (known envs: {fmt_envs(self.known_envs())})"
+
+    # ---- the batch --------------------------------------------------------
+    def answer(self, batch: list[Pending]) -> list[Answer]:
+        """One model call per distinct text over all envs the batch targets; an Answer per request."""
+        acks: list[dict[int, P.Ack]] = [{} for _ in batch]
+        texts: list[str | None] = []
+        groups: dict[tuple[str, float], list[int]] = {}  # (text, size_m) -> envs, in first-seen order
+        for i, p in enumerate(batch):
+            try:
+                text = validate_text(p.request.text)
+            except ValueError as exc:
+                texts.append(None)
+                for e in self.targets(p.request):
+                    acks[i][e] = P.Ack(env=e, ok=False, error=str(exc))
+                continue
+            texts.append(text)
+            for e in self.targets(p.request):
+                if e not in self.observations:
+                    acks[i][e] = P.Ack(env=e, ok=False, error=self.env_error(e))
+                    continue
+                g = groups.setdefault((text, self.observations[e].size_m), [])
+                if e not in g:
+                    g.append(e)
+        preds: dict[tuple[str, float, int], Prediction] = {}
+        failures: dict[tuple[str, float], str] = {}
+        model_ms = 0.0
+        for (text, size_m), envs in groups.items():
+            t0 = time.perf_counter()
+            try:
+                images = np.stack([self.observations[e].image for e in envs])
+                xy = np.array([self.robot_xy(e) for e in envs], np.float32)
+                out = self.predictor.predict(text, images, xy, size_m)
+                if len(out) != len(envs):
+                    raise RuntimeError(f"model returned {len(out)} predictions for {len(envs)} envs")
+                for e, pr in zip(envs, out, strict=True):
+                    preds[(text, size_m, e)] = pr
+            except Exception as exc:  # the model must not take the service down; every env hears why
+                failures[(text, size_m)] = f"model failed: {type(exc).__name__}: {exc}"[:1000]
+            model_ms += (time.perf_counter() - t0) * 1e3
+            self.model_calls += 1
+        answers = []
+        for i, p in enumerate(batch):
+            answers.append(self._answer_one(p, texts[i], acks[i], preds, failures, model_ms, len(batch)))
+        return answers
+
+    def _answer_one(self, p: Pending, text: str | None, acks: dict[int, P.Ack], preds: dict[tuple[str, float, int], Prediction],
+                    failures: dict[tuple[str, float], str], model_ms: float, batch: int) -> Answer:
+        req = p.request
+        lcosts: list[P.LanguageCostMsg] = []
+        previews: list[P.Preview] = []
+        px = self.cfg.cost_px
+        if text is not None:
+            for e in self.targets(req):
+                if e in acks:
+                    continue
+                obs = self.observations[e]
+                k = (text, obs.size_m)
+                if k in failures:
+                    acks[e] = P.Ack(env=e, ok=False, error=failures[k])
+                    continue
+                pr = preds[(text, obs.size_m, e)]
+                now = self.clock()
+                latency = max(0.0, (now - p.received) * 1e3)
+                if req.preview:
+                    if len(previews) < self.cfg.max_preview_envs:
+                        previews.append(P.Preview(env=e, size_m=obs.size_m, robot_xy=self.robot_xy(e), image=obs.image,
+                                                  position=pr.position.astype(np.float32), velocity=pr.velocity.astype(np.float32),
+                                                  mask=np.clip(pr.mask, 0, 1).astype(np.float32)))
+                        acks[e] = P.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency)
+                    else:
+                        acks[e] = P.Ack(env=e, ok=False, error=f"preview is limited to {self.cfg.max_preview_envs} envs")
+                    continue
+                lc = pr.language_cost(req.id, text, px)
+                lcosts.append(P.LanguageCostMsg(
+                    env=e, id=req.id, text=text, kind=pr.kind, position=lc.position.astype(np.float32),
+                    velocity=lc.velocity.astype(np.float32), mask=(lc.mask > 0.5).astype(np.uint8),
+                    said_stamp=req.stamp, received_stamp=p.received, published_stamp=now, inference_ms=latency))
+                acks[e] = P.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency)
+        ack_list = tuple(acks[e] for e in self.targets(req) if e in acks)
+        published = self.clock()
+        reply = P.CorrectReply(id=req.id, acks=ack_list, inference_ms=model_ms, received_stamp=p.received,
+                               published_stamp=published, batch=max(1, batch), previews=tuple(previews))
+        return Answer(request=req, reply=reply, lcosts=lcosts)

@@ -1,0 +1,59 @@
+"""Perception without the network: a camera frame becomes an observation.
+
+The collision mask comes from the frame's height channel alone
+(:func:`mask_from_height`), never from the simulator's object list, so the
+planner only avoids what the camera can see. The robot position is the
+latest state perception heard (the 2-D render does not draw the robot), or
+the one stamped on the frame when no newer state exists.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from langcost.stack import protocol as P
+from langcost.stack.configs import PerceptionConfig
+from langcost.world.render import PixelMap, mask_from_height
+
+
+def observe(frame: P.CameraFrame, cfg: PerceptionConfig, robot_xy: tuple[float, float] | None = None) -> P.Observation:
+    """One frame -> the model's image, the collision mask and the pixel map (size_m, px)."""
+    mask = mask_from_height(np.asarray(frame.height), cfg.height_threshold_m).astype(np.uint8)
+    return P.Observation(env=frame.env, tick=frame.tick, stamp=frame.stamp, scene_seed=frame.scene_seed, size_m=frame.size_m,
+                         robot_xy=robot_xy if robot_xy is not None else frame.robot_xy, image=frame.rgb, collision=mask)
+
+
+def pixel_map(obs: P.Observation) -> PixelMap:
+    """The pixel/world transform of an observation."""
+    return PixelMap(obs.size_m, obs.px)
+
+
+class PerceptionCore:
+    """Latest observation and robot state per environment."""
+
+    def __init__(self, cfg: PerceptionConfig) -> None:
+        self.cfg = cfg
+        self.observations: dict[int, P.Observation] = {}
+        self.states: dict[int, P.EnvState] = {}
+
+    def on_state(self, st: P.EnvState) -> None:
+        old = self.states.get(st.env)
+        if old is None or st.tick >= old.tick or st.scene_seed != old.scene_seed:
+            self.states[st.env] = st
+
+    def on_frame(self, frame: P.CameraFrame) -> P.Observation:
+        st = self.states.get(frame.env)
+        xy = st.position if st is not None and st.tick >= frame.tick and st.scene_seed == frame.scene_seed else None
+        obs = observe(frame, self.cfg, xy)
+        self.observations[frame.env] = obs
+        return obs
+
+    def latest(self, env: int) -> P.Observation | None:
+        """The newest observation with the newest robot position."""
+        obs = self.observations.get(env)
+        if obs is None:
+            return None
+        st = self.states.get(env)
+        if st is not None and st.tick >= obs.tick and st.scene_seed == obs.scene_seed:
+            obs = obs.replace(robot_xy=st.position)
+        return obs

@@ -1,0 +1,161 @@
+"""Joining the zenoh network: one router, everything else a client, scouting off.
+
+``config_dict`` is pure (unit-tested); ``open_session`` turns it into a
+``zenoh.Session``. Default: loopback only (router listens on
+tcp/127.0.0.1:7447). Across machines, point ``LC_ZENOH_LISTEN`` /
+``LC_ZENOH_CONNECT`` at a reachable address and turn on user/password or TLS.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from langcost.stack import protocol as P
+from langcost.stack.configs import DEFAULT_ENDPOINT, ZenohConfig, endpoints
+
+log = logging.getLogger("langcost.stack")
+
+
+class NoRouterError(ConnectionError):
+    """No router answered at the configured endpoints."""
+
+
+def config_dict(zc: ZenohConfig, mode: str) -> dict[str, Any]:
+    """The zenoh configuration (as ``path -> json value``) for a router or a client."""
+    if mode not in ("router", "client", "peer"):
+        raise ValueError(f"mode: {mode!r} is not router, client or peer")
+    out: dict[str, Any] = {
+        "mode": mode,
+        "scouting/multicast/enabled": False,
+        "scouting/gossip/enabled": False,
+        "adminspace/enabled": False,
+    }
+    if mode == "router":
+        out["listen/endpoints"] = endpoints(zc.listen) or [DEFAULT_ENDPOINT]
+        out["connect/endpoints"] = []
+    else:
+        out["connect/endpoints"] = endpoints(zc.connect) or [DEFAULT_ENDPOINT]
+        out["listen/endpoints"] = endpoints(zc.listen)
+    if zc.user:
+        out["transport/auth/usrpwd/user"] = zc.user
+        out["transport/auth/usrpwd/password"] = zc.password
+    if zc.dictionary_file:
+        out["transport/auth/usrpwd/dictionary_file"] = zc.dictionary_file
+    if zc.tls_root_ca:
+        out["transport/link/tls/root_ca_certificate"] = zc.tls_root_ca
+    if zc.tls_cert:
+        side = "listen" if mode == "router" else "connect"
+        out[f"transport/link/tls/{side}_certificate"] = zc.tls_cert
+        out[f"transport/link/tls/{side}_private_key"] = zc.tls_key
+    if zc.tls_mtls:
+        out["transport/link/tls/enable_mtls"] = True
+    if zc.lease_ms:
+        out["transport/link/tx/lease"] = zc.lease_ms
+    return out
+
+
+def zenoh_config(zc: ZenohConfig, mode: str) -> Any:
+    import zenoh
+
+    conf = zenoh.Config()
+    for path, value in config_dict(zc, mode).items():
+        conf.insert_json5(path, json.dumps(value))
+    return conf
+
+
+def where(zc: ZenohConfig, mode: str = "client") -> str:
+    d = config_dict(zc, mode)
+    return ", ".join(d["listen/endpoints"] if mode == "router" else d["connect/endpoints"])
+
+
+def open_session(zc: ZenohConfig, mode: str = "client") -> Any:
+    """A zenoh session; NoRouterError with a clear message when no router answers."""
+    import zenoh
+
+    try:
+        return zenoh.open(zenoh_config(zc, mode))
+    except zenoh.ZError as exc:
+        if mode == "client" and "Unable to connect" in str(exc):
+            raise NoRouterError(
+                f"no langcost router at {where(zc)} — start one with `langcost up` (or `langcost router`)") from None
+        raise
+
+
+@contextmanager
+def session(zc: ZenohConfig, mode: str = "client") -> Iterator[Any]:
+    s = open_session(zc, mode)
+    try:
+        yield s
+    finally:
+        s.close()
+
+
+# ---- liveliness -------------------------------------------------------------
+
+
+def alive(sess: Any, entity: str | None = None, timeout: float = 1.0) -> list[tuple[str, str]]:
+    """Live ``(entity, instance)`` tokens, optionally of one entity code."""
+    sel = P.pattern("alive", entity=entity) if entity else P.pattern("alive")
+    out = []
+    for reply in sess.liveliness().get(sel, timeout=timeout):
+        if reply.ok is None:
+            continue
+        try:
+            parts = P.parse_key("alive", str(reply.ok.key_expr))
+        except P.ProtocolError:
+            continue
+        out.append((parts["entity"], parts["instance"]))
+    return sorted(set(out))
+
+
+def live_envs(sess: Any, timeout: float = 1.0) -> list[int]:
+    """Env ids the simulator announces (``lc/alive/env/{id}``)."""
+    return sorted(int(i) for _, i in alive(sess, "env", timeout) if i.isdigit())
+
+
+def wait_alive(sess: Any, entity: str, timeout: float, poll: float = 0.2) -> bool:
+    deadline = time.monotonic() + timeout
+    while True:
+        if alive(sess, entity, timeout=min(1.0, max(poll, 0.05))):
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(poll)
+
+
+# ---- queries ----------------------------------------------------------------
+
+
+class QueryFailed(RuntimeError):
+    """A get that was answered with an error, or not at all."""
+
+
+def query(sess: Any, selector: str, request: P.Message | None, reply_cls: type[P.M], timeout: float) -> list[P.M]:
+    """One get; every ok reply decoded as ``reply_cls``. Error replies raise QueryFailed with their text."""
+    kw: dict[str, Any] = {"timeout": timeout}
+    if request is not None:
+        kw["payload"] = request.encode()
+    out: list[P.M] = []
+    errors: list[str] = []
+    for reply in sess.get(selector, **kw):
+        if reply.ok is not None:
+            out.append(reply_cls.decode(reply.ok.payload.to_bytes()))
+        else:
+            errors.append(error_text(reply.err.payload.to_bytes()))
+    if errors and not out:
+        raise QueryFailed("; ".join(errors))
+    return out
+
+
+def error_text(payload: bytes) -> str:
+    """The text of an error reply (an ErrorReply, or raw text from elsewhere)."""
+    try:
+        e = P.ErrorReply.decode(payload)
+        return e.error
+    except P.ProtocolError:
+        return payload[:300].decode("utf-8", "replace")

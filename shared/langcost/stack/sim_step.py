@@ -1,0 +1,192 @@
+"""The simulator's step without the network: commands in, states and camera frames out.
+
+The command watchdog lives here: a robot whose commands stopped arriving for
+more than ``watchdog_ticks`` steps is braked (velocity zeroed, zero
+acceleration) and reported ``braked`` until commands come back, so a dead or
+hung control service can never leave a robot coasting.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Any, Protocol
+
+import numpy as np
+
+from langcost.config import FrankaConfig, WorldConfig
+from langcost.stack import protocol as P
+from langcost.stack.configs import SimConfig
+from langcost.world.render import Frame, render_frame
+from langcost.world.scene import Scene, generate_scene
+
+
+class StepError(ValueError):
+    """Input that is well-formed on the wire but makes no sense here (unknown env...)."""
+
+
+class WorldLike(Protocol):
+    states: np.ndarray
+    scenes: list[Scene]
+
+    def step(self, accel: np.ndarray) -> np.ndarray: ...
+    def set_positions(self, xy: np.ndarray, env_ids: np.ndarray | None = None) -> None: ...
+    def set_scene(self, env: int, scene: Scene) -> None: ...
+    def brake(self, env_ids: np.ndarray) -> None: ...
+
+
+def make_world(cfg: SimConfig, world_cfg: WorldConfig, franka_cfg: FrankaConfig | None = None) -> WorldLike:
+    """The 2-D world or the pybullet Franka world over scenes ``seed + i``."""
+    scenes = [generate_scene(cfg.seed + i, world_cfg) for i in range(cfg.envs)]
+    if cfg.world == "franka":
+        from langcost.franka.env import FrankaWorld
+
+        return FrankaWorld(scenes, world_cfg, franka_cfg or FrankaConfig())
+    from langcost.world.sim2d import World2D
+
+    return World2D(scenes, world_cfg)
+
+
+class SimCore:
+    """N environments stepped together; commands held until replaced or stale."""
+
+    def __init__(self, world: WorldLike, cfg: SimConfig, world_cfg: WorldConfig) -> None:
+        self.world, self.cfg, self.world_cfg = world, cfg, world_cfg
+        self.n = len(world.scenes)
+        self.tick = 0
+        self.seed = cfg.seed
+        self.accel = np.zeros((self.n, 2), np.float64)
+        self.last_cmd_tick = np.full(self.n, -(10**9), np.int64)  # no command yet: braked
+        self.braked = np.ones(self.n, bool)
+        self.blocked = np.zeros(self.n, bool)
+        self.starts = np.array([s.starts[0] for s in world.scenes], np.float64)
+        self.trajectories: list[deque[tuple[float, float]]] = [deque(maxlen=cfg.trajectory_max) for _ in range(self.n)]
+        self._frames: dict[int, Frame] = {}
+        self.world.set_positions(self.starts)
+        for i in range(self.n):
+            self.trajectories[i].append(tuple(self.starts[i]))
+        self.commands_taken = 0
+        self.newly_braked: list[int] = []
+
+    @property
+    def is_2d(self) -> bool:
+        return not hasattr(self.world, "render")
+
+    def check_env(self, env: int) -> None:
+        if not 0 <= env < self.n:
+            raise StepError(f"unknown env {env}: this simulator runs envs 0-{self.n - 1}")
+
+    def command(self, cmd: P.Command) -> None:
+        """Take a command; it acts from the next step until replaced or the watchdog fires."""
+        self.check_env(cmd.env)
+        self.accel[cmd.env] = cmd.accel
+        self.last_cmd_tick[cmd.env] = self.tick
+        self.commands_taken += 1
+
+    def stale(self) -> np.ndarray:
+        """(N,) True where the last command is older than the watchdog allows."""
+        return (self.tick - self.last_cmd_tick) > self.cfg.watchdog_ticks
+
+    def step(self) -> list[P.EnvState]:
+        """Advance every env by dt; braking the ones whose commands went stale."""
+        stale = self.stale()
+        newly = stale & ~self.braked
+        accel = np.where(stale[:, None], 0.0, self.accel)
+        if stale.any():
+            self.world.brake(np.flatnonzero(stale))
+        self.braked = stale
+        self.blocked = np.asarray(self.world.step(accel), bool)
+        if stale.any():
+            self.world.brake(np.flatnonzero(stale))  # stays put even if the physics drifts
+        self.tick += 1
+        for i in range(self.n):
+            self.trajectories[i].append((float(self.world.states[i, 0]), float(self.world.states[i, 1])))
+        self.newly_braked = np.flatnonzero(newly).tolist()
+        return self.states()
+
+    def states(self, now: float | None = None) -> list[P.EnvState]:
+        now = time.time() if now is None else now
+        st = self.world.states
+        return [
+            P.EnvState(env=i, tick=self.tick, stamp=now, position=(float(st[i, 0]), float(st[i, 1])),
+                       velocity=(float(st[i, 2]), float(st[i, 3])), blocked=bool(self.blocked[i]),
+                       braked=bool(self.braked[i]), scene_seed=self.scene_seed(i))
+            for i in range(self.n)
+        ]
+
+    def scene_seed(self, env: int) -> int:
+        return int(self.world.scenes[env].seed)
+
+    def frame(self, env: int) -> Frame:
+        """The camera's view; 2-D renders are cached per scene (the robot is not drawn)."""
+        if self.is_2d:
+            f = self._frames.get(env)
+            if f is None:
+                px = self.cfg.image_px or self.world_cfg.image_px
+                f = self._frames[env] = render_frame(self.world.scenes[env], px)
+            return f
+        return self.world.render(env)  # type: ignore[attr-defined]
+
+    def camera(self, env: int, now: float | None = None) -> P.CameraFrame:
+        self.check_env(env)
+        f = self.frame(env)
+        st = self.world.states[env]
+        return P.CameraFrame(env=env, tick=self.tick, stamp=time.time() if now is None else now, scene_seed=self.scene_seed(env),
+                             size_m=float(f.pixel_map.size_m), robot_xy=(float(st[0]), float(st[1])),
+                             rgb=np.ascontiguousarray(f.rgb, np.uint8), height=np.ascontiguousarray(f.height, np.float32))
+
+    def camera_due(self) -> bool:
+        return self.cfg.camera_every > 0 and self.tick % self.cfg.camera_every == 0
+
+    def targets(self, envs: tuple[int, ...]) -> list[int]:
+        for e in envs:
+            self.check_env(e)
+        return list(dict.fromkeys(envs)) if envs else list(range(self.n))
+
+    def reset(self, req: P.ResetRequest) -> P.ResetReply:
+        """New scenes ``seed + env`` for the listed envs (all if none), robots at their first start."""
+        envs = self.targets(req.envs)
+        if req.seed is not None:
+            self.seed = req.seed
+        seeds = []
+        for e in envs:
+            scene = generate_scene(self.seed + e, self.world_cfg)
+            self.world.set_scene(e, scene)
+            self.starts[e] = scene.starts[0]
+            self._frames.pop(e, None)
+            self.trajectories[e].clear()
+            seeds.append(scene.seed)
+        idx = np.asarray(envs)
+        self.world.set_positions(self.starts[idx], idx)
+        for e in envs:
+            self.trajectories[e].append(tuple(self.starts[e]))
+        return P.ResetReply(envs=tuple(envs), seeds=tuple(seeds))
+
+    def scene_info(self, env: int) -> P.SceneInfo:
+        self.check_env(env)
+        s = self.world.scenes[env]
+        traj = np.asarray(self.trajectories[env], np.float32).reshape(-1, 2)
+        return P.SceneInfo(
+            env=env, tick=self.tick, scene_seed=int(s.seed), size_m=float(s.config.size_m),
+            objects=tuple(P.SceneObject(key=o.key, x=float(o.x), y=float(o.y), yaw_deg=int(o.yaw_deg)) for o in s.objects),
+            start=(float(self.starts[env, 0]), float(self.starts[env, 1])), trajectory=traj)
+
+
+class Ticker:
+    """A fixed-rate clock: ``wait`` sleeps until the next tick; falling behind by more than a period resyncs."""
+
+    def __init__(self, period_s: float, clock: Any = time.monotonic) -> None:
+        self.period = period_s
+        self.clock = clock
+        self.next = clock()
+        self.overruns = 0
+
+    def delay(self) -> float:
+        """Seconds until the next tick is due (<= 0: now), advancing the schedule."""
+        now = self.clock()
+        d = self.next - now
+        self.next += self.period
+        if d < -self.period:
+            self.overruns += 1
+            self.next = now + self.period
+        return d
