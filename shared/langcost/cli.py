@@ -138,9 +138,13 @@ def cmd_render(a: argparse.Namespace) -> int:
 
 
 def cmd_predict(a: argparse.Namespace) -> int:
-    from langcost.pictures import predict_png
+    from langcost.pictures import franka_strip_png, predict_png
 
-    path, kind = predict_png(_predictor(a.model), a.seed, a.start, a.text, a.out)
+    if a.world == "franka":
+        path, info = franka_strip_png(_predictor(a.model), a.seed, a.start, a.text, a.out, steps=a.steps)
+        kind = info["kind"]
+    else:
+        path, kind = predict_png(_predictor(a.model), a.seed, a.start, a.text, a.out)
     print(f"{kind}: wrote {path}")
     return 0
 
@@ -223,6 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--start", type=int, default=0)
     pr.add_argument("--text", required=True)
     pr.add_argument("--model", default=None)
+    pr.add_argument("--world", default="2d", choices=["2d", "franka"], help="franka: a strip of camera frames of the run")
+    pr.add_argument("--steps", type=int, default=150, help="franka: control steps to run")
     pr.add_argument("--out", required=True)
     pr.set_defaults(func=cmd_predict)
 

@@ -90,3 +90,43 @@ def hard_cases_png(data_dir: str | Path, out: str | Path, n: int = 6) -> Path:
         img = draw_point(img, e["goal"], pm, GOAL_RGB)
         panels.append(caption(img, f"scene {e['scene_index']}: {e['type']} {e['object']}, {e['final_distance'] * 100:.1f} cm short"))
     return save_png(grid(panels, 3), out)
+
+
+def franka_strip_png(predictor, seed: int, start_index: int, text: str, out: str | Path, steps: int = 150, frames: int = 5) -> tuple[Path, dict]:
+    """Camera frames of one Franka episode with the hand's path so far, and the cost map the planner used."""
+    from langcost.franka.env import FrankaWorld
+    from langcost.planner.controller import BatchedController
+    from langcost.world.render import mask_from_height
+
+    cfg = WorldConfig()
+    scene = generate_scene(seed, cfg)
+    start = scene.starts[start_index % len(scene.starts)]
+    world = FrankaWorld([scene], cfg)
+    try:
+        world.set_positions(np.array([start]))
+        frame = world.render(0)
+        pred = predictor.predict(text, frame.rgb[None], np.array([start]), cfg.size_m)[0]
+        lc = pred.language_cost("strip", text, cfg.image_px)
+        ctl = BatchedController(mask_from_height(frame.height)[None], world=cfg)
+        if pred.kind == "constraint" and scene.edge_goals():
+            g = scene.edge_goals()[0]
+            ctl.set_goal(0, (g.x, g.y))
+        ctl.apply(0, lc)
+        pm = frame.pixel_map
+        path = [world.states[0, :2].copy()]
+        shots = []
+        every = max(1, steps // (frames - 1))
+        for t in range(steps + 1):
+            if t % every == 0 and len(shots) < frames:
+                img = upscale(world.camera.capture(world.clients[0]).rgb)  # arm visible: what a person sees
+                shots.append(caption(draw_path(img, np.array(path), pm, (255, 255, 255), 2), f"t = {t * cfg.dt:.1f} s"))
+            if t == steps:
+                break
+            world.step(ctl.step(world.states).actions)
+            path.append(world.states[0, :2].copy())
+        cm = lc.masked_cost(Algorithm1Config()) if pred.kind == "goal" else lc.position
+        shots.append(caption(draw_path(upscale(colorize(cm)), np.array(path), pm, (255, 80, 80)), f"{pred.kind}: {text}"))
+        info = {"kind": pred.kind, "final_xy": path[-1].tolist(), "steps": steps}
+    finally:
+        world.close()
+    return save_png(grid(shots, len(shots)), out), info
