@@ -175,17 +175,20 @@ class ControlCore:
             reached = bool(corr.directive_reached)
         else:
             reached = dist is not None and dist <= self.world.success_radius_m
+        # a directive replaced by a newer one stays "active" in Algorithm 1's history; report what really acts
+        live = [c.id for c in corr.constraints] + ([corr.directive.id] if corr.directive is not None else [])
         infos = []
         for h in corr.history:
             m = self.meta[r].get(h["id"], {})
-            infos.append(P.CorrectionInfo(id=h["id"], text=h["text"], kind=h["kind"], state=h["state"],
+            state = "replaced" if h["state"] == "active" and h["id"] not in live else h["state"]
+            infos.append(P.CorrectionInfo(id=h["id"], text=h["text"], kind=h["kind"], state=state,
                                           said_stamp=m.get("said", 0.0), received_stamp=m.get("received", 0.0),
                                           applied_stamp=m.get("applied", 0.0), inference_ms=m.get("inference_ms", 0.0),
                                           published_stamp=m.get("published", 0.0)))
         lang = float(self.language_cost[r]) if corr.directive is not None else 1.0
         return P.Status(env=env, tick=st.tick if st is not None else 0, stamp=self.clock() if now is None else now, mode=corr.mode,
                         goal=None if goal is None else (float(goal[0]), float(goal[1])), position=pos, distance_to_goal=dist,
-                        reached=reached, language_cost=lang, active=tuple(h["id"] for h in corr.history if h["state"] == "active"),
+                        reached=reached, language_cost=lang, active=tuple(i.id for i in infos if i.state == "active"),
                         corrections=tuple(infos[-1024:]), observed=bool(self.observed[r]))
 
     def costmaps(self, env: int) -> P.CostMaps:

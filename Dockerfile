@@ -1,0 +1,19 @@
+# One image for every langcost service; compose.yaml picks the command.
+FROM python:3.11-slim
+
+ENV PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    OMP_NUM_THREADS=1 \
+    TOKENIZERS_PARALLELISM=false
+
+WORKDIR /app
+COPY pyproject.toml README.md ./
+COPY shared ./shared
+COPY services ./services
+RUN pip install . \
+    && useradd --create-home --uid 1000 langcost
+
+USER langcost
+EXPOSE 7447
+CMD ["langcost", "--help"]

@@ -1,0 +1,251 @@
+"""``lc-client``: talk to a running langcost stack.
+
+Examples::
+
+    lc-client say "go to the left of the bleach"          # every live env
+    lc-client say "go slower" --env 0 --env 3 --json
+    lc-client say --preview out.png "stay away from the mug" --env 0
+    lc-client envs --json
+    lc-client status --env 0
+    lc-client goal 0.4 0.1 --env 0        (lc-client goal --unset --env 0)
+    lc-client clear                       # drop every correction
+    lc-client reset --seed 7
+    lc-client watch --seconds 10
+    lc-client snapshot --env 0 --out env0.png
+    lc-client alive control               # exit 0 if a control service is live
+
+``say`` waits for inference's per-env acks and then for control to report the
+correction applied; it prints one line per env and exits non-zero if any env
+failed or timed out. Exit codes: 0 ok, 1 a command or some env failed,
+2 no router (or bad usage), 3 a service the command needs is not running.
+Connects to LC_ZENOH_CONNECT (default tcp/127.0.0.1:7447) or --connect.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+from langcost.stack import protocol as P
+from langcost.stack.clientlib import Client, SayResult, StackError
+from langcost.stack.configs import ZenohConfig, load
+from langcost.stack.session import NoRouterError, QueryFailed, open_session
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="lc-client", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--connect", default=None, help="router endpoint (LC_ZENOH_CONNECT; default tcp/127.0.0.1:7447)")
+    p.add_argument("--user", default=None, help="user name for user/password auth (LC_ZENOH_USER)")
+    p.add_argument("--password", default=None, help="password (LC_ZENOH_PASSWORD)")
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    s = sub.add_parser("say", help="send a correction to live envs and wait until control applies it")
+    s.add_argument("text", nargs="+", help="the correction, e.g. 'go to the left of the bleach'")
+    s.add_argument("--env", type=int, action="append", help="target env (repeatable; default every live env)")
+    s.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for acks and application (default 10)")
+    s.add_argument("--json", action="store_true", help='print {"id", "acks": [{"env", "kind", "ok", "error"}, ...]}')
+    s.add_argument("--preview", metavar="OUT.png", default=None, help="draw the predicted C, M and C*M; apply nothing")
+    s.add_argument("--no-wait", action="store_true", help="return after inference's acks, without waiting for control")
+
+    e = sub.add_parser("envs", help="live env ids (from lc/alive/env/*)")
+    e.add_argument("--json", action="store_true")
+
+    a = sub.add_parser("alive", help="live services and envs; with ENTITY, exit 0 only if one is live")
+    a.add_argument("entity", nargs="?", choices=list(P.ENTITIES))
+    a.add_argument("--json", action="store_true")
+
+    st = sub.add_parser("status", help="control's status of each env: mode, corrections, goal distance")
+    st.add_argument("--env", type=int, action="append")
+    st.add_argument("--json", action="store_true")
+
+    g = sub.add_parser("goal", help="set the task goal X Y (metres) of envs, or remove it with --unset")
+    g.add_argument("xy", nargs="*", type=float, metavar="X Y")
+    g.add_argument("--env", type=int, action="append", help="env (repeatable; default every live env)")
+    g.add_argument("--unset", action="store_true", help="remove the task goal")
+
+    c = sub.add_parser("clear", help="drop every correction (of --env, default all)")
+    c.add_argument("--env", type=int, action="append")
+
+    r = sub.add_parser("reset", help="new scenes (seed + env) and robots back at their start")
+    r.add_argument("--seed", type=int, default=None)
+    r.add_argument("--env", type=int, action="append")
+
+    w = sub.add_parser("watch", help="print status changes as they happen (Ctrl-C to stop)")
+    w.add_argument("--env", type=int, action="append")
+    w.add_argument("--seconds", type=float, default=0.0, help="stop after this long (0: until Ctrl-C)")
+
+    sn = sub.add_parser("snapshot", help="PNG of an env: scene, trajectory so far, cost maps")
+    sn.add_argument("--env", type=int, required=True)
+    sn.add_argument("--out", required=True)
+
+    sa = sub.add_parser("stats", help="services' counters (bad input per key, work done)")
+    sa.add_argument("entity", nargs="?", choices=list(P.SERVICES))
+    sa.add_argument("--json", action="store_true")
+    return p
+
+
+def fmt_status(st: P.Status) -> str:
+    goal = "-" if st.goal is None else f"({st.goal[0]:.3f}, {st.goal[1]:.3f})"
+    dist = "-" if st.distance_to_goal is None else f"{st.distance_to_goal:.3f} m"
+    active = [c for c in st.corrections if c.state == "active"]
+    act = "; ".join(f"{c.kind} {c.text!r}" for c in active) or "none"
+    return (f"env {st.env}: {st.mode:<13} pos ({st.position[0]:.3f}, {st.position[1]:.3f}) goal {goal} dist {dist} "
+            f"reached {'yes' if st.reached else 'no'} L {st.language_cost:.3f} active: {act}")
+
+
+def print_say(res: SayResult, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(res.as_dict(), indent=2))
+        return
+    for a in res.acks:
+        if a.ok:
+            applied = "" if a.applied_ms is None else f", applied after {a.applied_ms:.0f} ms"
+            print(f"env {a.env}: ok {a.kind} (inference {a.latency_ms:.0f} ms{applied})")
+        else:
+            print(f"env {a.env}: FAILED: {a.error}")
+    if not res.acks:
+        print(f"correction {res.id}: no environment to correct")
+
+
+def cmd_say(cl: Client, a: argparse.Namespace) -> int:
+    text = " ".join(a.text)
+    if a.preview:
+        envs = a.env or cl.target_envs(None)[:1]
+        res = cl.say(text, envs[:1], timeout=a.timeout, preview=True)
+        if res.reply is None or not res.reply.previews:
+            print_say(res, a.json)
+            return 1
+        from langcost.stack.pictures import preview_png
+
+        pv = res.reply.previews[0]
+        path = preview_png(pv, text, res.acks[0].kind or "?", a.preview)
+        print(json.dumps({"id": res.id, "preview": str(path), "env": pv.env, "kind": res.acks[0].kind}) if a.json
+              else f"env {pv.env}: {res.acks[0].kind}: wrote {path}")
+        return 0
+    res = cl.say(text, a.env, timeout=a.timeout, wait_applied=not a.no_wait)
+    print_say(res, a.json)
+    return 0 if res.ok else 1
+
+
+def cmd_watch(cl: Client, a: argparse.Namespace) -> int:
+    last: dict[int, tuple[Any, ...]] = {}
+    want = set(a.env or [])
+
+    def on(sample: Any) -> None:
+        try:
+            st = P.Status.decode(sample.payload.to_bytes())
+        except P.ProtocolError as e:
+            print(f"{sample.key_expr}: bad status: {e}", file=sys.stderr)
+            return
+        if want and st.env not in want:
+            return
+        sig = (st.mode, st.active, st.reached)
+        now = time.monotonic()
+        prev = last.get(st.env)
+        if prev is None or prev[0] != sig or now - prev[1] >= 2.0:  # on a change, else every 2 s
+            last[st.env] = (sig, now)
+            print(time.strftime("%H:%M:%S"), fmt_status(st), flush=True)
+
+    sub = cl.s.declare_subscriber(P.pattern("status"), on)
+    try:
+        end = time.monotonic() + a.seconds if a.seconds else None
+        while end is None or time.monotonic() < end:
+            time.sleep(0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sub.undeclare()
+    return 0
+
+
+def run(cl: Client, a: argparse.Namespace) -> int:
+    if a.cmd == "say":
+        return cmd_say(cl, a)
+    if a.cmd == "envs":
+        envs = cl.envs()
+        print(json.dumps(envs) if a.json else "\n".join(map(str, envs)))
+        return 0
+    if a.cmd == "alive":
+        live = cl.alive(a.entity)
+        if a.json:
+            print(json.dumps([{"entity": e, "instance": i} for e, i in live]))
+        else:
+            for e, i in live:
+                print(P.key("alive", entity=e, instance=i))
+        return 0 if live or a.entity is None else 1
+    if a.cmd == "status":
+        sts = cl.statuses(a.env)
+        if a.json:
+            print(json.dumps([P.to_plain(s) for s in sts], indent=2))
+        else:
+            for s in sts:
+                print(fmt_status(s))
+        missing = sorted(set(a.env or []) - {s.env for s in sts})
+        for e in missing:
+            print(f"env {e}: no status (control does not run it)", file=sys.stderr)
+        return 1 if missing or not sts else 0
+    if a.cmd == "goal":
+        if a.unset == bool(a.xy) or (a.xy and len(a.xy) != 2):
+            print("lc-client goal: give X Y (metres), or --unset", file=sys.stderr)
+            return 2
+        goal = None if a.unset else (a.xy[0], a.xy[1])
+        for e in cl.target_envs(a.env):
+            print(fmt_status(cl.set_goal(e, goal)))
+        return 0
+    if a.cmd == "clear":
+        envs = cl.clear(a.env)
+        print(f"cleared envs {envs}")
+        return 0
+    if a.cmd == "reset":
+        rep = cl.reset(a.seed, a.env)
+        print(f"reset envs {list(rep.envs)} to scene seeds {list(rep.seeds)}")
+        return 0
+    if a.cmd == "watch":
+        return cmd_watch(cl, a)
+    if a.cmd == "snapshot":
+        from langcost.stack.pictures import snapshot_png
+
+        info = cl.scene(a.env)
+        maps = cl.costmaps(a.env)
+        try:
+            st = cl.statuses([a.env])
+        except (StackError, QueryFailed):
+            st = []
+        path = snapshot_png(info, st[0] if st else None, maps, a.out)
+        print(f"wrote {path}")
+        return 0
+    if a.cmd == "stats":
+        stats = cl.stats(a.entity)
+        if a.json:
+            print(json.dumps([P.to_plain(s) for s in stats], indent=2))
+        else:
+            for s in stats:
+                print(f"{s.entity}/{s.instance} up {s.uptime_s:.0f} s: " + ", ".join(f"{c.name}={c.value}" for c in s.counters))
+        return 0
+    raise AssertionError(a.cmd)
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    try:
+        zc = load(ZenohConfig, "zenoh", connect=a.connect, user=a.user, password=a.password)
+        with open_session(zc) as sess:
+            return run(Client(sess), a)
+    except NoRouterError as e:
+        print(f"lc-client: {e}", file=sys.stderr)
+        return 2
+    except StackError as e:
+        print(f"lc-client: {e}", file=sys.stderr)
+        return 3
+    except (QueryFailed, P.ProtocolError, ValueError, OSError) as e:
+        print(f"lc-client {a.cmd}: {e}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,138 @@
+"""``langcost up``: the compose.yaml services as local processes, with prefixed logs (honcho).
+
+Reads compose.yaml (the file docker compose runs), rewrites every endpoint to
+tcp/127.0.0.1:PORT, and starts each service behind a gate that waits for its
+``depends_on`` services' liveliness tokens (lc/alive/<service>/*), so
+dependents start only once what they need is live. Ctrl-C or SIGTERM stops
+them all; if one service dies the others are stopped and ``up`` exits
+non-zero naming it.
+
+Examples::
+
+    langcost up                          # 4 envs of the 2-D world on tcp/127.0.0.1:7447
+    langcost up --envs 16 --world franka
+    langcost up --port 7450 -f compose.yaml
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import queue
+import shlex
+import signal
+import sys
+from pathlib import Path
+from typing import Any
+
+from honcho.manager import KILL_WAIT, Manager
+from langcost.stack.configs import DEFAULT_PORT, WORLDS, env_var
+from langcost.stack.launch import gate_argv, load_compose, local_argv, local_endpoint, localize
+
+REPO_COMPOSE = Path(__file__).resolve().parents[1] / "compose.yaml"
+
+
+class StackManager(Manager):
+    """honcho's Manager, remembering which process stopped first and whether a stop was asked for."""
+
+    def __init__(self, *a: Any, **kw: Any) -> None:
+        super().__init__(*a, **kw)
+        self.first_stop: tuple[str, int] | None = None
+        self.requested = False
+
+    def loop(self) -> None:  # honcho's loop, plus the bookkeeping above
+        def _terminate(signum: int, _frame: Any) -> None:
+            self._system_print(f"{signal.Signals(signum).name} received, stopping every service\n")
+            self.requested = True
+            self.terminate()
+
+        signal.signal(signal.SIGTERM, _terminate)
+        signal.signal(signal.SIGINT, _terminate)
+        self._start()
+        exit_now, exit_start = False, None
+        while True:
+            try:
+                msg = self.events.get(timeout=0.1)
+            except queue.Empty:
+                if exit_now:
+                    break
+            else:
+                if msg.type == "line":
+                    self._printer.write(msg)
+                elif msg.type == "start":
+                    self._processes[msg.name]["pid"] = msg.data["pid"]
+                    self._system_print(f"{msg.name} started (pid={msg.data['pid']})\n")
+                elif msg.type == "stop":
+                    rc = msg.data["returncode"]
+                    self._processes[msg.name]["returncode"] = rc
+                    self._system_print(f"{msg.name} stopped (rc={rc})\n")
+                    if self.first_stop is None and not self.requested:
+                        self.first_stop = (msg.name, rc)
+            if self._all_started() and self._all_stopped():
+                exit_now = True
+            if exit_start is None and self._all_started() and self._any_stopped():
+                exit_start = self._clock.now()
+                self.terminate()
+            if exit_start is not None and self._clock.now() - exit_start > datetime.timedelta(seconds=KILL_WAIT):
+                self.kill()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="langcost up", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("-f", "--file", default=None, help="compose file (default ./compose.yaml, else the repository's)")
+    p.add_argument("--envs", type=int, default=None, help="environments in the simulator (LC_SIM_ENVS)")
+    p.add_argument("--world", choices=list(WORLDS), default=None, help="2d or franka (LC_SIM_WORLD)")
+    p.add_argument("--seed", type=int, default=None, help="scene seed of env 0 (LC_SIM_SEED)")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"router port on 127.0.0.1 (default {DEFAULT_PORT})")
+    p.add_argument("--only", default=None, help="comma-separated subset of services to run")
+    p.add_argument("--gate-timeout", type=float, default=180.0, help="seconds a service waits for its dependencies")
+    return p
+
+
+def compose_path(arg: str | None) -> Path:
+    if arg:
+        return Path(arg)
+    here = Path("compose.yaml")
+    return here if here.exists() else REPO_COMPOSE
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    path = compose_path(a.file)
+    try:
+        specs = load_compose(path)
+    except (OSError, ValueError) as e:
+        print(f"langcost up: {e}", file=sys.stderr)
+        return 2
+    if a.only:
+        keep = {s.strip() for s in a.only.split(",") if s.strip()}
+        unknown = keep - {s.name for s in specs}
+        if unknown:
+            print(f"langcost up: --only names unknown services {sorted(unknown)}", file=sys.stderr)
+            return 2
+        specs = [s for s in specs if s.name in keep]
+    sim_over = {env_var("sim", "envs"): a.envs, env_var("sim", "world"): a.world, env_var("sim", "seed"): a.seed}
+    sim_over = {k: str(v) for k, v in sim_over.items() if v is not None}
+    endpoint = local_endpoint(a.port)
+    names = {s.name for s in specs}
+    m = StackManager()
+    for s in specs:
+        env = dict(os.environ)
+        env.update(localize(s, a.port, sim_over if s.name == "sim" else None))
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        env.setdefault("TQDM_DISABLE", "1")
+        deps = [d for d in s.depends_on if d in names]
+        cmd = gate_argv(deps, endpoint, a.gate_timeout, local_argv(s.command))
+        m.add_process(s.name, "exec " + shlex.join(cmd), env=env)
+    print(f"langcost up: {', '.join(s.name for s in specs)} from {path} on {endpoint}", file=sys.stderr)
+    m.loop()
+    if m.first_stop is not None:
+        name, rc = m.first_stop
+        print(f"langcost up: {name} died (exit code {rc}); stopped the other services", file=sys.stderr)
+        return rc if isinstance(rc, int) and rc > 0 else 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,237 @@
+"""What ``lc-client`` and the stack benchmark do over the network, as plain functions.
+
+``say`` is the interesting one: it resolves the live envs, sends one
+CorrectRequest, and then waits until control's status shows the correction
+applied in every env it was acked for, so "ok" means the robot now plans
+with it. Every failure is a per-env result with a reason, never a silent gap.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from typing import Any
+
+from langcost.stack import protocol as P
+from langcost.stack.inference_step import fmt_envs
+from langcost.stack.session import QueryFailed, alive, error_text, live_envs, query
+
+
+class StackError(RuntimeError):
+    """The stack (or the part a command needs) is not there; exit code 3."""
+
+
+@dataclass
+class EnvResult:
+    env: int
+    ok: bool
+    kind: str | None = None
+    error: str | None = None
+    latency_ms: float = 0.0  # inference: request received -> map published
+    applied_ms: float | None = None  # said -> control applied (control's clock)
+    info: P.CorrectionInfo | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"env": self.env, "kind": self.kind, "ok": self.ok, "error": self.error,
+                "latency_ms": round(self.latency_ms, 3), "applied_ms": None if self.applied_ms is None else round(self.applied_ms, 3)}
+
+
+@dataclass
+class SayResult:
+    id: str
+    text: str
+    said: float
+    acks: list[EnvResult] = field(default_factory=list)
+    reply: P.CorrectReply | None = None
+    elapsed_ms: float = 0.0
+    seen_all: float | None = None  # client clock when every acked env showed the correction applied
+
+    @property
+    def ok(self) -> bool:
+        return bool(self.acks) and all(a.ok for a in self.acks)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"id": self.id, "text": self.text, "ok": self.ok, "elapsed_ms": round(self.elapsed_ms, 3),
+                "inference_ms": round(self.reply.inference_ms, 3) if self.reply else None,
+                "acks": [a.as_dict() for a in self.acks]}
+
+
+def new_id() -> str:
+    return uuid.uuid4().hex[:16]
+
+
+class Client:
+    """A thin layer over a zenoh session speaking the stack's protocol."""
+
+    def __init__(self, session: Any) -> None:
+        self.s = session
+
+    # ---- discovery ----------------------------------------------------------
+    def envs(self) -> list[int]:
+        return live_envs(self.s)
+
+    def alive(self, entity: str | None = None) -> list[tuple[str, str]]:
+        return alive(self.s, entity)
+
+    def require(self, entity: str, hint: str) -> None:
+        if not alive(self.s, entity):
+            raise StackError(f"no {entity} service is live (lc/alive/{entity}/*) — {hint}")
+
+    def target_envs(self, envs: list[int] | None) -> list[int]:
+        if envs:
+            return list(dict.fromkeys(envs))
+        live = self.envs()
+        if not live:
+            raise StackError("no live environments (lc/alive/env/*): is the simulator running? start the stack with `langcost up`")
+        return live
+
+    # ---- corrections ----------------------------------------------------------
+    def say(self, text: str, envs: list[int] | None = None, timeout: float = 10.0, wait_applied: bool = True,
+            preview: bool = False, cid: str | None = None) -> SayResult:
+        """Send a correction and wait for its acks (and, unless ``wait_applied`` is False, for control to apply it)."""
+        t0 = time.monotonic()
+        deadline = t0 + timeout
+        targets = self.target_envs(envs)
+        self.require("inference", "start it with `langcost inference`, or the whole stack with `langcost up`")
+        req = P.CorrectRequest(id=cid or new_id(), text=text, envs=tuple(targets), stamp=time.time(), preview=preview)
+        res = SayResult(id=req.id, text=text, said=req.stamp)
+        seen: dict[int, P.CorrectionInfo] = {}
+        lock = threading.Lock()
+        done = threading.Event()
+        want: set[int] = set(targets)
+
+        def on_status(sample: Any) -> None:
+            try:
+                st = P.Status.decode(sample.payload.to_bytes())
+            except P.ProtocolError:
+                return
+            c = st.correction(req.id)
+            if c is None:
+                return
+            with lock:
+                if st.env in want and st.env not in seen:
+                    seen[st.env] = c
+                    if want <= set(seen):
+                        res.seen_all = time.time()
+                        done.set()
+
+        sub = self.s.declare_subscriber(P.pattern("status"), on_status) if wait_applied and not preview else None
+        try:
+            replies = list(self.s.get(P.key("correct"), payload=req.encode(), timeout=max(0.05, deadline - time.monotonic())))
+            waited = time.monotonic() - t0
+            if not replies:
+                why = (f"inference stopped before answering (after {waited:.1f} s)" if waited < 0.95 * timeout
+                       else f"inference did not answer within {timeout:g} s")
+                res.acks = [EnvResult(e, False, error=why) for e in targets]
+                return res
+            r = replies[0]
+            if r.ok is None:
+                why = f"inference rejected the correction: {error_text(r.err.payload.to_bytes())}"
+                res.acks = [EnvResult(e, False, error=why) for e in targets]
+                return res
+            res.reply = rep = P.CorrectReply.decode(r.ok.payload.to_bytes())
+            by_env = {a.env: a for a in rep.acks}
+            for e in targets:
+                a = by_env.get(e)
+                if a is None:
+                    res.acks.append(EnvResult(e, False, error=f"inference sent no ack for env {e}"))
+                else:
+                    res.acks.append(EnvResult(e, a.ok, a.kind, a.error, a.latency_ms))
+            if not wait_applied or preview:
+                return res
+            with lock:
+                want = {a.env for a in res.acks if a.ok}
+                if want <= set(seen):
+                    done.set()
+            while not done.is_set() and time.monotonic() < deadline:
+                if done.wait(min(0.5, max(0.0, deadline - time.monotonic()))):
+                    break
+                self._poll_applied(req.id, want, seen, lock, done, res)
+            for a in res.acks:
+                if not a.ok:
+                    continue
+                c = seen.get(a.env)
+                if c is None:
+                    a.ok = False
+                    a.error = f"not applied by control within {timeout:g} s (is control running? lc/alive/control/*)"
+                else:
+                    a.info = c
+                    a.applied_ms = (c.applied_stamp - req.stamp) * 1e3
+            return res
+        finally:
+            if sub is not None:
+                sub.undeclare()
+            res.elapsed_ms = (time.monotonic() - t0) * 1e3
+
+    def _poll_applied(self, cid: str, want: set[int], seen: dict[int, P.CorrectionInfo], lock: threading.Lock,
+                      done: threading.Event, res: SayResult) -> None:
+        """Ask control directly, in case a status publication was missed."""
+        with lock:
+            missing = sorted(want - set(seen))
+        if not missing:
+            return
+        sel = P.pattern("status") if len(missing) > 4 else None
+        sels = [sel] if sel else [P.key("status", env=e) for e in missing]
+        for s in sels:
+            try:
+                for st in query(self.s, s, None, P.Status, timeout=0.5):
+                    c = st.correction(cid)
+                    if c is not None and st.env in want:
+                        with lock:
+                            seen.setdefault(st.env, c)
+            except (QueryFailed, P.ProtocolError):
+                pass
+        with lock:
+            if want <= set(seen):
+                res.seen_all = res.seen_all or time.time()
+                done.set()
+
+    # ---- plain queries ----------------------------------------------------------
+    def statuses(self, envs: list[int] | None = None, timeout: float = 2.0) -> list[P.Status]:
+        self.require("control", "start it with `langcost control`")
+        sels = [P.key("status", env=e) for e in envs] if envs else [P.pattern("status")]
+        out: list[P.Status] = []
+        for s in sels:
+            out.extend(query(self.s, s, None, P.Status, timeout))
+        return sorted(out, key=lambda st: st.env)
+
+    def set_goal(self, env: int, goal: tuple[float, float] | None, timeout: float = 2.0) -> P.Status:
+        self.require("control", "start it with `langcost control`")
+        got = query(self.s, P.key("goal", env=env), P.GoalRequest(goal=goal), P.Status, timeout)
+        if not got:
+            raise QueryFailed(f"control did not answer for env {env}")
+        return got[0]
+
+    def clear(self, envs: list[int] | None, timeout: float = 2.0) -> list[int]:
+        self.require("control", "start it with `langcost control`")
+        got = query(self.s, P.key("clear"), P.ClearRequest(envs=tuple(envs or ())), P.EnvList, timeout)
+        if not got:
+            raise QueryFailed("control did not answer lc/control/clear")
+        return list(got[0].envs)
+
+    def reset(self, seed: int | None, envs: list[int] | None, timeout: float = 5.0) -> P.ResetReply:
+        self.require("sim", "start it with `langcost sim`")
+        got = query(self.s, P.key("reset"), P.ResetRequest(seed=seed, envs=tuple(envs or ())), P.ResetReply, timeout)
+        if not got:
+            raise QueryFailed("the simulator did not answer lc/sim/reset")
+        return got[0]
+
+    def scene(self, env: int, timeout: float = 2.0) -> P.SceneInfo:
+        self.require("sim", "start it with `langcost sim`")
+        got = query(self.s, P.key("scene", env=env), None, P.SceneInfo, timeout)
+        if not got:
+            raise StackError(f"the simulator has no env {env} (live envs: {fmt_envs(self.envs())})")
+        return got[0]
+
+    def costmaps(self, env: int, timeout: float = 2.0) -> P.CostMaps | None:
+        try:
+            got = query(self.s, P.key("costmap", env=env), None, P.CostMaps, timeout)
+        except QueryFailed:
+            return None
+        return got[0] if got else None
+
+    def stats(self, entity: str | None = None, timeout: float = 2.0) -> list[P.Stats]:
+        sel = P.pattern("stats", entity=entity) if entity else P.pattern("stats")
+        return sorted(query(self.s, sel, None, P.Stats, timeout), key=lambda s: (s.entity, s.instance))

@@ -1,0 +1,368 @@
+"""Running the stack as local processes: compose.yaml parsing, start order, the liveliness gate, LocalStack.
+
+``langcost up`` reads the same compose.yaml docker compose uses, rewrites its
+endpoints to loopback on the chosen port, and starts each service behind a
+*gate* (``python -m langcost.stack.launch gate --after sim,router -- CMD``)
+that waits for its dependencies' liveliness tokens and then ``exec``s the
+service, so honcho can start every process at once while dependents still
+come up in order. :class:`LocalStack` does the same with plain subprocesses
+for the tests and the benchmark.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import shlex
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from langcost.stack import protocol as P
+from langcost.stack.configs import ZenohConfig
+
+LOCAL_HOST = "127.0.0.1"
+
+
+@dataclass
+class ServiceSpec:
+    """One compose service as a local process."""
+
+    name: str
+    command: list[str]
+    environment: dict[str, str] = field(default_factory=dict)
+    depends_on: list[str] = field(default_factory=list)
+
+
+def load_compose(path: str | Path) -> list[ServiceSpec]:
+    """compose.yaml -> service specs in start order (dependencies first); ValueError naming the problem."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as e:
+        raise ValueError(f"{path}: not valid YAML: {e}") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("services"), dict):
+        raise ValueError(f"{path}: expected a top-level 'services:' mapping")
+    specs = {}
+    for name, svc in doc["services"].items():
+        if not isinstance(svc, dict):
+            raise ValueError(f"{path}: services.{name} must be a mapping")
+        cmd = svc.get("command")
+        if isinstance(cmd, str):
+            cmd = shlex.split(cmd)
+        if not isinstance(cmd, list) or not cmd or not all(isinstance(c, (str, int, float)) for c in cmd):
+            raise ValueError(f"{path}: services.{name}.command must be a non-empty list or string")
+        env = svc.get("environment") or {}
+        if isinstance(env, list):
+            env = dict(e.split("=", 1) if "=" in e else (e, os.environ.get(e, "")) for e in env)
+        if not isinstance(env, dict):
+            raise ValueError(f"{path}: services.{name}.environment must be a mapping or a list of K=V")
+        deps = svc.get("depends_on") or []
+        deps = list(deps) if isinstance(deps, (list, dict)) else None
+        if deps is None:
+            raise ValueError(f"{path}: services.{name}.depends_on must be a list or a mapping")
+        specs[name] = ServiceSpec(str(name), [str(c) for c in cmd], {str(k): "" if v is None else str(v) for k, v in env.items()},
+                                  [str(d) for d in deps])
+    for s in specs.values():
+        for d in s.depends_on:
+            if d not in specs:
+                raise ValueError(f"{path}: services.{s.name}.depends_on names {d!r}, which is not a service")
+    return start_order(list(specs.values()))
+
+
+def start_order(specs: list[ServiceSpec]) -> list[ServiceSpec]:
+    by_name = {s.name: s for s in specs}
+    out: list[ServiceSpec] = []
+    state: dict[str, int] = {}
+
+    def visit(n: str, trail: list[str]) -> None:
+        if state.get(n) == 2:
+            return
+        if state.get(n) == 1:
+            raise ValueError(f"depends_on cycle: {' -> '.join(trail + [n])}")
+        state[n] = 1
+        for d in by_name[n].depends_on:
+            visit(d, trail + [n])
+        state[n] = 2
+        out.append(by_name[n])
+
+    for s in specs:
+        visit(s.name, [])
+    return out
+
+
+def local_argv(command: list[str]) -> list[str]:
+    """Compose's ``langcost ...`` / ``lc-client ...`` -> this interpreter's module invocation."""
+    head, rest = command[0], command[1:]
+    if head == "langcost":
+        return [sys.executable, "-m", "langcost.cli", *rest]
+    if head == "lc-client":
+        return [sys.executable, "-m", "services.client", *rest]
+    return list(command)
+
+
+def local_endpoint(port: int) -> str:
+    return f"tcp/{LOCAL_HOST}:{port}"
+
+
+def localize(spec: ServiceSpec, port: int, overrides: dict[str, str] | None = None) -> dict[str, str]:
+    """The spec's environment with endpoints on loopback ``port`` (compose's ``router`` host means nothing here)."""
+    env = dict(spec.environment)
+    if "LC_ZENOH_LISTEN" in env or spec.name == "router":
+        env["LC_ZENOH_LISTEN"] = local_endpoint(port)
+    env["LC_ZENOH_CONNECT"] = local_endpoint(port)
+    env.update(overrides or {})
+    return env
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((LOCAL_HOST, 0))
+        return int(s.getsockname()[1])
+
+
+# ---- the gate ---------------------------------------------------------------
+
+
+def gate_argv(after: list[str], connect: str, timeout: float, command: list[str]) -> list[str]:
+    return [sys.executable, "-m", "langcost.stack.launch", "gate", "--after", ",".join(after), "--connect", connect,
+            "--timeout", str(timeout), "--", *command]
+
+
+def gate_main(argv: list[str]) -> int:
+    """Wait for ``lc/alive/<dep>/*`` of every dependency, then exec the command."""
+    p = argparse.ArgumentParser(prog="langcost.stack.launch gate")
+    p.add_argument("--after", default="")
+    p.add_argument("--connect", required=True)
+    p.add_argument("--timeout", type=float, default=120.0)
+    p.add_argument("command", nargs=argparse.REMAINDER)
+    a = p.parse_args(argv)
+    cmd = a.command[1:] if a.command and a.command[0] == "--" else a.command
+    deps = [d for d in a.after.split(",") if d]
+    if deps:
+        from langcost.stack.configs import load
+        from langcost.stack.session import NoRouterError, alive, open_session
+
+        zc = load(ZenohConfig, "zenoh", connect=a.connect)
+        deadline = time.monotonic() + a.timeout
+        sess = None
+        try:
+            while sess is None:  # the router itself may still be starting
+                try:
+                    sess = open_session(zc)
+                except NoRouterError:
+                    if "router" not in deps or time.monotonic() > deadline:
+                        raise
+                    time.sleep(0.2)
+            waiting = [d for d in deps if d != "router"]
+            while waiting:
+                waiting = [d for d in waiting if not alive(sess, d, timeout=1.0)]
+                if not waiting:
+                    break
+                if time.monotonic() > deadline:
+                    print(f"gave up after {a.timeout:.0f} s waiting for {', '.join(waiting)} (no lc/alive/<service>/* token)",
+                          file=sys.stderr)
+                    return 3
+                time.sleep(0.2)
+        except NoRouterError as e:
+            print(str(e), file=sys.stderr)
+            return 2
+        finally:
+            if sess is not None:
+                sess.close()
+    sys.stdout.flush()
+    os.execvp(cmd[0], cmd)
+    return 127  # not reached
+
+
+# ---- LocalStack ---------------------------------------------------------------
+
+
+@dataclass
+class Proc:
+    name: str
+    argv: list[str]
+    env: dict[str, str]
+    log_path: Path
+    popen: subprocess.Popen | None = None
+
+
+class LocalStack:
+    """The five services as subprocesses on a loopback port, logs in ``workdir``; always stopped on exit."""
+
+    SERVICES = P.SERVICES
+
+    def __init__(self, workdir: str | Path, envs: int = 3, port: int | None = None, world: str = "2d",
+                 env: dict[str, str] | None = None, service_env: dict[str, dict[str, str]] | None = None) -> None:
+        self.workdir = Path(workdir)
+        self.workdir.mkdir(parents=True, exist_ok=True)
+        self.port = port or free_port()
+        self.n_envs = envs
+        self.world = world
+        self.extra_env = env or {}
+        self.service_env = service_env or {}
+        self.procs: dict[str, Proc] = {}
+        self._session: Any = None
+        self._starts: dict[str, int] = {}
+
+    @property
+    def endpoint(self) -> str:
+        return local_endpoint(self.port)
+
+    def _env(self, name: str) -> dict[str, str]:
+        env = {k: v for k, v in os.environ.items() if not k.startswith("LC_")}
+        env.update({"LC_ZENOH_CONNECT": self.endpoint, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1",
+                    "TOKENIZERS_PARALLELISM": "false", "TQDM_DISABLE": "1"})
+        if name == "router":
+            env["LC_ZENOH_LISTEN"] = self.endpoint
+        if name == "sim":
+            env.update({"LC_SIM_ENVS": str(self.n_envs), "LC_SIM_WORLD": self.world})
+        if name == "control":
+            env["LC_CONTROL_ENVS"] = f"0-{self.n_envs - 1}"
+        env.update(self.extra_env)
+        env.update(self.service_env.get(name, {}))
+        return env
+
+    def start(self, name: str, *args: str) -> Proc:
+        """Start (or restart) one service; its log goes to workdir/NAME.log (appended)."""
+        if name in self.procs and self.running(name):
+            raise RuntimeError(f"{name} is already running")
+        self._starts[name] = self._starts.get(name, 0) + 1
+        argv = [sys.executable, "-m", f"services.{name}", *args]
+        proc = Proc(name, argv, self._env(name), self.workdir / f"{name}.log")
+        with open(proc.log_path, "ab") as log:
+            log.write(f"---- start {self._starts[name]}: {shlex.join(argv)}\n".encode())
+            log.flush()
+            proc.popen = subprocess.Popen(argv, env=proc.env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                          start_new_session=True)
+        self.procs[name] = proc
+        return proc
+
+    def running(self, name: str) -> bool:
+        p = self.procs.get(name)
+        return p is not None and p.popen is not None and p.popen.poll() is None
+
+    def pid(self, name: str) -> int:
+        p = self.procs[name].popen
+        assert p is not None
+        return p.pid
+
+    def session(self) -> Any:
+        if self._session is None:
+            from langcost.stack.session import open_session
+
+            self._session = open_session(ZenohConfig(connect=self.endpoint))
+        return self._session
+
+    def wait_alive(self, names: list[str] | tuple[str, ...], timeout: float = 90.0) -> None:
+        """Block until every named service shows its liveliness token; RuntimeError with its log if one died."""
+        from langcost.stack.session import alive
+
+        deadline = time.monotonic() + timeout
+        waiting = list(names)
+        if "router" in waiting:
+            while True:
+                try:
+                    self.session()
+                    break
+                except ConnectionError:
+                    self._check_died(["router"])
+                    if time.monotonic() > deadline:
+                        raise TimeoutError(f"router not up within {timeout:.0f} s\n{self.log_tail('router')}") from None
+                    time.sleep(0.2)
+        while waiting:
+            self._check_died(waiting)
+            live = {e for e, _ in alive(self.session(), None, timeout=1.0)}
+            waiting = [n for n in waiting if n not in live]
+            if not waiting:
+                return
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"not live within {timeout:.0f} s: {waiting}\n" + "\n".join(self.log_tail(n) for n in waiting))
+            time.sleep(0.2)
+
+    def _check_died(self, names: list[str]) -> None:
+        for n in names:
+            p = self.procs.get(n)
+            if p is not None and p.popen is not None and p.popen.poll() is not None:
+                raise RuntimeError(f"{n} exited with {p.popen.returncode}\n{self.log_tail(n)}")
+
+    def up(self, names: tuple[str, ...] = P.SERVICES, timeout: float = 120.0) -> LocalStack:
+        """Router first, then the rest at once (each service copes with the others' absence)."""
+        if "router" in names:
+            self.start("router")
+            self.wait_alive(["router"], timeout)
+        for n in names:
+            if n != "router":
+                self.start(n)
+        self.wait_alive([n for n in names if n != "router"], timeout)
+        return self
+
+    def signal(self, name: str, sig: int) -> None:
+        if self.running(name):
+            os.killpg(self.pid(name), sig)
+
+    def kill(self, name: str) -> None:
+        """SIGKILL, as a crash would."""
+        self.signal(name, signal.SIGKILL)
+        p = self.procs[name].popen
+        if p is not None:
+            p.wait(10)
+
+    def stop(self, name: str, timeout: float = 10.0) -> int | None:
+        """SIGTERM and wait; SIGKILL if it does not stop in time. Returns the exit code."""
+        p = self.procs.get(name)
+        if p is None or p.popen is None:
+            return None
+        if p.popen.poll() is None:
+            self.signal(name, signal.SIGTERM)
+            try:
+                p.popen.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.signal(name, signal.SIGKILL)
+                p.popen.wait(5)
+        return p.popen.returncode
+
+    def stop_all(self) -> dict[str, int | None]:
+        if self._session is not None:
+            with contextlib.suppress(Exception):
+                self._session.close()
+            self._session = None
+        codes = {}
+        for n in reversed(list(self.procs)):
+            if n != "router":
+                codes[n] = self.stop(n)
+        if "router" in self.procs:
+            codes["router"] = self.stop("router")
+        return codes
+
+    def log_tail(self, name: str, lines: int = 30) -> str:
+        p = self.procs.get(name)
+        if p is None or not p.log_path.exists():
+            return f"[{name}: no log]"
+        tail = p.log_path.read_text(errors="replace").splitlines()[-lines:]
+        return f"---- {name} log tail ----\n" + "\n".join(tail)
+
+    def log(self, name: str) -> str:
+        p = self.procs.get(name)
+        return p.log_path.read_text(errors="replace") if p is not None and p.log_path.exists() else ""
+
+    def __enter__(self) -> LocalStack:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop_all()
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "gate":
+        sys.exit(gate_main(sys.argv[2:]))
+    print("usage: python -m langcost.stack.launch gate --after A,B --connect EP -- COMMAND...", file=sys.stderr)
+    sys.exit(2)
