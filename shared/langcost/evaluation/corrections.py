@@ -67,7 +67,7 @@ from langcost.data.targets import (
 )
 from langcost.evaluation.corrector import Corrector, CorrectorConfig, Grid, RouteUser, astar, path_to_world
 from langcost.evaluation.episodes import EpisodeResult, EpisodeSpec, footprint_distance, run_episodes
-from langcost.evaluation.language_eval import SPEED_MARGIN, evaluate_goal_as_language
+from langcost.evaluation.language_eval import SPEED_MARGIN
 from langcost.language.templates import Instruction, Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor, Prediction
 from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL, CorrectionState, LanguageCost
@@ -399,14 +399,16 @@ def evaluate_corrections(
     }
 
 
-def goal_as_language_row(predictor: CostPredictor, data_dir: str | Path, split: str = "test", seed: int = 0,
-                         max_episodes: int = 0, phrasings: Phrasings | None = None, progress: bool = True) -> dict:
-    """Table I's Goal-as-Language row: hard set, and the solvable goal demos weighted with it by the split's counts."""
+def goal_as_language_row(hard: dict, solvable: dict, data_dir: str | Path, split: str = "test") -> dict:
+    """Table I's Goal-as-Language row from the hard and solvable goal-as-language results.
+
+    Hard: the hard-suite success rate. Solvable + Hard: the solvable goal demos'
+    rate (constraint types left out) and the hard rate, weighted by how many
+    demos and hard episodes the split holds, so subsets give unbiased numbers.
+    """
     from langcost.world.scene import GOAL_TYPES
 
-    hard = evaluate_goal_as_language(predictor, data_dir, split, "hard", phrasings, seed, max_episodes, progress=progress)
-    solv = evaluate_goal_as_language(predictor, data_dir, split, "solvable", phrasings, seed, max_episodes, progress=progress)
-    goal_rows = [r for r in solv["rows"] if r["type"] in GOAL_TYPES]
+    goal_rows = [r for r in solvable.get("rows", []) if r["type"] in GOAL_TYPES]
     _, counts = load_planner_tasks(data_dir, split, "hard")
     h = hard["success_rate"] if hard["episodes"] else None
     s = _rate([r["success"] for r in goal_rows])
@@ -415,8 +417,11 @@ def goal_as_language_row(predictor: CostPredictor, data_dir: str | Path, split: 
     comb = None
     if h is not None and s is not None:
         comb = (s * n_solv + h * counts["hard"]) / max(n_solv + counts["hard"], 1)
-    return {"hard": h, "solvable_plus_hard": comb, "solvable": s, "episodes": {"hard": hard["episodes"], "solvable": len(goal_rows)},
-            "weights": {"solvable_demos": n_solv, "hard": counts["hard"]}, "seconds": hard["seconds"] + solv["seconds"]}
+    elif s is not None:
+        comb = s
+    return {"hard": h, "solvable_plus_hard": comb, "solvable": s,
+            "episodes": {"hard": hard["episodes"], "solvable": len(goal_rows)},
+            "weights": {"solvable_demos": n_solv, "hard": counts["hard"]}}
 
 
 # ---- composition in time --------------------------------------------------------------------
@@ -518,6 +523,8 @@ def evaluate_composition(
         r, base = by[t.index][True], by[t.index][False]
         user = users[(t.index, True)]
         sequence = user.in_order and r.success and all(x is not None and x < r.steps for x in user.reached)
+        base_user = users[(t.index, False)]
+        base_sequence = base_user.in_order and base.success and all(x is not None and x < base.steps for x in base_user.reached)
         if t.constraint == "slower":
             ratio = r.mean_speed / max(base.mean_speed, 1e-9)
             effect, measure = ratio <= 1 - SPEED_MARGIN, {"speed_ratio": ratio}
@@ -536,6 +543,7 @@ def evaluate_composition(
             "constraint_predicted_kind": r.spec.meta["constraint_kind"],
             "goal_reached": bool(r.success), "sequence_success": bool(sequence), "constraint_effect": bool(effect),
             "success": bool(sequence and effect), "steps": r.steps, **measure,
+            "sequence_success_without_constraint": bool(base_sequence),
         })
     n_dir = max((len(t.directives) for t in tasks), default=0)
     return {
@@ -550,10 +558,12 @@ def evaluate_composition(
         "success_rate": _rate([r["success"] for r in rows]) or 0.0,
         "sequence_success_rate": _rate([r["sequence_success"] for r in rows]),
         "constraint_effect_rate": _rate([r["constraint_effect"] for r in rows]),
+        "sequence_success_rate_without_constraint": _rate([r["sequence_success_without_constraint"] for r in rows]),
         "goal_reached_rate": _rate([r["goal_reached"] for r in rows]),
         "directive_reached_rate": [_rate([r["reached"][i] is not None for r in rows]) for i in range(n_dir)],
         "by_constraint": {c: {"episodes": sum(r["constraint"] == c for r in rows),
                               "success_rate": _rate([r["success"] for r in rows if r["constraint"] == c]),
+                              "sequence_success_rate": _rate([r["sequence_success"] for r in rows if r["constraint"] == c]),
                               "constraint_effect_rate": _rate([r["constraint_effect"] for r in rows if r["constraint"] == c])}
                           for c in ("slower", "stay_away")},
         "seconds": time.time() - t0,

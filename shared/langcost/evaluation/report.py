@@ -1,0 +1,451 @@
+"""``langcost report``: run the evaluation suite and write REPORT.md beside the paper's numbers.
+
+Sections: the planner evaluation (from the dataset directory), goal-as-
+language on the split (Table III and Table I's last row), Table I with the
+simulated corrector (Hard, and Solvable + Hard), composition in time (Fig. 7)
+and generalisation (Table IV, 2-D). Each section records the command and
+seed that reproduce it and the time it took; every result is also written as
+JSON beside the report. Figures (PNG): image / C / M / C*M / trajectory
+panels of corrected episodes, success as a function of the success radius,
+and success by path length.
+
+``--quick`` runs a few dozen episodes per section; without ``--data`` it
+first makes a tiny dataset with datagen (for CI).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from langcost.config import Algorithm1Config, WorldConfig
+from langcost.evaluation import corrections as C
+from langcost.evaluation.planner_eval import SPLITS
+
+# The paper's numbers (Sharma et al., RSS 2022)
+PAPER_TABLE1 = {
+    "planner": (0.00, 0.94),
+    "single_correction": (0.81, 0.98),
+    "two_corrections": (0.93, 0.99),
+    "goal_as_language": (0.29, 0.65),
+}
+PAPER_TABLE3 = {  # all, short, medium, long
+    "Above": (0.77, 0.86, 0.83, 0.40),
+    "Below": (0.66, 0.70, 0.77, 0.46),
+    "Left of": (0.45, 0.82, 0.33, 0.12),
+    "Right of": (0.49, 0.92, 0.47, 0.17),
+    "Behind": (0.20, 0.17, 0.26, 0.18),
+    "In front of": (0.76, 0.83, 0.50, None),
+    "Positional": (1.00, 1.00, None, None),
+    "Velocity": (1.00, None, None, None),
+    "Stay Away": (0.95, None, None, None),
+}
+TABLE3_TYPES = {
+    "Above": ("above",), "Below": ("below",), "Left of": ("left_of",), "Right of": ("right_of",),
+    "Behind": ("behind",), "In front of": ("in_front_of",), "Positional": ("go_up", "go_down", "go_left", "go_right"),
+    "Velocity": ("faster", "slower"), "Stay Away": ("stay_away",),
+}
+PAPER_TABLE4 = {"new_language": (17, 20), "unseen_references": (4, 10), "clutter": (15, 15), "unseen_poses": (14, 15)}
+TABLE4_LABELS = {
+    "reference": "Reference (training phrasings)", "new_language": "New language instructions",
+    "unseen_references": "Reference to unseen objects", "clutter": "New objects in background; clutter",
+    "unseen_poses": "Unseen poses for known objects",
+}
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """How big each section is; ``quick`` is a few dozen episodes each."""
+
+    out: Path
+    data: Path | None
+    model: str | None
+    seed: int = 0
+    split: str = "test"
+    quick: bool = False
+    threads: int = 2
+    gal_episodes: int = 0  # per goal-as-language suite (0: all)
+    hard_episodes: int = 0  # Table I, hard suite
+    all_episodes: int = 0  # Table I, solvable + hard suite
+    composition_episodes: int = 0
+    generalisation_episodes: int = 0
+    panels: int = 4
+
+    @classmethod
+    def from_args(cls, a: argparse.Namespace) -> ReportConfig:
+        sizes = dict(gal_episodes=12, hard_episodes=12, all_episodes=16, composition_episodes=8,
+                     generalisation_episodes=8) if a.quick else dict(all_episodes=0, composition_episodes=100)
+        return cls(out=Path(a.out), data=Path(a.data) if a.data else None, model=a.model, seed=a.seed, split=a.split,
+                   quick=a.quick, threads=a.threads, **sizes)
+
+
+@dataclass
+class Section:
+    title: str
+    body: str
+    commands: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+
+
+def pct(x: float | None) -> str:
+    return "–" if x is None else f"{100 * x:.0f}%"
+
+
+def md_table(header: list[str], rows: list[list[str]]) -> str:
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def _cmd(*parts: object) -> str:
+    return "langcost " + " ".join(shlex.quote(str(p)) for p in parts if p is not None and p != "")
+
+
+# ---- figures -------------------------------------------------------------------------------
+COLOURS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
+
+
+def line_plot(series: dict[str, tuple[np.ndarray, np.ndarray]], title: str, xlabel: str, ylabel: str,
+              mark_x: float | None = None, size: tuple[int, int] = (640, 420)) -> np.ndarray:
+    """A small line chart drawn with OpenCV (y in [0, 1])."""
+    w, h = size
+    img = np.full((h, w, 3), 255, np.uint8)
+    x0, y0, x1, y1 = 60, 30, w - 170, h - 50
+    xmax = max((float(np.max(xs)) for xs, _ in series.values() if len(xs)), default=1.0) or 1.0
+    cv2.rectangle(img, (x0, y0), (x1, y1), (0, 0, 0), 1)
+    for k in range(6):
+        yy = int(y1 - (y1 - y0) * k / 5)
+        cv2.line(img, (x0 - 4, yy), (x0, yy), (0, 0, 0), 1)
+        cv2.putText(img, f"{k / 5:.1f}", (x0 - 38, yy + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+        xx = int(x0 + (x1 - x0) * k / 5)
+        cv2.putText(img, f"{xmax * k / 5:.3g}", (xx - 10, y1 + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    if mark_x is not None:
+        xx = int(x0 + (x1 - x0) * mark_x / xmax)
+        cv2.line(img, (xx, y0), (xx, y1), (160, 160, 160), 1)
+    for i, (name, (xs, ys)) in enumerate(series.items()):
+        col = COLOURS[i % len(COLOURS)]
+        pts = np.stack([x0 + (x1 - x0) * np.asarray(xs) / xmax, y1 - (y1 - y0) * np.clip(ys, 0, 1)], axis=1)
+        cv2.polylines(img, [np.round(pts).astype(np.int32).reshape(-1, 1, 2)], False, col, 2, cv2.LINE_AA)
+        cv2.putText(img, name[:22], (x1 + 8, y0 + 16 + 18 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.42, col, 1, cv2.LINE_AA)
+    cv2.putText(img, title, (x0, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, xlabel, ((x0 + x1) // 2 - 60, h - 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(img, ylabel, (4, y0 - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
+def bar_plot(groups: list[str], series: dict[str, list[float | None]], title: str, size: tuple[int, int] = (640, 380)) -> np.ndarray:
+    """Grouped bars (values in [0, 1]; None is left out) drawn with OpenCV."""
+    w, h = size
+    img = np.full((h, w, 3), 255, np.uint8)
+    x0, y0, x1, y1 = 50, 30, w - 150, h - 50
+    cv2.rectangle(img, (x0, y0), (x1, y1), (0, 0, 0), 1)
+    for k in range(6):
+        yy = int(y1 - (y1 - y0) * k / 5)
+        cv2.putText(img, f"{k / 5:.1f}", (x0 - 34, yy + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    gw = (x1 - x0) / max(len(groups), 1)
+    bw = gw * 0.8 / max(len(series), 1)
+    for gi, g in enumerate(groups):
+        cv2.putText(img, g, (int(x0 + gi * gw + gw * 0.3), y1 + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+        for si, vals in enumerate(series.values()):
+            v = vals[gi]
+            if v is None:
+                continue
+            bx = int(x0 + gi * gw + gw * 0.1 + si * bw)
+            cv2.rectangle(img, (bx, int(y1 - (y1 - y0) * v)), (int(bx + bw - 2), y1), COLOURS[si % len(COLOURS)], -1)
+    for si, name in enumerate(series):
+        cv2.putText(img, name[:20], (x1 + 8, y0 + 16 + 18 * si), cv2.FONT_HERSHEY_SIMPLEX, 0.42, COLOURS[si % len(COLOURS)], 1,
+                    cv2.LINE_AA)
+    cv2.putText(img, title, (x0, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    return img
+
+
+def success_curve(distances: list[float], radii: np.ndarray) -> np.ndarray:
+    d = np.asarray(distances, np.float64)
+    return np.array([(d <= r).mean() if len(d) else 0.0 for r in radii])
+
+
+def episode_panels(eps: list[C.CorrectedEpisode], n: int, world: WorldConfig) -> np.ndarray | None:
+    """Per corrected episode: image, C, M, C*M (of its first correction) and the trajectory."""
+    from langcost.viz import caption, colorize, draw_path, draw_point, grid, upscale
+    from langcost.world.render import PixelMap
+
+    algo = Algorithm1Config()
+    chosen = [e for e in eps if e.spoken][:n]
+    if not chosen:
+        return None
+    panels = []
+    pm = PixelMap(world.size_m, world.image_px)
+    for e in chosen:
+        s, u = e.spoken[0], e.user.said[0]
+        img = draw_point(upscale(s.image), u.robot, pm, (255, 255, 255))
+        img = draw_point(img, u.goal, pm, (255, 200, 0), 4)
+        cm = s.cost.masked_cost(algo) if s.kind == "goal" else s.cost.position
+        traj = draw_path(upscale(s.image), e.result.trajectory, pm, (255, 255, 255))
+        traj = draw_point(draw_point(traj, e.task.start, pm, (200, 200, 200), 4), e.task.goal, pm, (40, 220, 40))
+        ok = e.success_with(e.user.cfg.max_corrections, world.success_radius_m)
+        panels += [
+            caption(img, f'"{u.instruction.text}" t={u.t}'),
+            caption(upscale(colorize(s.position)), "C"),
+            caption(upscale(colorize(s.mask)), f"M ({s.kind})"),
+            caption(upscale(colorize(cm)), "C*M"),
+            caption(traj, f"{'reached' if ok else 'missed'} in {e.result.steps} steps, {len(e.user.said)} said"),
+        ]
+    return grid(panels, 5)
+
+
+# ---- the report ------------------------------------------------------------------------------
+class Report:
+    def __init__(self, cfg: ReportConfig) -> None:
+        self.cfg = cfg
+        self.world = WorldConfig()
+        self.sections: list[Section] = []
+        self.figures: list[tuple[str, str]] = []
+        self.json: dict[str, dict] = {}
+        self.kept: list[C.CorrectedEpisode] = []
+        self.curves: dict[str, list[float]] = {}
+
+    @property
+    def data(self) -> Path:
+        assert self.cfg.data is not None
+        return self.cfg.data
+
+    def model_flag(self) -> list[str]:
+        return ["--model", self.cfg.model] if self.cfg.model else []
+
+    def save_json(self, name: str, res: dict) -> str:
+        path = self.cfg.out / f"{name}.json"
+        path.write_text(json.dumps(res, indent=1) + "\n")
+        self.json[name] = res
+        return path.name
+
+    def figure(self, name: str, img: np.ndarray | None, caption: str) -> None:
+        from langcost.viz import save_png
+
+        if img is None:
+            return
+        save_png(img, self.cfg.out / name)
+        self.figures.append((name, caption))
+
+    # -- sections -------------------------------------------------------------------------
+    def planner(self) -> Section:
+        t0 = time.time()
+        top = json.loads((self.data / "summary.json").read_text()) if (self.data / "summary.json").exists() else {}
+        summ = top.get("planner")
+        if summ is None:
+            rows = json.loads((self.data / "planner" / "episodes.json").read_text())
+            summ = {"episodes": len(rows), "success_rate": float(np.mean([r["success"] for r in rows])), "seed": None}
+        by_split = summ.get("by_split", {})
+        body = md_table(["", "ours", "paper"], [
+            ["episodes", str(summ["episodes"]), "–"],
+            ["planner success (all)", pct(summ["success_rate"]), "93.6% (6.4% failed)"],
+            ["hard episodes", str(summ.get("hard_episodes", "–")), "–"],
+            ["stalled next to an object", str(summ.get("hard_stalled_by_object", "–")), "–"],
+        ] + [[f"{sp}: solvable / hard", f"{by_split[sp]['solvable']} / {by_split[sp]['hard']}", "–"] for sp in SPLITS if sp in by_split])
+        self.save_json("planner", summ)
+        return Section("Planner evaluation (the hard set)", body,
+                       [_cmd("datagen", "--envs", top.get("envs", "N"), "--starts", top.get("starts", "S"), "--seed", top.get("seed", "SEED"),
+                             "--px", top.get("px", 64), "--out", self.data)],
+                       time.time() - t0)
+
+    def goal_as_language(self, predictor: object) -> Section:
+        from langcost.evaluation.language_eval import evaluate_goal_as_language
+
+        t0 = time.time()
+        n = self.cfg.gal_episodes
+        args = dict(split=self.cfg.split, seed=self.cfg.seed, max_episodes=n)
+        solv = evaluate_goal_as_language(predictor, self.data, suite="solvable", **args)  # type: ignore[arg-type]
+        hard = evaluate_goal_as_language(predictor, self.data, suite="hard", **args)  # type: ignore[arg-type]
+        self.save_json("goal-as-language-solvable", solv)
+        self.save_json("goal-as-language-hard", hard)
+        self.gal_row = C.goal_as_language_row(hard, solv, self.data, self.cfg.split)
+        rows = solv["rows"]
+        table = []
+        for label, types in TABLE3_TYPES.items():
+            rs = [r for r in rows if r["type"] in types]
+            cells = [C._rate([r["success"] for r in rs])]
+            for length in ("short", "medium", "long"):
+                cells.append(C._rate([r["success"] for r in rs if r["length"] == length]))
+            paper = PAPER_TABLE3[label]
+            table.append([label, str(len(rs))] + [f"{pct(o)} ({pct(p)})" for o, p in zip(cells, paper, strict=True)])
+        body = (f"Solvable set, {solv['episodes']} episodes, overall {pct(solv['success_rate'])} (paper 69%); the paper's "
+                "number in brackets.\n\n" + md_table(["type", "episodes", "all", "short", "medium", "long"], table))
+        self.curves["goal-as-language (solvable)"] = [r["final_distance"] for r in rows if r["type"] not in ("faster", "slower", "stay_away")]
+        lengths = ["short", "medium", "long"]
+        self.figure("success_by_length.png", bar_plot(lengths, {
+            "ours": [C._rate([r["success"] for r in rows if r["length"] == L]) for L in lengths],
+        }, "goal-as-language success by path length (solvable)"), "Goal-as-language success by path length (short < 40 steps, medium 40-60, long > 60).")
+        flags = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
+        if n:
+            flags += ["--max-episodes", n]
+        return Section("Goal-as-language by instruction type (Table III)", body,
+                       [_cmd("eval", "--mode", "goal-as-language", "--suite", s, *flags) for s in ("solvable", "hard")],
+                       time.time() - t0)
+
+    def table1(self, speaker: object) -> Section:
+        t0 = time.time()
+        runs = {}
+        cmds = []
+        for suite, n in (("hard", self.cfg.hard_episodes), ("all", self.cfg.all_episodes)):
+            keep: list[C.CorrectedEpisode] = []
+            res = C.evaluate_corrections(speaker, self.data, 2, self.cfg.split, suite, seed=self.cfg.seed,  # type: ignore[arg-type]
+                                         max_episodes=n, keep=keep)
+            runs[suite] = res
+            self.kept += keep
+            self.curves[f"two corrections ({suite})"] = res["final_distances"]
+            self.save_json(f"table1-{suite}", res)
+            flags = ["--suite", suite, "--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
+            if n:
+                flags += ["--max-episodes", n]
+            cmds.append(_cmd("eval", "--mode", "two-corrections", *flags, "--json", f"table1-{suite}.json"))
+        hard, every = runs["hard"]["table1"], runs["all"]["table1"]
+        gal = getattr(self, "gal_row", {"hard": None, "solvable_plus_hard": None})
+        rows = []
+        for key, label in (("planner", "Planner"), ("planner_rerun", "Planner, run again (no correction)"),
+                           ("single_correction", "Single-correction"), ("two_corrections", "Two-corrections")):
+            paper = PAPER_TABLE1.get(key, (None, None))
+            rows.append([label, pct(hard.get(key, {}).get("hard")), pct(hard.get(key, {}).get("solvable_plus_hard")),
+                         pct(every.get(key, {}).get("solvable_plus_hard")), pct(paper[0]), pct(paper[1])])
+        rows.append(["Goal-as-Language", pct(gal["hard"]), pct(gal["solvable_plus_hard"]), "–",
+                     pct(PAPER_TABLE1["goal_as_language"][0]), pct(PAPER_TABLE1["goal_as_language"][1])])
+        rh = runs["hard"]
+        body = (
+            f"Hard: {rh['episodes']} of the split's {rh['split_counts']['hard']} hard episodes; Solvable + Hard (measured): "
+            f"{runs['all']['episodes']} of its {runs['all']['split_counts']['episodes']} episodes. Budget: "
+            f"{rh['budget']['base_steps']} steps, after a correction at step t at least t + "
+            f"{rh['budget']['extra_steps_per_correction']}. The single-correction row comes from the two-corrections run "
+            "(success before the second correction). 'Solvable + Hard (from Hard)' counts the solvable episodes as the "
+            "recorded planner evaluation did. Model: "
+            f"`{rh['model_path'] or rh['model']}`.\n\n"
+            + md_table(["", "Hard", "Solvable + Hard (from Hard)", "Solvable + Hard (measured)", "paper Hard",
+                        "paper Solvable + Hard"], rows)
+            + f"\n\nHard episodes that succeeded with no correction said: {rh['uncorrected_successes']}; corrections "
+            f"said per episode: {rh['corrections_said']}.\n"
+        )
+        return Section("Goal reaching with corrections (Table I)", body, cmds, time.time() - t0)
+
+    def composition(self, speaker: object) -> Section:
+        t0 = time.time()
+        n = self.cfg.composition_episodes
+        res = C.evaluate_composition(speaker, self.data, self.cfg.split, seed=self.cfg.seed, max_episodes=n)  # type: ignore[arg-type]
+        self.save_json("composition", res)
+        rows = [["all", str(res["episodes"]), pct(res["success_rate"]), pct(res["sequence_success_rate"]),
+                 pct(res["constraint_effect_rate"]), pct(res["sequence_success_rate_without_constraint"])]]
+        for c, v in res["by_constraint"].items():
+            rows.append([c, str(v["episodes"]), pct(v["success_rate"]), pct(v["sequence_success_rate"]),
+                         pct(v["constraint_effect_rate"]), ""])
+        body = (res["definition"] + ". The paper shows this qualitatively (Fig. 7, Discussion); it reports no number.\n\n"
+                + md_table(["constraint", "episodes", "success", "directives in order + goal", "constraint effect",
+                            "in order without the constraint"], rows))
+        flags = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
+        if n:
+            flags += ["--max-episodes", n]
+        return Section("Composition in time with a constraint (Fig. 7)", body, [_cmd("eval", "--mode", "composition", *flags)],
+                       time.time() - t0)
+
+    def generalisation(self, speaker: object) -> Section:
+        t0 = time.time()
+        res = C.evaluate_generalisation(speaker, self.data, self.cfg.split, self.cfg.seed,  # type: ignore[arg-type]
+                                        self.cfg.generalisation_episodes)
+        self.save_json("generalisation", res)
+        rows = []
+        for key, v in res["table4"].items():
+            paper = PAPER_TABLE4.get(key)
+            ours = "not run" if not v["episodes"] else f"{v['successes']}/{v['episodes']} ({pct(v['success_rate'])})"
+            rows.append([TABLE4_LABELS[key], ours, f"{paper[0]}/{paper[1]}" if paper else "–", v["what"]])
+        body = (f"Protocol: {res['protocol']} (the paper's Table IV is on the real robot). Unseen poses: "
+                f"{res['table4']['unseen_poses']['note']}.\n\n" + md_table(["generalisation", "ours", "paper", "what"], rows))
+        return Section("Generalisation (Table IV, 2-D)", body,
+                       ["(run by `langcost report`; `corrections.run_cli` also takes `--mode generalisation` once the CLI "
+                        "lists that mode)"], time.time() - t0)
+
+    # -- output ---------------------------------------------------------------------------------
+    def write(self, argv: list[str], total: float) -> Path:
+        radii = np.linspace(0, 0.05, 51)
+        self.figure("success_vs_radius.png", line_plot({k: (radii * 100, success_curve(v, radii)) for k, v in self.curves.items() if v},
+                                                       "success vs success radius", "radius (cm)", "success",
+                                                       mark_x=self.world.success_radius_m * 100),
+                    f"Success rate as a function of the success radius (from each episode's distance to its goal at the end of its "
+                    f"budget; grey: the paper's radius, {self.world.success_radius_m * 1000:.1f} mm).")
+        self.figure("corrected_episodes.png", episode_panels(self.kept, self.cfg.panels, self.world),
+                    "Corrected episodes: the render with the robot (white) and the instruction's true goal (yellow), the "
+                    "predicted C, M and C*M of the first correction, and the whole trajectory (start grey, task goal green).")
+        lines = [
+            "# langcost evaluation report", "",
+            f"Command: `langcost report {' '.join(shlex.quote(a) for a in argv)}`  ",
+            f"Data: `{self.data}`; model: `{self.cfg.model or 'shipped (langcost/weights/default.pt)'}`; seed {self.cfg.seed}; "
+            f"split {self.cfg.split}; {'quick (small subsets)' if self.cfg.quick else 'full'}; total {total:.0f} s.", "",
+        ]
+        for s in self.sections:
+            lines += [f"## {s.title}", "", s.body, "", f"Took {s.seconds:.1f} s. Reproduce with:", ""]
+            lines += [f"    {c}" for c in s.commands] + [""]
+        if self.figures:
+            lines += ["## Figures", ""]
+            for name, cap in self.figures:
+                lines += [f"![{name}]({name})", "", cap, ""]
+        lines += ["Every section's full result is in the JSON files beside this report: "
+                  + ", ".join(f"`{k}.json`" for k in self.json) + "."]
+        path = self.cfg.out / "REPORT.md"
+        path.write_text("\n".join(lines) + "\n")
+        return path
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="langcost report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", required=True, help="directory for REPORT.md, figures and JSON")
+    p.add_argument("--data", default=None, help="dataset directory (default: with --quick, a tiny one made with datagen)")
+    p.add_argument("--model", default=None, help="checkpoint (default: the shipped model; 'oracle': ground-truth maps)")
+    p.add_argument("--quick", action="store_true", help="a few dozen episodes per section")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--split", default="test", choices=["train", "val", "test", "all"])
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--skip", nargs="*", default=[], choices=["goal-as-language", "table1", "composition", "generalisation"],
+                   help="sections to leave out")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    import sys
+
+    import torch
+    from tqdm import tqdm
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    a = build_parser().parse_args(argv)
+    torch.set_num_threads(a.threads)
+    cfg = ReportConfig.from_args(a)
+    cfg.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    if cfg.data is None:
+        if not cfg.quick:
+            print("langcost report: --data is required without --quick", file=sys.stderr)
+            return 2
+        from langcost.data.datagen import generate_dataset
+
+        data = cfg.out / "data"
+        generate_dataset(data, envs=4, starts=4, seed=cfg.seed, px=32, min_hard=2)
+        cfg = ReportConfig(**{**cfg.__dict__, "data": data, "split": "all"})
+    rep = Report(cfg)
+    speaker = C.make_speaker(cfg.model, rep.world)
+    predictor = speaker.predictor if isinstance(speaker, C.ModelSpeaker) else None
+    steps = [("planner", lambda: rep.planner())]
+    if predictor is not None and "goal-as-language" not in a.skip:
+        steps.append(("goal-as-language", lambda: rep.goal_as_language(predictor)))
+    if "table1" not in a.skip:
+        steps.append(("table1", lambda: rep.table1(speaker)))
+    if "composition" not in a.skip:
+        steps.append(("composition", lambda: rep.composition(speaker)))
+    if "generalisation" not in a.skip:
+        steps.append(("generalisation", lambda: rep.generalisation(speaker)))
+    for name, fn in tqdm(steps, desc="report", unit="section"):
+        tqdm.write(f"report: {name}")
+        rep.sections.append(fn())
+    path = rep.write(argv, time.time() - t0)
+    print(f"wrote {path}")
+    return 0

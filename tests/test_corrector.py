@@ -1,0 +1,159 @@
+"""The simulated corrector: A* around objects, the goal basin, the choice of words, when it speaks."""
+
+from __future__ import annotations
+
+import ast
+import inspect
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from langcost.config import WorldConfig
+from langcost.evaluation import corrector as corrector_mod
+from langcost.evaluation.corrector import (
+    Corrector,
+    CorrectorConfig,
+    Grid,
+    RouteUser,
+    StuckDetector,
+    astar,
+    candidate_goals,
+    choose_instruction,
+    goal_basin,
+    path_to_world,
+)
+from langcost.language.templates import load_phrasings
+from langcost.world.scene import GOAL_TYPES, PlacedObject, Scene
+
+BOX = PlacedObject("cheezit", 0.25, 0.25, 0)  # 15.8 cm along x, 6 cm along y
+
+
+def box_scene() -> Scene:
+    return Scene(seed=1, objects=[BOX], starts=[], config=WorldConfig())
+
+
+def behind_box() -> tuple[tuple[float, float], tuple[float, float]]:
+    """A start right below the box's middle, the goal just above it (the planner's local minimum)."""
+    hx, hy = BOX.half_extents
+    off = WorldConfig().goal_offset_m
+    return (BOX.x, BOX.y - hy - 0.015), (BOX.x, BOX.y + hy + off)
+
+
+def test_astar_goes_around_the_box() -> None:
+    scene = box_scene()
+    grid = Grid.of(scene, 128)
+    start, goal = behind_box()
+    cells = astar(grid, grid.cell(start), grid.cell(goal))
+    assert cells is not None
+    assert cells[0] == grid.cell(start) and cells[-1] == grid.nearest_free(grid.cell(goal))
+    assert not any(grid.blocked[rc] for rc in cells)
+    path = path_to_world(grid, cells)
+    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    assert length > math.dist(start, goal) + 0.1  # it must go round an edge 7.9 cm away
+    hx, _ = BOX.half_extents
+    assert np.abs(path[:, 0] - BOX.x).max() > hx  # it passes beside the box, not through it
+    assert not scene.in_collision(path[:, 0], path[:, 1]).any()
+
+
+def test_astar_returns_none_when_walled_in() -> None:
+    grid = Grid.of(box_scene(), 32)
+    grid.blocked[:, 15:17] = True  # a wall across the whole table
+    assert astar(grid, (5, 2), (5, 30)) is None
+
+
+def test_goal_basin_marks_the_local_minimum() -> None:
+    grid = Grid.of(box_scene(), 128)
+    start, goal = behind_box()
+    basin = goal_basin(grid, grid.nearest_free(grid.cell(goal)))
+    assert basin[grid.nearest_free(grid.cell(goal))]
+    assert not basin[grid.cell(start)]  # greedy descent stalls against the box
+    hx, _ = BOX.half_extents
+    assert basin[grid.cell((BOX.x + hx + 0.02, BOX.y))]  # beside the box it can slide up and over
+
+
+def test_choice_is_the_candidate_nearest_the_waypoint() -> None:
+    scene = box_scene()
+    start, goal = behind_box()
+    ch = choose_instruction(scene, start, goal)
+    assert ch is not None
+    assert ch.goal.type in GOAL_TYPES
+    assert ch.finishes
+    hx, _ = BOX.half_extents
+    assert abs(ch.waypoint[0] - BOX.x) > hx  # the waypoint is past the box's corner
+    grid = Grid.of(scene, 128)
+    basin = goal_basin(grid, grid.nearest_free(grid.cell(goal)))
+    d_best = math.dist((ch.goal.x, ch.goal.y), ch.waypoint)
+    for g in candidate_goals(scene, start, CorrectorConfig().types):
+        if basin[grid.nearest_free(grid.cell((g.x, g.y)))]:
+            assert d_best <= math.dist((g.x, g.y), ch.waypoint) + 1e-9
+    assert d_best < 0.06
+
+
+def test_stuck_detector() -> None:
+    det = StuckDetector(window=10, progress_m=0.005, still_m=0.02)
+    assert not any(det.push(np.array([0.1, 0.1]), (0.4, 0.4)) for _ in range(10))
+    assert det.push(np.array([0.1, 0.1]), (0.4, 0.4))
+    det.reset()
+    moving = [det.push(np.array([0.1 + 0.01 * k, 0.1]), (0.4, 0.1)) for k in range(30)]
+    assert not any(moving)
+
+
+def test_corrector_speaks_once_when_stuck_and_extends_the_budget() -> None:
+    scene = box_scene()
+    start, goal = behind_box()
+    phr = load_phrasings()
+    cfg = CorrectorConfig(max_corrections=1)
+    user = Corrector(scene, goal, phr, np.random.default_rng(0), cfg, base_steps=200)
+    said = [u for t in range(1, 120) if (u := user.observe(np.array(start), t)) is not None]
+    assert len(said) == 1
+    u = said[0]
+    assert u.t == cfg.window_steps + 1
+    texts = [tpl.format(object=e) if "{object}" in tpl else tpl for tpl in phr.templates[u.instruction.type]
+             for e in (phr.objects.get(u.instruction.object or "", [""]))]
+    assert u.instruction.text in texts
+    assert user.budget == max(200, u.t + cfg.extra_steps)
+
+
+def test_second_correction_tries_something_else() -> None:
+    start, goal = behind_box()
+    user = Corrector(box_scene(), goal, load_phrasings(), np.random.default_rng(0), CorrectorConfig(max_corrections=2))
+    said = [u for t in range(1, 200) if (u := user.observe(np.array(start), t)) is not None]
+    assert len(said) == 2
+    assert said[0].goal != said[1].goal
+
+
+def test_corrector_is_silent_when_the_robot_progresses() -> None:
+    start, goal = behind_box()
+    user = Corrector(box_scene(), goal, load_phrasings(), np.random.default_rng(0))
+    path = np.linspace(start, (start[0] + 0.2, start[1]), 100)
+    assert all(user.observe(p, t) is None for t, p in enumerate(path, 1))
+
+
+def test_corrector_never_reads_the_model() -> None:
+    """Only the scene, the robot position and the goal reach the user: no model or planner imports."""
+    tree = ast.parse(Path(inspect.getfile(corrector_mod)).read_text())
+    imported = [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module]
+    imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    assert not [m for m in imported if m.startswith(("langcost.model", "langcost.planner"))]
+    assert list(inspect.signature(Corrector.observe).parameters) == ["self", "pos", "t"]
+
+
+def test_route_user_says_the_next_directive_on_arrival() -> None:
+    scene = box_scene()
+    goals = [g for g in scene.edge_goals()][:2]
+    user = RouteUser(goals, load_phrasings(), np.random.default_rng(0))
+    first = user.observe(np.array([0.05, 0.05]), 1)
+    assert first is not None and first.goal == (goals[0].x, goals[0].y)
+    assert user.observe(np.array([0.06, 0.05]), 2) is None
+    second = user.observe(np.array([goals[0].x, goals[0].y]), 3)
+    assert second is not None and second.goal == (goals[1].x, goals[1].y)
+    user.observe(np.array([goals[1].x, goals[1].y]), 4)
+    assert user.reached == [3, 4] and user.in_order
+
+
+def test_config_validates() -> None:
+    with pytest.raises(ValueError, match="types"):
+        CorrectorConfig(types=("faster",))
+    with pytest.raises(ValueError, match="window_steps"):
+        CorrectorConfig(window_steps=1)
