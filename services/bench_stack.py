@@ -1,0 +1,148 @@
+"""``langcost bench stack``: time from ``say`` to every targeted env's control having applied the cost.
+
+For each size in --envs it starts a real stack (router, sim, perception,
+inference, control as processes on a free loopback port), waits until
+control has a collision mask for every env, then says --repeats corrections
+to all envs and reports medians. All stamps come from one machine's clock:
+
+* ``say_to_applied_ms``: client said -> the last env's control applied it
+* ``request_ms``: said -> inference received the request
+* ``inference_ms``: inference received -> replied (batching, model, publishing the maps); ``model_ms`` is the model call
+* ``transport_ms``: inference published the maps -> control received them (for the env applied last)
+* ``control_ms``: control received -> applied (queueing behind a planning step included)
+* ``client_observed_ms``: said -> the client saw every env's status report it
+
+Example::
+
+    langcost bench stack --envs 1,16,64 --json out/bench-stack.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from langcost.stack.clientlib import Client, SayResult
+from langcost.stack.launch import LocalStack
+
+TEXTS = ("go to the left of the bleach", "go slower", "stay away from the mug", "go to the right of the mustard",
+         "move faster", "go below the cracker box")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="langcost bench stack", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--envs", default="1,16,64", help="comma-separated stack sizes (default 1,16,64)")
+    p.add_argument("--repeats", type=int, default=15, help="corrections per size (default 15)")
+    p.add_argument("--timeout", type=float, default=30.0, help="per correction, seconds")
+    p.add_argument("--json", dest="json_out", default=None, metavar="OUT", help="write the result here")
+    p.add_argument("--workdir", default=None, help="keep the services' logs here (default: a temporary directory)")
+    return p
+
+
+def breakdown(res: SayResult) -> dict[str, float] | None:
+    """Per-correction timings from the reply and control's stamps; None if any env failed."""
+    if not res.ok or res.reply is None:
+        return None
+    infos = [a.info for a in res.acks if a.info is not None]
+    if len(infos) != len(res.acks):
+        return None
+    last = max(infos, key=lambda c: c.applied_stamp)
+    rep = res.reply
+    return {
+        "say_to_applied_ms": (last.applied_stamp - res.said) * 1e3,
+        "request_ms": (rep.received_stamp - res.said) * 1e3,
+        "inference_ms": (rep.published_stamp - rep.received_stamp) * 1e3,
+        "model_ms": rep.inference_ms,
+        "transport_ms": (last.received_stamp - last.published_stamp) * 1e3,
+        "control_ms": (last.applied_stamp - last.received_stamp) * 1e3,
+        "client_observed_ms": ((res.seen_all or time.time()) - res.said) * 1e3,
+    }
+
+
+def wait_observed(cl: Client, n: int, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            sts = cl.statuses()
+            if len(sts) == n and all(s.observed for s in sts):
+                return
+        except Exception:
+            pass
+        time.sleep(0.3)
+    raise TimeoutError(f"control had no collision mask for all {n} envs after {timeout:.0f} s")
+
+
+def bench_size(n: int, repeats: int, timeout: float, workdir: Path) -> dict[str, Any]:
+    with LocalStack(workdir / f"envs-{n}", envs=n) as stack:
+        t0 = time.monotonic()
+        stack.up()
+        startup_s = time.monotonic() - t0
+        cl = Client(stack.session())
+        wait_observed(cl, n, 60.0)
+        for text in TEXTS[:2]:  # warm-up: text encoder cache, first model call
+            cl.say(text, timeout=timeout)
+        rows, failures = [], []
+        for i in range(repeats):
+            res = cl.say(TEXTS[i % len(TEXTS)], timeout=timeout)
+            b = breakdown(res)
+            if b is None:
+                failures.append([a.as_dict() for a in res.acks if not a.ok][:3])
+            else:
+                rows.append(b)
+            time.sleep(0.1)
+    if not rows:
+        raise RuntimeError(f"{n} envs: every correction failed: {failures[:2]}")
+    med = {k: round(statistics.median(r[k] for r in rows), 2) for k in rows[0]}
+    p90 = sorted(r["say_to_applied_ms"] for r in rows)[max(0, int(0.9 * len(rows)) - 1)]
+    return {"median": med, "p90_say_to_applied_ms": round(p90, 2), "ok": len(rows), "failed": len(failures),
+            "failures": failures[:3], "startup_s": round(startup_s, 1)}
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = build_parser().parse_args(argv)
+    try:
+        sizes = [int(x) for x in a.envs.split(",") if x.strip()]
+        if not sizes or min(sizes) < 1:
+            raise ValueError
+    except ValueError:
+        print(f"langcost bench stack: --envs {a.envs!r}: expected sizes like 1,16,64", file=sys.stderr)
+        return 2
+    tmp = None
+    if a.workdir:
+        workdir = Path(a.workdir)
+    else:
+        tmp = tempfile.TemporaryDirectory(prefix="lc-bench-stack-")
+        workdir = Path(tmp.name)
+    out: dict[str, Any] = {"say_to_applied_ms": {}, "breakdown": {}, "repeats": a.repeats,
+                           "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()}}
+    try:
+        for n in sizes:
+            print(f"bench stack: {n} envs ...", file=sys.stderr, flush=True)
+            r = bench_size(n, a.repeats, a.timeout, workdir)
+            out["say_to_applied_ms"][str(n)] = r["median"]["say_to_applied_ms"]
+            out["breakdown"][str(n)] = r
+            print(f"bench stack: {n} envs: say -> applied {r['median']['say_to_applied_ms']:.1f} ms median "
+                  f"({r['ok']} ok, {r['failed']} failed)", file=sys.stderr, flush=True)
+    except (RuntimeError, TimeoutError) as e:
+        print(f"langcost bench stack: {e}", file=sys.stderr)
+        return 1
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    text = json.dumps(out, indent=2)
+    if a.json_out:
+        Path(a.json_out).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.json_out).write_text(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
