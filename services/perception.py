@@ -51,7 +51,7 @@ def handle(svc: Service, core: PerceptionCore, item: Item) -> None:
             check_env_matches("state", env, st.env)
             core.on_state(st)
         elif item.tag == "latest":
-            P.expect_empty(item.payload, "lc/perception/latest/{env}")
+            P.expect_empty(item.payload, P.KEY_TEMPLATES["latest"])
             envs = query_envs("latest", item.key, sorted(core.observations))
             obs = [(e, core.latest(e)) for e in envs]
             missing = [e for e, o in obs if o is None]

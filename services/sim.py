@@ -68,7 +68,7 @@ class SimService:
                 check_env_matches("cmd", env, cmd.env)
                 core.command(cmd)
             elif item.tag == "scene":
-                P.expect_empty(item.payload, "lc/env/{env}/scene")
+                P.expect_empty(item.payload, P.KEY_TEMPLATES["scene"])
                 envs = query_envs("scene", item.key, list(range(core.n)))
                 for e in envs:
                     core.check_env(e)

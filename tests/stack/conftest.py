@@ -1,0 +1,114 @@
+"""Fixtures that run the real services as processes on a free loopback port and always stop them."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from langcost.stack import protocol as P
+from langcost.stack.clientlib import Client
+from langcost.stack.launch import LocalStack
+
+N_ENVS = 3
+
+
+@pytest.fixture(scope="module")
+def stack_module(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LocalStack]:
+    """Router, sim (2-D, 3 envs), perception, inference and control, shared by a module's tests."""
+    st = LocalStack(tmp_path_factory.mktemp("stack"), envs=N_ENVS,
+                    env={"LC_PLANNER_PARTICLES": "200", "LC_LOG_LEVEL": "INFO"})
+    try:
+        st.up(timeout=150)
+        wait_observed(Client(st.session()), N_ENVS, 60)
+        yield st
+    finally:
+        codes = st.stop_all()
+        bad = {n: c for n, c in codes.items() if c not in (0, None, -9)}
+        if bad:
+            print("services exited with", bad, file=sys.stderr)
+
+
+@pytest.fixture
+def stack(stack_module: LocalStack) -> LocalStack:
+    """The module's stack with every service running (a test that killed one gets it back)."""
+    dead = [n for n in P.SERVICES if not stack_module.running(n)]
+    for n in dead:
+        stack_module.start(n)
+    if dead:
+        stack_module.wait_alive(dead, timeout=120)
+        if "control" in dead or "perception" in dead:
+            wait_observed(Client(stack_module.session()), N_ENVS, 60)
+    return stack_module
+
+
+@pytest.fixture
+def client(stack: LocalStack) -> Client:
+    return Client(stack.session())
+
+
+def wait_observed(cl: Client, n: int, timeout: float) -> None:
+    """Until control has a collision mask from perception for all n envs."""
+    deadline = time.monotonic() + timeout
+    last: Any = None
+    while time.monotonic() < deadline:
+        try:
+            last = cl.statuses()
+            if len(last) == n and all(s.observed for s in last):
+                return
+        except Exception as e:  # control may still be starting
+            last = e
+        time.sleep(0.3)
+    raise TimeoutError(f"control not observing all {n} envs: {last}")
+
+
+def run_client(stack: LocalStack | None, *args: str, timeout: float = 60, connect: str | None = None) -> subprocess.CompletedProcess:
+    """lc-client as a real process."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("LC_")}
+    env["LC_ZENOH_CONNECT"] = connect or (stack.endpoint if stack else "tcp/127.0.0.1:1")
+    return subprocess.run([sys.executable, "-m", "services.client", *args], env=env, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def say_json(stack: LocalStack, text: str, *extra: str, timeout: float = 20) -> tuple[int, dict]:
+    r = run_client(stack, "say", text, "--json", "--timeout", str(timeout), *extra, timeout=timeout + 30)
+    try:
+        return r.returncode, json.loads(r.stdout)
+    except json.JSONDecodeError:
+        raise AssertionError(f"lc-client say printed no JSON (rc {r.returncode}):\n{r.stdout}\n{r.stderr}") from None
+
+
+def states_now(stack: LocalStack, seconds: float = 0.5) -> dict[int, P.EnvState]:
+    """The latest state of each env heard within ``seconds``."""
+    got: dict[int, P.EnvState] = {}
+
+    def on(sample: Any) -> None:
+        st = P.EnvState.decode(sample.payload.to_bytes())
+        got[st.env] = st
+
+    sub = stack.session().declare_subscriber(P.pattern("state"), on)
+    time.sleep(seconds)
+    sub.undeclare()
+    return dict(got)
+
+
+def collect(stack: LocalStack, name: str, cls: type[P.M], seconds: float) -> list[P.M]:
+    got: list[P.M] = []
+
+    def on(sample: Any) -> None:
+        got.append(cls.decode(sample.payload.to_bytes()))
+
+    sub = stack.session().declare_subscriber(P.pattern(name), on)
+    time.sleep(seconds)
+    sub.undeclare()
+    return got
+
+
+def repo_root() -> Path:
+    return Path(__file__).resolve().parents[2]

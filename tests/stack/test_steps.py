@@ -1,0 +1,345 @@
+"""The services' pure steps, without zenoh: watchdog, perception, inference batching, control."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
+from langcost.model.inference import Prediction
+from langcost.stack import protocol as P
+from langcost.stack.configs import ControlConfig, InferenceConfig, PerceptionConfig, SimConfig
+from langcost.stack.control_step import ControlCore
+from langcost.stack.inference_step import InferenceCore, Pending, fmt_envs
+from langcost.stack.perception_step import PerceptionCore, observe, pixel_map
+from langcost.stack.sim_step import SimCore, StepError, Ticker, make_world
+from langcost.world.render import collision_mask
+
+WORLD = WorldConfig()
+
+
+def sim(n: int = 2, watchdog: int = 3) -> SimCore:
+    cfg = SimConfig(envs=n, watchdog_ticks=watchdog, camera_every=4)
+    return SimCore(make_world(cfg, WORLD), cfg, WORLD)
+
+
+def cmd(env: int, ax: float, ay: float = 0.0, tick: int = 0) -> P.Command:
+    return P.Command(env=env, tick=tick, stamp=1.0, accel=(ax, ay))
+
+
+# ---- sim ----------------------------------------------------------------------
+
+
+def test_sim_is_braked_until_commanded_and_moves_with_commands() -> None:
+    s = sim()
+    st = s.step()
+    assert all(x.braked for x in st) and all(x.velocity == (0.0, 0.0) for x in st)
+    start = np.array(st[0].position)
+    for _ in range(3):
+        s.command(cmd(0, 0.3))
+        st = s.step()
+    assert not st[0].braked and st[1].braked
+    assert st[0].position[0] > start[0] + 1e-3  # moved along +x (or was blocked, which the scene makes unlikely here)
+    assert st[0].velocity[0] > 0
+
+
+def test_watchdog_brakes_after_n_silent_ticks_and_recovers() -> None:
+    s = sim(watchdog=3)
+    s.command(cmd(0, 0.3))
+    for _ in range(4):  # the command's own step and 3 more without a new one
+        st = s.step()
+        assert not st[0].braked
+        assert s.newly_braked == []
+    st = s.step()  # more than 3 steps since the last command: stale
+    assert st[0].braked and st[0].velocity == (0.0, 0.0) and s.newly_braked == [0]
+    p = st[0].position
+    st = s.step()
+    assert st[0].position == p and s.newly_braked == []  # held still, reported once
+    s.command(cmd(0, -0.3))
+    assert not s.step()[0].braked
+
+
+def test_sim_rejects_unknown_envs_and_resets() -> None:
+    s = sim()
+    with pytest.raises(StepError, match="unknown env 5"):
+        s.command(cmd(5, 0.0))
+    seeds = [x.scene_seed for x in s.states()]
+    rep = s.reset(P.ResetRequest(seed=10, envs=(1,)))
+    assert rep.envs == (1,) and rep.seeds == (11,)
+    assert [x.scene_seed for x in s.states()] == [seeds[0], 11]
+    info = s.scene_info(1)
+    assert info.scene_seed == 11 and len(info.trajectory) == 1
+    with pytest.raises(StepError):
+        s.reset(P.ResetRequest(envs=(9,)))
+
+
+def test_camera_frames_and_trajectory() -> None:
+    s = sim()
+    f = s.camera(0)
+    assert f.rgb.shape == (WORLD.image_px, WORLD.image_px, 3) and f.height.max() > 0.02
+    assert P.CameraFrame.decode(f.encode()).env == 0
+    for _ in range(4):
+        s.step()
+    assert s.camera_due()
+    assert s.scene_info(0).trajectory.shape == (5, 2)
+
+
+def test_ticker_keeps_a_fixed_rate_and_resyncs() -> None:
+    t = [0.0]
+    tk = Ticker(0.1, clock=lambda: t[0])
+    assert tk.delay() == 0.0
+    t[0] = 0.03
+    assert tk.delay() == pytest.approx(0.07)
+    t[0] = 1.0  # far behind
+    assert tk.delay() < 0 and tk.overruns == 1
+    t[0] = 1.0
+    assert tk.delay() == pytest.approx(0.1)
+
+
+# ---- perception ---------------------------------------------------------------------
+
+
+def test_perception_mask_comes_from_the_height_channel_only() -> None:
+    s = sim()
+    frame = s.camera(0)
+    obs = observe(frame, PerceptionConfig())
+    truth = collision_mask(s.world.scenes[0], WORLD.image_px)
+    assert obs.collision.dtype == np.uint8 and set(np.unique(obs.collision)) <= {0, 1}
+    assert (obs.collision == truth.astype(np.uint8)).mean() > 0.97
+    # an obstacle the simulator does not know about, visible only in the height channel
+    h = np.array(frame.height)
+    h[:10, :10] = 0.1
+    seen = observe(frame.replace(height=h), PerceptionConfig())
+    assert seen.collision[:10, :10].all()
+    assert pixel_map(obs).px == WORLD.image_px and pixel_map(obs).size_m == WORLD.size_m
+
+
+def test_perception_uses_the_newest_robot_position() -> None:
+    core = PerceptionCore(PerceptionConfig())
+    s = sim()
+    frame = s.camera(0)
+    obs = core.on_frame(frame)
+    assert obs.robot_xy == frame.robot_xy
+    st = P.EnvState(env=0, tick=frame.tick + 3, stamp=1, position=(0.11, 0.22), velocity=(0, 0), scene_seed=frame.scene_seed)
+    core.on_state(st)
+    assert core.latest(0).robot_xy == (0.11, 0.22)
+    old = st.replace(tick=0, position=(0.3, 0.3), scene_seed=frame.scene_seed + 1)  # another scene: not this frame's robot
+    core.on_state(old)
+    assert core.latest(0).robot_xy == frame.robot_xy
+    assert core.latest(1) is None
+
+
+# ---- inference ----------------------------------------------------------------------------
+
+
+class FakePredictor:
+    """Counts calls; a constraint for texts with 'slow', a goal mask otherwise."""
+
+    px = 16
+
+    def __init__(self, fail: bool = False) -> None:
+        self.calls: list[tuple[str, int]] = []
+        self.fail = fail
+
+    def predict(self, text: str, images: np.ndarray, robot_xy: np.ndarray, size_m: float = 0.5) -> list[Prediction]:
+        self.calls.append((text, len(images)))
+        if self.fail:
+            raise RuntimeError("out of memory")
+        out = []
+        for _ in images:
+            mask = np.ones((16, 16), np.float32) if "slow" in text else np.eye(16, dtype=np.float32)
+            kind = "constraint" if "slow" in text else "goal"
+            out.append(Prediction(position=np.full((16, 16), 0.3, np.float32), velocity=np.full((16, 16), 0.5, np.float32),
+                                  mask=mask, kind=kind))
+        return out
+
+
+def obs(env: int, tick: int = 1, px: int = 32) -> P.Observation:
+    return P.Observation(env=env, tick=tick, stamp=1.0, scene_seed=env, size_m=0.5, robot_xy=(0.1, 0.1),
+                         image=np.zeros((px, px, 3), np.uint8), collision=np.zeros((px, px), np.uint8))
+
+
+def inference(n: int = 3, fail: bool = False) -> tuple[InferenceCore, FakePredictor]:
+    fp = FakePredictor(fail)
+    core = InferenceCore(fp, InferenceConfig(cost_px=24), clock=lambda: 100.0)
+    for e in range(n):
+        core.on_observation(obs(e))
+    return core, fp
+
+
+def req(cid: str, text: str, envs: tuple[int, ...] = (), preview: bool = False) -> Pending:
+    return Pending(P.CorrectRequest(id=cid, text=text, envs=envs, stamp=99.0, preview=preview), received=99.5)
+
+
+def test_one_model_call_per_text_over_the_union_of_envs() -> None:
+    core, fp = inference()
+    answers = core.answer([req("a", "go left", (0, 1)), req("b", "go left", (1, 2)), req("c", "go slower", (0,))])
+    assert sorted(fp.calls) == [("go left", 3), ("go slower", 1)]
+    a, b, c = answers
+    assert [x.env for x in a.reply.acks] == [0, 1] and all(x.ok and x.kind == "goal" for x in a.reply.acks)
+    assert [lc.env for lc in b.lcosts] == [1, 2] and all(lc.id == "b" for lc in b.lcosts)
+    assert c.reply.acks[0].kind == "constraint" and c.lcosts[0].mask.all()
+    lc = a.lcosts[0]
+    assert lc.position.shape == (24, 24) and lc.mask.dtype == np.uint8
+    assert lc.said_stamp == 99.0 and lc.received_stamp == 99.5 and lc.inference_ms == pytest.approx(500.0)
+    assert a.reply.batch == 3
+
+
+def test_every_targeted_env_gets_an_ack() -> None:
+    core, fp = inference(2)
+    core.on_state(P.EnvState(env=5, tick=1, stamp=1, position=(0.1, 0.1), velocity=(0, 0)))
+    (ans,) = core.answer([req("a", "go left", (0, 99, 5, 0))])
+    acks = {a.env: a for a in ans.reply.acks}
+    assert list(acks) == [0, 99, 5]  # in order, repeats dropped
+    assert acks[0].ok
+    assert not acks[99].ok and "unknown env 99" in acks[99].error and "0-1, 5" in acks[99].error
+    assert not acks[5].ok and "no observation yet" in acks[5].error
+    assert [lc.env for lc in ans.lcosts] == [0]
+    assert core.missing([req("x", "go", (0, 5, 99))]) == [5, 99]
+
+
+def test_bad_text_and_model_failure_become_error_acks() -> None:
+    core, fp = inference(2)
+    (ans,) = core.answer([req("a", "   ", (0, 1))])
+    assert [a.ok for a in ans.reply.acks] == [False, False] and "empty" in ans.reply.acks[0].error and not fp.calls
+    core, fp = inference(2, fail=True)
+    (ans,) = core.answer([req("a", "go left", ())])  # empty envs: every env with an observation
+    assert [a.env for a in ans.reply.acks] == [0, 1]
+    assert all("model failed: RuntimeError: out of memory" in a.error for a in ans.reply.acks)
+    assert not ans.lcosts
+
+
+def test_preview_returns_maps_and_publishes_nothing() -> None:
+    core, _ = inference(2)
+    (ans,) = core.answer([req("a", "go left", (0,), preview=True)])
+    assert not ans.lcosts and len(ans.reply.previews) == 1
+    pv = ans.reply.previews[0]
+    assert pv.position.shape == (16, 16) and pv.image.shape == (32, 32, 3)
+
+
+def test_inference_uses_the_freshest_robot_position() -> None:
+    core, _ = inference(1)
+    core.on_state(P.EnvState(env=0, tick=5, stamp=1, position=(0.4, 0.3), velocity=(0, 0), scene_seed=0))
+    assert core.robot_xy(0) == (0.4, 0.3)
+    core.on_observation(obs(0, tick=9))
+    assert core.robot_xy(0) == (0.1, 0.1)
+
+
+def test_fmt_envs() -> None:
+    assert fmt_envs([3, 0, 1, 2, 7, 9, 10]) == "0-3, 7, 9-10"
+    assert fmt_envs([]) == "none"
+
+
+# ---- control ------------------------------------------------------------------------------
+
+
+def control(envs: list[int] | None = None) -> ControlCore:
+    t = [1000.0]
+    core = ControlCore(envs or [0, 1], ControlConfig(map_px=32, status_every=3), PlannerConfig(particles=32, horizon=8, knots=4),
+                       WORLD, Algorithm1Config(), clock=lambda: t[0])
+    core._t = t  # type: ignore[attr-defined]
+    return core
+
+
+def state(env: int, tick: int = 1, xy: tuple[float, float] = (0.1, 0.1), seed: int = 0) -> P.EnvState:
+    return P.EnvState(env=env, tick=tick, stamp=1.0, position=xy, velocity=(0.05, 0.0), scene_seed=seed)
+
+
+def lcost(env: int, cid: str, kind: str, px: int = 16) -> P.LanguageCostMsg:
+    mask = np.ones((px, px), np.uint8) if kind == "constraint" else np.eye(px, dtype=np.uint8)
+    return P.LanguageCostMsg(env=env, id=cid, text=f"text {cid}", kind=kind, position=np.full((px, px), 0.2, np.float32),
+                             velocity=np.full((px, px), 0.5, np.float32), mask=mask, said_stamp=990.0, received_stamp=990.1,
+                             published_stamp=990.2, inference_ms=30.0)
+
+
+def test_lcost_applied_once_per_id_and_constraints_stack() -> None:
+    core = control()
+    for e in (0, 1):
+        core.on_state(state(e))
+    assert core.on_lcost(lcost(0, "d1", "goal"), received=999.0) == ("goal", True)
+    assert core.on_lcost(lcost(0, "d1", "goal")) == ("goal", False)  # repeat: no-op
+    assert core.on_lcost(lcost(0, "c1", "constraint"))[0] == "constraint"
+    assert core.on_lcost(lcost(0, "c2", "constraint"))[0] == "constraint"
+    st = core.status(0)
+    assert st.mode == "language_goal"
+    assert st.active == ("d1", "c1", "c2")
+    assert [c.id for c in st.corrections] == ["d1", "c1", "c2"]
+    assert len(core.ctrl.corrections[0].constraints) == 2
+    d1 = st.correction("d1")
+    assert d1 is not None and d1.said_stamp == 990.0 and d1.received_stamp == 999.0 and d1.applied_stamp == 1000.0
+    assert core.status(1).active == () and core.status(1).mode == "idle"
+    assert core.changed == {0, 1} or core.changed == {0}
+
+
+def test_a_new_directive_replaces_the_old_one_in_the_status() -> None:
+    core = control()
+    core.on_state(state(0))
+    core.on_lcost(lcost(0, "d1", "goal"))
+    core.on_lcost(lcost(0, "d2", "goal"))
+    st = core.status(0)
+    assert st.active == ("d2",) and [c.state for c in st.corrections] == ["replaced", "active"]
+
+
+def test_goal_clear_and_distance() -> None:
+    core = control()
+    core.on_state(state(0, xy=(0.1, 0.1)))
+    core.set_goal(0, (0.4, 0.5))
+    st = core.status(0)
+    assert st.mode == "task" and st.goal == (0.4, 0.5) and st.distance_to_goal == pytest.approx(0.5) and not st.reached
+    core.set_goal(0, (0.1, 0.102))
+    assert core.status(0).reached
+    with pytest.raises(StepError, match="outside the workspace"):
+        core.set_goal(0, (2.0, 0.1))
+    core.on_lcost(lcost(0, "c1", "constraint"))
+    assert core.clear(()) == [0, 1]
+    assert core.status(0).active == () and core.status(0).corrections[0].state == "cleared"
+    with pytest.raises(StepError, match="unknown env 7"):
+        core.clear((7,))
+
+
+def test_step_waits_for_all_states_or_the_timeout_and_holds_unobserved_envs() -> None:
+    core = control()
+    assert not core.due()
+    core.on_state(state(0, tick=4), now=1000.0)
+    assert not core.due(now=1000.01)
+    assert core.due(now=1000.0 + 0.6 * WORLD.dt)  # step timeout with a partial set
+    core.on_state(state(1, tick=4), now=1000.0)
+    assert core.due()
+    cmds = core.step()
+    assert [c.env for c in cmds] == [0, 1] and all(c.tick == 4 for c in cmds)
+    # no collision mask yet: the command cancels the velocity instead of planning
+    assert cmds[0].accel == pytest.approx((-0.3, 0.0))
+    assert not core.due()
+    core.on_observation(obs(0, px=64).replace(scene_seed=0))
+    core.on_state(state(0, tick=5))
+    core.on_state(state(1, tick=5))
+    cmds = core.step()
+    assert cmds[0].accel != pytest.approx((-0.3, 0.0))  # planned
+    assert core.status(0).observed and not core.status(1).observed
+
+
+def test_a_new_scene_drops_old_corrections_and_mask() -> None:
+    core = control()
+    core.on_state(state(0, seed=0))
+    core.on_observation(obs(0).replace(scene_seed=0))
+    core.on_lcost(lcost(0, "c1", "constraint"))
+    core.on_state(state(0, seed=42))
+    st = core.status(0)
+    assert st.active == () and not st.observed
+    assert not core.on_observation(obs(0).replace(scene_seed=0))  # a frame of the old scene
+    assert core.on_observation(obs(0).replace(scene_seed=42))
+
+
+def test_status_cadence_and_costmaps() -> None:
+    core = control()
+    for tick in range(1, 4):
+        for e in (0, 1):
+            core.on_state(state(e, tick=tick))
+        core.step()
+        due = core.status_due()
+        assert due == ([0, 1] if core.steps % 3 == 0 else sorted(due))
+    core.on_lcost(lcost(1, "d1", "goal"))
+    maps = core.costmaps(1)
+    assert maps.goal.shape == (32, 32) and maps.goal.max() > 0 and maps.constraint.max() == 0
+    assert core.costmaps(0).goal.max() == 0
+    with pytest.raises(StepError):
+        core.costmaps(3)
