@@ -22,8 +22,10 @@ N_ENVS = 3
 @pytest.fixture(scope="module")
 def stack_module(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LocalStack]:
     """Router, sim (2-D, 3 envs), perception, inference and control, shared by a module's tests."""
-    st = LocalStack(tmp_path_factory.mktemp("stack"), envs=N_ENVS,
-                    env={"LC_PLANNER_PARTICLES": "200", "LC_LOG_LEVEL": "INFO"})
+    env = {"LC_PLANNER_PARTICLES": "200", "LC_LOG_LEVEL": "INFO"}
+    if os.environ.get("LANGCOST_TEST_CHECKPOINT"):  # run against another model than the shipped one
+        env["LC_INFERENCE_CHECKPOINT"] = os.environ["LANGCOST_TEST_CHECKPOINT"]
+    st = LocalStack(tmp_path_factory.mktemp("stack"), envs=N_ENVS, env=env)
     try:
         st.up(timeout=150)
         wait_observed(Client(st.session()), N_ENVS, 60)

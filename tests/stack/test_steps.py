@@ -7,9 +7,9 @@ import pytest
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.model.inference import Prediction
 from langcost.stack import protocol as P
-from langcost.stack.configs import ControlConfig, InferenceConfig, PerceptionConfig, SimConfig
+from langcost.stack.configs import ControlConfig, InferenceConfig, PerceptionConfig, SimConfig, fmt_envs
 from langcost.stack.control_step import ControlCore
-from langcost.stack.inference_step import InferenceCore, Pending, fmt_envs
+from langcost.stack.inference_step import InferenceCore, Pending
 from langcost.stack.perception_step import PerceptionCore, observe, pixel_map
 from langcost.stack.sim_step import SimCore, StepError, Ticker, make_world
 from langcost.world.render import collision_mask

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from langcost.stack import protocol as P
-from langcost.stack.inference_step import fmt_envs
+from langcost.stack.configs import fmt_envs
 from langcost.stack.session import QueryFailed, alive, error_text, live_envs, query
 
 

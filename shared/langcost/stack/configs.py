@@ -8,6 +8,7 @@ line flags override both. Each config validates itself and names the field.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -190,6 +191,22 @@ def parse_env_list(text: str) -> list[int]:
                 raise
             raise ValueError(f"envs: cannot parse {part!r} (use 0,1,2 or 0-63)") from None
     return sorted(set(out))
+
+
+def fmt_envs(envs: Iterable[int]) -> str:
+    """``[0, 1, 2, 5]`` -> ``"0-2, 5"`` for messages."""
+    xs = sorted(set(envs))
+    if not xs:
+        return "none"
+    parts, start, prev = [], xs[0], xs[0]
+    for x in xs[1:] + [None]:  # type: ignore[operator]
+        if x is not None and x == prev + 1:
+            prev = x
+            continue
+        parts.append(str(start) if start == prev else f"{start}-{prev}")
+        if x is not None:
+            start = prev = x
+    return ", ".join(parts)
 
 
 def load(cls: type[T], service: str, **overrides: Any) -> T:

@@ -19,8 +19,7 @@ from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.planner.controller import BatchedController
 from langcost.planner.correction import LanguageCost
 from langcost.stack import protocol as P
-from langcost.stack.configs import ControlConfig
-from langcost.stack.inference_step import fmt_envs
+from langcost.stack.configs import ControlConfig, fmt_envs
 from langcost.stack.sim_step import StepError
 
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from langcost.model.inference import Prediction, validate_text
 from langcost.stack import protocol as P
-from langcost.stack.configs import InferenceConfig
+from langcost.stack.configs import InferenceConfig, fmt_envs
 
 
 class PredictorLike(Protocol):
@@ -26,22 +26,6 @@ class PredictorLike(Protocol):
     def px(self) -> int: ...
 
     def predict(self, text: str, images: np.ndarray, robot_xy: np.ndarray, size_m: float = 0.5) -> list[Prediction]: ...
-
-
-def fmt_envs(envs: Iterable[int]) -> str:
-    """``[0, 1, 2, 5]`` -> ``"0-2, 5"`` for messages."""
-    xs = sorted(set(envs))
-    if not xs:
-        return "none"
-    parts, start, prev = [], xs[0], xs[0]
-    for x in xs[1:] + [None]:  # type: ignore[operator]
-        if x is not None and x == prev + 1:
-            prev = x
-            continue
-        parts.append(str(start) if start == prev else f"{start}-{prev}")
-        if x is not None:
-            start = prev = x
-    return ", ".join(parts)
 
 
 @dataclass

@@ -1,0 +1,296 @@
+"""The whole stack as real processes on loopback: corrections, bad input, and services dying."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import msgpack
+import numpy as np
+import pytest
+from conftest import N_ENVS, collect, run_client, say_json, states_now, wait_observed
+from langcost.stack import protocol as P
+from langcost.stack.clientlib import Client
+from langcost.stack.launch import LocalStack, free_port
+
+pytestmark = pytest.mark.stack
+
+ALL = list(range(N_ENVS))
+
+
+def fresh_scenes(stack: LocalStack, client: Client, seed: int) -> None:
+    """New scenes, robots at their starts, no corrections; wait until control sees the new masks."""
+    client.reset(seed, None)
+    time.sleep(0.5)
+    wait_observed(client, N_ENVS, 30)
+
+
+def mean_accel(cmds: list[P.Command]) -> dict[int, np.ndarray]:
+    by: dict[int, list[tuple[float, float]]] = {}
+    for c in cmds:
+        by.setdefault(c.env, []).append(c.accel)
+    return {e: np.mean(v, axis=0) for e, v in by.items()}
+
+
+def test_client_without_a_router_says_how_to_start_one() -> None:
+    port = free_port()
+    r = run_client(None, "envs", connect=f"tcp/127.0.0.1:{port}", timeout=30)
+    assert r.returncode == 2
+    assert f"no langcost router at tcp/127.0.0.1:{port}" in r.stderr and "langcost up" in r.stderr
+
+
+def test_say_applies_the_directive_and_the_robots_respond(stack: LocalStack, client: Client) -> None:
+    fresh_scenes(stack, client, seed=100)
+    assert client.envs() == ALL
+    before_cmds = mean_accel(collect(stack, "cmd", P.Command, 1.0))
+    before = states_now(stack)
+    rc, out = say_json(stack, "go to the left of the bleach")
+    assert rc == 0, out
+    assert [a["env"] for a in out["acks"]] == ALL
+    assert all(a["ok"] and a["kind"] in ("goal", "constraint") and a["error"] is None for a in out["acks"]), out
+    for st in client.statuses():
+        info = st.correction(out["id"])
+        assert info is not None and info.state == "active" and info.applied_stamp > 0, st
+        assert out["id"] in st.active
+        kind = next(a["kind"] for a in out["acks"] if a["env"] == st.env)
+        assert info.kind == kind
+        if kind == "goal":
+            assert st.mode == "language_goal"
+            maps = client.costmaps(st.env)
+            assert maps is not None and float(np.asarray(maps.goal).max()) > 0  # the directive's cost is what control plans with
+    time.sleep(2.0)
+    after_cmds = mean_accel(collect(stack, "cmd", P.Command, 1.0))
+    after = states_now(stack)
+    assert set(after_cmds) == set(ALL)
+    changed = [e for e in ALL if np.abs(after_cmds[e] - before_cmds.get(e, np.zeros(2))).max() > 1e-3]
+    assert changed, f"commands did not change: {before_cmds} -> {after_cmds}"
+    moved = [np.hypot(*(np.array(after[e].position) - before[e].position)) for e in ALL]
+    assert max(moved) > 2e-3, f"no robot moved: {moved}"
+
+
+def test_a_second_correction_stacks_in_order(stack: LocalStack, client: Client) -> None:
+    rc1, first = say_json(stack, "go to the left of the bleach")
+    rc2, second = say_json(stack, "go slower")
+    assert rc1 == 0 and rc2 == 0, (first, second)
+    for st in client.statuses():
+        ids = [c.id for c in st.corrections]
+        assert ids.index(first["id"]) < ids.index(second["id"])
+        k1 = next(a["kind"] for a in first["acks"] if a["env"] == st.env)
+        k2 = next(a["kind"] for a in second["acks"] if a["env"] == st.env)
+        assert st.correction(second["id"]).kind == k2
+        assert st.active[-1] == second["id"]
+        if k2 == "constraint" or k1 == "constraint":  # a constraint stacks: both act
+            assert st.active[-2:] == (first["id"], second["id"]) or st.active.index(first["id"]) < len(st.active) - 1
+        else:  # a newer directive replaces the older one
+            assert st.correction(first["id"]).state == "replaced" and first["id"] not in st.active
+        if "goal" in (k1, k2):
+            assert st.mode in ("language_goal", "directive")
+
+
+def test_unknown_env_is_named(stack: LocalStack) -> None:
+    r = run_client(stack, "say", "go to the left of the bleach", "--env", "0", "--env", "99", "--timeout", "15")
+    assert r.returncode == 1, r.stdout + r.stderr
+    lines = r.stdout.splitlines()
+    assert any(line.startswith("env 0: ok") for line in lines), r.stdout
+    assert any(line.startswith("env 99: FAILED") and "unknown env 99" in line for line in lines), r.stdout
+
+
+def test_client_commands(stack: LocalStack, client: Client, tmp_path: Path) -> None:
+    r = run_client(stack, "envs", "--json")
+    assert r.returncode == 0 and r.stdout.strip() == str(ALL)
+    r = run_client(stack, "goal", "0.25", "0.4", "--env", "1")
+    assert r.returncode == 0 and "goal (0.250, 0.400)" in r.stdout, r.stdout + r.stderr
+    st = client.statuses([1])[0]
+    assert st.goal == (0.25, 0.4) and st.distance_to_goal is not None
+    r = run_client(stack, "say", "--preview", str(tmp_path / "preview.png"), "stay away from the mug", "--env", "2")
+    assert r.returncode == 0 and (tmp_path / "preview.png").stat().st_size > 1000, r.stdout + r.stderr
+    r = run_client(stack, "snapshot", "--env", "1", "--out", str(tmp_path / "snap.png"))
+    assert r.returncode == 0 and (tmp_path / "snap.png").stat().st_size > 1000, r.stdout + r.stderr
+    r = run_client(stack, "status", "--json")
+    assert r.returncode == 0 and len(__import__("json").loads(r.stdout)) == N_ENVS
+    r = run_client(stack, "clear")
+    assert r.returncode == 0 and all(s.active == () for s in client.statuses())
+    r = run_client(stack, "goal", "--unset", "--env", "1")
+    assert r.returncode == 0 and client.statuses([1])[0].goal is None
+    r = run_client(stack, "alive", "inference")
+    assert r.returncode == 0 and "lc/alive/inference/0" in r.stdout
+
+
+# ---- bad input ------------------------------------------------------------------------
+
+
+def junk_payloads(rng: random.Random, msg: P.Message | None, n: int) -> list[bytes]:
+    """Random bytes, wrong types, missing fields, huge arrays, invalid UTF-8, 1 MB text, NaN, env mismatches."""
+    out: list[bytes] = [b"", b"\xc1", b"\xa3\xff\xfe\xfd", msgpack.packb([1, 2, 3]), msgpack.packb("state"),
+                        msgpack.packb({"v": 1, "t": "correct", "id": "x", "text": "y" * (1024 * 1024), "envs": [0],
+                                       "stamp": 0.0, "preview": False}),
+                        msgpack.packb({"v": 1, "t": "camera", "rgb": {"dtype": "uint8", "shape": [100000, 100000, 3], "data": b""}}),
+                        msgpack.packb({"v": 1, "t": "lcost", "text": b"\xff" * 10}),
+                        msgpack.packb({"v": 9}), b"\x81\xa1v\x01" + bytes(2 * 1024 * 1024)]
+    if msg is not None:
+        good = msgpack.unpackb(msg.encode(), raw=False)
+        mutated: list[bytes] = []
+        names = [k for k in good if k not in ("v", "t")]
+        for k in names:
+            mutated.append(msgpack.packb({kk: vv for kk, vv in good.items() if kk != k}, use_bin_type=True))
+            for bad in ("x", -1, None, [1.5], {"a": 1}, float("nan"), 2**64 - 1):
+                mutated.append(msgpack.packb({**good, k: bad}, use_bin_type=True))
+        mutated.append(msgpack.packb({**good, "extra": 1}, use_bin_type=True))
+        for k, v in good.items():
+            if isinstance(v, dict) and "data" in v:  # arrays: wrong dtype, wrong shape, truncated, huge claims
+                mutated.append(msgpack.packb({**good, k: {**v, "dtype": "float64"}}, use_bin_type=True))
+                mutated.append(msgpack.packb({**good, k: {**v, "shape": [3000, 3000]}}, use_bin_type=True))
+                mutated.append(msgpack.packb({**good, k: {**v, "data": v["data"][:-1]}}, use_bin_type=True))
+                mutated.append(msgpack.packb({**good, k: {"dtype": "uint8", "shape": [1024, 1024, 3],
+                                                          "data": bytes(1024 * 1024 * 3 - 1)}}, use_bin_type=True))
+        for m in mutated:  # keep only what really is malformed (a None may be a valid optional)
+            try:
+                type(msg).decode(m)
+            except P.ProtocolError:
+                out.append(m)
+        if "env" in good:
+            out.append(msgpack.packb({**good, "env": 2}, use_bin_type=True))  # valid, but disagrees with the key's env 1
+    while len(out) < n:
+        out.append(bytes(rng.getrandbits(8) for _ in range(rng.choice([1, 7, 64, 300]))))
+    return out[:n]
+
+
+def sample_messages() -> dict[str, P.Message]:
+    img = np.zeros((16, 16, 3), np.uint8)
+    f = np.zeros((16, 16), np.float32)
+    u = np.zeros((16, 16), np.uint8)
+    return {
+        "cmd": P.Command(env=1, tick=0, stamp=1, accel=(0.0, 0.0)),
+        "state": P.EnvState(env=1, tick=0, stamp=1, position=(0.1, 0.1), velocity=(0, 0), scene_seed=100 + 1),
+        "camera": P.CameraFrame(env=1, tick=0, stamp=1, size_m=0.5, robot_xy=(0, 0), rgb=img, height=f, scene_seed=101),
+        "observation": P.Observation(env=1, tick=0, stamp=1, size_m=0.5, robot_xy=(0, 0), image=img, collision=u),
+        "lcost": P.LanguageCostMsg(env=1, id="junk", text="x", kind="goal", position=f, velocity=f, mask=u, said_stamp=0,
+                                   received_stamp=0, published_stamp=0, inference_ms=0),
+        "correct": P.CorrectRequest(id="junk", text="go left", envs=(1,)),
+        "reset": P.ResetRequest(seed=1),
+        "capture": P.CaptureRequest(envs=(1,)),
+        "goal": P.GoalRequest(goal=(0.1, 0.1)),
+        "clear": P.ClearRequest(envs=(1,)),
+    }
+
+
+# (key name, entity whose input it is, tag counted, subscriber stream or queryable)
+READ_KEYS = [
+    ("cmd", ["sim"], "sub"), ("state", ["perception", "inference", "control"], "sub"), ("camera", ["perception"], "sub"),
+    ("observation", ["inference", "control"], "sub"), ("lcost", ["control"], "sub"),
+    ("scene", ["sim"], "query"), ("reset", ["sim"], "query"), ("capture", ["sim"], "query"), ("latest", ["perception"], "query"),
+    ("correct", ["inference"], "query"), ("goal", ["control"], "query"), ("clear", ["control"], "query"),
+    ("status", ["control"], "query"), ("costmap", ["control"], "query"),
+]
+
+
+def test_malformed_input_on_every_key_is_rejected_counted_and_survived(stack: LocalStack, client: Client) -> None:
+    rng = random.Random(7)
+    sess = stack.session()
+    samples = sample_messages()
+    replies: dict[str, list[bool]] = {}
+    lock = threading.Lock()
+    for name, _, how in READ_KEYS:
+        k = P.key(name, env=1) if "env" in P.placeholders(name) else P.key(name)
+        msg = samples.get(name)
+        if how == "sub":
+            for payload in junk_payloads(rng, msg, 300):
+                sess.put(k, payload)
+            # keys a service matches by wildcard but cannot parse
+            for bad_key in ("lc/env/abc/" + name, "lc/env/007/" + name, "lc/env/9999999/" + name):
+                sess.put(bad_key, msg.encode() if msg else b"x")
+        else:
+            replies[name] = []
+            for payload in junk_payloads(rng, msg, 40 if name != "reset" else 15):
+                if name in ("scene", "latest", "status", "costmap") and not payload:
+                    payload = b"\x00"  # these take no payload: anything non-empty is bad input
+
+                def on_reply(reply: Any, name: str = name) -> None:
+                    with lock:
+                        replies[name].append(reply.ok is None)
+
+                sess.get(k, on_reply, payload=payload, timeout=10)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        with lock:
+            if all(len(v) >= (15 if n == "reset" else 40) for n, v in replies.items()):
+                break
+        time.sleep(0.2)
+    with lock:
+        for name, got in replies.items():
+            assert len(got) >= (15 if name == "reset" else 40), f"{name}: {len(got)} replies, every bad query must be answered"
+            assert all(got), f"{name}: a malformed query got an ok reply"
+    time.sleep(1.0)
+    for n in P.SERVICES:
+        assert stack.running(n), f"{n} died on bad input\n{stack.log_tail(n)}"
+    live = {e for e, _ in client.alive()}
+    assert set(P.SERVICES) <= live
+    stats = {s.entity: s for s in client.stats()}
+    for name, entities, _ in READ_KEYS:
+        for ent in entities:
+            assert stats[ent].counter(f"bad_input:{name}") > 0, f"{ent} did not count bad input on {name}"
+    assert "bad input on" in stack.log("control") and "bad input on" in stack.log("inference")
+    assert stats["control"].counter("bad_input:lcost") >= 100
+    rc, out = say_json(stack, "go to the left of the bleach")
+    assert rc == 0 and all(a["ok"] for a in out["acks"]), out
+
+
+# ---- services dying ---------------------------------------------------------------------
+
+
+def test_inference_killed_while_say_waits(stack: LocalStack, client: Client) -> None:
+    rc, applied = say_json(stack, "go to the left of the bleach")
+    assert rc == 0, applied
+    env = {k: v for k, v in os.environ.items() if not k.startswith("LC_")}
+    env["LC_ZENOH_CONNECT"] = stack.endpoint
+    stack.signal("inference", signal.SIGSTOP)  # hung: the request waits
+    try:
+        t0 = time.monotonic()
+        proc = subprocess.Popen([sys.executable, "-m", "services.client", "say", "go slower", "--timeout", "8"], env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(2.0)
+        assert proc.poll() is None, "say returned before inference answered"
+        stack.kill("inference")
+        out, err = proc.communicate(timeout=20)
+        elapsed = time.monotonic() - t0
+    finally:
+        stack.signal("inference", signal.SIGCONT)
+    assert proc.returncode == 1, out + err
+    assert elapsed < 8 + 5
+    assert "FAILED" in out and "inference" in out, out
+    # control keeps the costs it had
+    for st in client.statuses():
+        assert applied["id"] in st.active
+    r = run_client(stack, "say", "go slower", "--timeout", "5")
+    assert r.returncode == 3 and "no inference service is live" in r.stderr
+    stack.start("inference")
+    stack.wait_alive(["inference"], timeout=90)
+    rc, again = say_json(stack, "go to the left of the bleach")
+    assert rc == 0 and all(a["ok"] for a in again["acks"]), again
+
+
+def test_control_killed_the_simulator_brakes(stack: LocalStack, client: Client) -> None:
+    for e in ALL:
+        client.set_goal(e, (0.05 if e % 2 else 0.45, 0.25))
+    time.sleep(1.5)
+    moving = states_now(stack)
+    assert not any(s.braked for s in moving.values())
+    stack.kill("control")
+    time.sleep(1.5)  # watchdog: 5 steps of 0.1 s
+    braked = states_now(stack)
+    assert set(braked) == set(ALL)
+    for s in braked.values():
+        assert s.braked and s.velocity == (0.0, 0.0), s
+    later = states_now(stack, 0.6)
+    for e in ALL:
+        assert later[e].position == braked[e].position  # held, not coasting
+    sim_stats = client.stats("sim")[0]
+    assert sim_stats.counter("watchdog_brakes") >= 1
+    assert "watchdog: braking" in stack.log("sim")
