@@ -1,0 +1,137 @@
+"""The corrections evaluation end to end: constructed hard episodes, the JSON it returns, the report."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from langcost.config import WorldConfig
+from langcost.evaluation import corrections as C
+from langcost.language.templates import load_phrasings
+from langcost.world.scene import PlacedObject, Scene
+
+
+@pytest.fixture(autouse=True)
+def one_thread():
+    """The planner's small batches run faster on one thread than fighting over two."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def hard_scene() -> Scene:
+    """A long box in the middle and a can in a corner; starts pressed against the box's long sides."""
+    objs = [PlacedObject("cheezit", 0.25, 0.25, 0), PlacedObject("spam", 0.08, 0.42, 0)]
+    return Scene(seed=7, objects=objs, starts=[(0.25, 0.205), (0.25, 0.295), (0.27, 0.205)], config=WorldConfig())
+
+
+def hard_tasks() -> list[C.Task]:
+    sc = hard_scene()
+    goals = {g.type: g for g in sc.edge_goals() if g.object == "cheezit"}
+    above, below = goals["above"], goals["below"]
+    pairs = [(sc.starts[0], above), (sc.starts[1], below), (sc.starts[2], above)]
+    return [C.Task(i, sc, 0, st, (g.x, g.y), g.type, g.object, False, 200) for i, (st, g) in enumerate(pairs)]
+
+
+def write_dataset(root: Path) -> Path:
+    """The files the evaluation reads, for the constructed episodes (all recorded as planner failures)."""
+    (root / "planner").mkdir(parents=True)
+    sc = hard_scene()
+    (root / "planner" / "scenes.json").write_text(json.dumps([sc.to_dict()]))
+    (root / "planner" / "split.json").write_text(json.dumps({"0": "test"}))
+    rows = [{"episode": t.index, "scene_index": 0, "start_index": 0, "type": t.type, "object": t.object, "goal": list(t.goal),
+             "start": list(t.start), "success": False, "steps": 200, "split": "test"} for t in hard_tasks()]
+    (root / "planner" / "episodes.json").write_text(json.dumps(rows))
+    (root / "samples.json").write_text("[]")
+    return root
+
+
+def cli_args(data: Path, mode: str, model: str | None = None, **kw: object) -> argparse.Namespace:
+    base = dict(mode=mode, suite="hard", split="test", data=str(data), seed=0, model=model, phrasings=None, world="2d",
+                max_episodes=0, threads=1, quiet=True, json_out=None, rows=True)
+    return argparse.Namespace(**{**base, **kw})
+
+
+def test_oracle_corrections_get_the_robot_round_the_box() -> None:
+    """The planner alone stalls behind the box; the corrector with ground-truth maps gets it home."""
+    tasks = hard_tasks()
+    speaker = C.OracleSpeaker(WorldConfig())
+    alone = C.run_corrections(tasks, speaker, load_phrasings(), 0, progress=False)
+    helped = C.run_corrections(tasks, speaker, load_phrasings(), 2, progress=False)
+    r = WorldConfig().success_radius_m
+    assert not any(e.success_with(0, r) for e in alone)
+    assert all(e.user.said for e in helped)
+    assert sum(e.success_with(2, r) for e in helped) >= 2
+    for e in helped:
+        assert e.result.steps <= e.user.budget or not e.success_with(2, r)
+        assert [s.kind for s in e.spoken] == ["goal"] * len(e.spoken)
+
+
+def test_two_corrections_cli_with_the_shipped_model(tmp_path: Path) -> None:
+    data = write_dataset(tmp_path / "d")
+    res = C.run_cli(cli_args(data, "two-corrections", max_episodes=2))
+    for key in ("episodes", "success_rate", "table1", "budget", "seed", "model", "model_path", "corrector", "rows", "seconds"):
+        assert key in res
+    assert res["episodes"] == 2 and res["seed"] == 0
+    t1 = res["table1"]
+    assert set(t1) >= {"planner", "planner_rerun", "single_correction", "two_corrections"}
+    assert t1["planner"]["hard"] == 0.0 and t1["planner"]["solvable_plus_hard"] == 0.0
+    for row in ("single_correction", "two_corrections"):
+        assert set(t1[row]) >= {"hard", "solvable_plus_hard"}
+        assert 0.0 <= t1[row]["hard"] <= 1.0
+    assert t1["single_correction"]["hard"] <= t1["two_corrections"]["hard"]
+    assert res["budget"]["base_steps"] == 200 and res["budget"]["extra_steps_per_correction"] == 150
+    said = [c for r in res["rows"] for c in r["corrections"]]
+    assert said and all(c["predicted_kind"] in ("goal", "constraint") and c["text"] for c in said)
+    assert all(r["budget"] >= 200 for r in res["rows"])
+    json.dumps(res)  # the result is plain JSON
+
+
+def test_single_correction_cli_drops_rows_unless_asked(tmp_path: Path) -> None:
+    data = write_dataset(tmp_path / "d")
+    res = C.run_cli(cli_args(data, "single-correction", model="oracle", rows=False, phrasings="unseen"))
+    assert "rows" not in res and res["phrasings"] == "unseen" and res["model"] == "oracle"
+    assert "two_corrections" not in res["table1"] and "single_correction" in res["table1"]
+    assert res["corrections_said"] and set(res["corrections_said"]) <= {"0", "1"}
+
+
+def test_composition_cli(tmp_path: Path) -> None:
+    data = write_dataset(tmp_path / "d")
+    res = C.run_cli(cli_args(data, "composition", model="oracle", max_episodes=2))
+    assert res["episodes"] == 2
+    for key in ("success_rate", "sequence_success_rate", "constraint_effect_rate", "by_constraint", "definition", "budget"):
+        assert key in res
+    for r in res["rows"]:
+        assert len(r["said"]) >= 1 and r["constraint"] in ("slower", "stay_away")
+        assert r["success"] == (r["sequence_success"] and r["constraint_effect"])
+
+
+def test_background_object_stays_off_the_route() -> None:
+    tasks, skipped = C.cluttered_tasks(hard_tasks(), seed=0)
+    assert len(tasks) + skipped == 3 and tasks
+    for t in tasks:
+        assert len(t.scene.objects) == 3
+        assert not t.scene.in_collision(*t.start, margin=0.02) or t.scene.objects[2].contains(*t.start, 0.02).item() is False
+        assert not t.scene.objects[2].contains(*t.goal, 0.02).item()
+
+
+def test_wrong_world_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="2-D"):
+        C.run_cli(cli_args(tmp_path, "single-correction", world="franka"))
+
+
+@pytest.mark.slow
+def test_report_quick(tmp_path: Path, tiny_dataset: Path) -> None:
+    from langcost.evaluation.report import main
+
+    out = tmp_path / "rep"
+    assert main(["--quick", "--out", str(out), "--data", str(tiny_dataset), "--split", "all", "--threads", "1"]) == 0
+    text = (out / "REPORT.md").read_text()
+    for needle in ("Table I", "Table III", "Table IV", "Fig. 7", "Single-correction", "paper", "Reproduce with"):
+        assert needle in text
+    assert (out / "success_vs_radius.png").stat().st_size > 0
+    assert (out / "table1-hard.json").exists() and (out / "composition.json").exists()
