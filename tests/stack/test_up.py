@@ -1,0 +1,91 @@
+"""``langcost up``: the compose services as local processes, stopped cleanly, and a dying service named."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from conftest import run_client
+from langcost.stack.launch import free_port
+
+pytestmark = pytest.mark.stack
+
+
+def start_up(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, Path, int]:
+    port = free_port()
+    log = tmp_path / "up.log"
+    env = {k: v for k, v in os.environ.items() if not k.startswith("LC_")}
+    env["LC_PLANNER_PARTICLES"] = "100"
+    if os.environ.get("LANGCOST_TEST_CHECKPOINT"):
+        env["LC_INFERENCE_CHECKPOINT"] = os.environ["LANGCOST_TEST_CHECKPOINT"]
+    with open(log, "wb") as f:
+        proc = subprocess.Popen([sys.executable, "-m", "langcost.cli", "up", "--port", str(port), *args], env=env, stdout=f,
+                                stderr=subprocess.STDOUT, start_new_session=True)
+    return proc, log, port
+
+
+def wait_live(port: int, entities: list[str], proc: subprocess.Popen, log: Path, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, log.read_text()
+        r = run_client(None, "alive", "--json", connect=f"tcp/127.0.0.1:{port}", timeout=30)
+        if r.returncode == 0 and all(f'"entity": "{e}"' in r.stdout for e in entities):
+            return
+        time.sleep(0.5)
+    raise TimeoutError(f"not live: {entities}\n{log.read_text()[-3000:]}")
+
+
+def pids(log: Path) -> dict[str, int]:
+    return {m.group(1): int(m.group(2)) for m in re.finditer(r"(\w+) started \(pid=(\d+)\)", log.read_text())}
+
+
+def gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def test_up_runs_the_stack_in_order_and_stops_it_cleanly(tmp_path: Path) -> None:
+    proc, log, port = start_up(tmp_path, "--envs", "2")
+    try:
+        wait_live(port, ["router", "sim", "perception", "inference", "control"], proc, log)
+        r = run_client(None, "envs", "--json", connect=f"tcp/127.0.0.1:{port}")
+        assert r.stdout.strip() == "[0, 1]"
+        r = run_client(None, "say", "go to the left of the bleach", "--timeout", "20", connect=f"tcp/127.0.0.1:{port}")
+        assert r.returncode == 0, r.stdout + r.stderr
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    text = log.read_text()
+    assert rc == 0, text[-3000:]
+    for name in ("router", "sim", "perception", "inference", "control"):
+        assert re.search(rf"^\S+ {name}\s+\|", text, re.M), f"no prefixed log lines for {name}"
+        assert f"{name} stopped (rc=0)" in text, text[-3000:]
+    # dependents waited for their dependencies' liveliness before starting
+    assert text.index("langcost.sim INFO 2d world") < text.index("langcost.control INFO controlling envs")
+    assert all(gone(p) for p in pids(log).values())
+
+
+def test_up_names_the_service_that_died(tmp_path: Path) -> None:
+    proc, log, port = start_up(tmp_path, "--envs", "1", "--only", "router,sim")
+    try:
+        wait_live(port, ["router", "sim"], proc, log)
+        os.kill(pids(log)["sim"], signal.SIGKILL)
+        rc = proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    text = log.read_text()
+    assert rc != 0
+    assert "langcost up: sim died" in text, text[-2000:]
+    assert all(gone(p) for p in pids(log).values())
