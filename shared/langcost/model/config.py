@@ -27,6 +27,8 @@ class ModelConfig:
     encoder_model: str = ""  # open_clip model name for ``clip``
     encoder_pretrained: str = ""  # open_clip tag or local checkpoint path for ``clip``
     ablation: str = "none"
+    film: bool = True  # the embedding also modulates every U-Net block
+    coords: bool = True  # x / y coordinate channels beside image and state
 
     def __post_init__(self) -> None:
         if self.ablation not in ABLATIONS:
@@ -48,7 +50,7 @@ class TrainConfig:
     lr: float = 2e-3
     weight_decay: float = 1e-4
     seed: int = 0
-    mask_pos_weight: float = 3.0  # trajectory pixels are rare: weight them up in the mask's BCE
+    mask_pos_weight: float = 10.0  # trajectory pixels are rare: weight them up in the mask's BCE
     threads: int = 2
     max_minutes: float = 0.0  # stop after this many minutes (0: no limit)
 

@@ -51,6 +51,7 @@ def validate(model: LanguageCostModel, ds: LoadedDataset, idx: np.ndarray, batch
     err_sum = err_n = 0.0
     vel_err = []
     inter = union = 0.0
+    p_inter = p_union = 0.0
     for s in range(0, len(idx), batch_size):
         b = make_batch(ds, idx[s : s + batch_size])
         cost, logits = model(b["image"], b["state"], b["text"], b["vision"])
@@ -63,11 +64,15 @@ def validate(model: LanguageCostModel, ds: LoadedDataset, idx: np.ndarray, batch
         pred = (logits[:, 0] > 0).float()
         inter += float((pred * m).sum())
         union += float(((pred + m) > 0).float().sum())
+        d = demo[:, None, None].float()
+        p_inter += float((pred * m * d).sum())
+        p_union += float((((pred + m) > 0).float() * d).sum())
     model.train()
     return {
         "cost_error_on_path": err_sum / max(err_n, 1.0),
         "velocity_error": float(torch.cat(vel_err).mean()) if vel_err else 0.0,
         "mask_iou": inter / max(union, 1.0),
+        "path_iou": p_inter / max(p_union, 1.0),  # demos only: the masks that are paths
     }
 
 

@@ -6,9 +6,13 @@ Shapes: B batch, P = ModelConfig.px.
   text   (B, text_dim) frozen language embedding
   vision (B, image_dim) frozen image embedding (CLIP only; may be absent)
 
-The U-Net stream encodes image + state; the embeddings are projected and
+The U-Net stream encodes image + state (plus two coordinate channels, so
+"left of" and "up" are easy to express); the embeddings are projected and
 tiled over the bottleneck, concatenated with it, and decoded with skip
-connections. ``LanguageCostModel`` holds the cost network (2 output maps:
+connections. With ``ModelConfig.film`` the projected embedding also scales
+and shifts the features of every encoder and decoder block (FiLM): joined at
+the bottleneck alone, the language reached the full-resolution path only
+through a 4x4 map, and the networks learned the start blob but no paths. ``LanguageCostModel`` holds the cost network (2 output maps:
 position cost, velocity map) and the mask network (1 map of logits).
 """
 
@@ -41,7 +45,7 @@ class LanguageUNet(nn.Module):
         widths = [c * 2**i for i in range(cfg.depth + 1)]  # per level, bottleneck last
         self.use_encoder = cfg.ablation != "no-unet-encoder"
         self.downs = nn.ModuleList()
-        c_prev = 4
+        c_prev = 6 if cfg.coords else 4
         for w in widths[:-1]:
             self.downs.append(_block(c_prev, w))
             c_prev = w
@@ -59,6 +63,17 @@ class LanguageUNet(nn.Module):
             self.up_blocks.append(_block(w + skip, w))
             c_prev = w
         self.head = nn.Conv2d(c_prev, out_channels, 1)
+        film_widths = widths[:-1] + list(reversed(widths[:-1])) if cfg.film else []
+        self.films = nn.ModuleList(nn.Linear(cfg.embed_channels, 2 * w) for w in film_widths)
+        for f in self.films:  # start as the identity modulation
+            nn.init.zeros_(f.weight)
+            nn.init.zeros_(f.bias)
+
+    def _film(self, i: int, x: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
+        if not self.cfg.film:
+            return x
+        gamma, beta = self.films[i](e).chunk(2, dim=1)
+        return x * (1 + gamma[:, :, None, None]) + beta[:, :, None, None]
 
     def forward(self, image: torch.Tensor, state: torch.Tensor, text: torch.Tensor, vision: torch.Tensor | None) -> torch.Tensor:
         cfg = self.cfg
@@ -74,21 +89,26 @@ class LanguageUNet(nn.Module):
         side = p // 2**cfg.depth
         e_map = e[:, :, None, None].expand(-1, -1, side, side)
         skips = []
+        n_down = len(self.downs)
         if self.use_encoder:
             x = torch.cat([image, state], 1)
-            for down in self.downs:
-                x = down(x)
+            if cfg.coords:
+                ys = torch.linspace(-1, 1, p, device=image.device)
+                yy, xx = torch.meshgrid(ys, ys, indexing="ij")
+                x = torch.cat([x, xx.expand(b, 1, p, p), -yy.expand(b, 1, p, p)], 1)
+            for i, down in enumerate(self.downs):
+                x = self._film(i, down(x), e)
                 skips.append(x)
                 x = self.pool(x)
             x = self.bottleneck(x)
         else:  # the decoder sees the embeddings alone (the paper's No-U-Net-Encoder)
             x = image.new_zeros(b, self.bottleneck[0].out_channels, side, side)
         x = self.fuse(torch.cat([x, e_map], 1))
-        for up, blk in zip(self.ups, self.up_blocks, strict=True):
+        for j, (up, blk) in enumerate(zip(self.ups, self.up_blocks, strict=True)):
             x = up(x)
             if self.use_encoder:
                 x = torch.cat([x, skips.pop()], 1)
-            x = blk(x)
+            x = self._film(n_down + j, blk(x), e)
         return self.head(x)
 
 
