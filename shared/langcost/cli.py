@@ -185,7 +185,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser("eval", help="evaluate the planner, goal-as-language, or corrections")
-    e.add_argument("--mode", required=True, choices=["planner", "goal-as-language", "single-correction", "two-corrections", "composition"])
+    e.add_argument("--mode", required=True, choices=["planner", "goal-as-language", "single-correction", "two-corrections", "composition", "generalisation"])
     e.add_argument("--envs", type=int, default=100)
     e.add_argument("--starts", type=int, default=10)
     e.add_argument("--seed", type=int, default=0)

@@ -31,7 +31,8 @@ class WorldConfig:
     image_px: int = 128  # side of the top-down render given to the model
     dt: float = 0.1  # control period, seconds
     a_max: float = 0.3  # acceleration bound per axis, m/s^2
-    v_max: float = 0.1  # speed bound, m/s
+    v_max: float = 0.15  # the robot's physical speed bound, m/s
+    v_cruise: float = 0.1  # the planner's nominal speed limit (a soft cost); "faster" lifts it to v_max
     goal_offset_px: float = 20.0  # goal offset from an edge midpoint, paper px
     success_px: float = 20.0  # success radius, paper px
     starts_per_scene: int = 10
@@ -44,6 +45,7 @@ class WorldConfig:
         _check(16 <= self.image_px <= 2048, "image_px", "must be in [16, 2048]")
         _check(self.dt > 0, "dt", "must be positive")
         _check(self.a_max > 0 and self.v_max > 0, "a_max/v_max", "must be positive")
+        _check(0 < self.v_cruise <= self.v_max, "v_cruise", "must be in (0, v_max]")
         _check(self.starts_per_scene >= 1, "starts_per_scene", "must be >= 1")
         _check(self.objects_per_scene in (1, 2, 3), "objects_per_scene", "must be 1, 2 or 3")
         _check(self.step_budget >= 1, "step_budget", "must be >= 1")
@@ -72,11 +74,17 @@ class CostWeights:
     task: float = 1.0  # Euclidean distance to the goal, per metre
     bounds: float = 100.0  # C_joint: distance outside the workspace, per metre
     collision: float = 10.0  # per step inside the binary collision mask
-    speed_limit: float = 20.0  # per m/s above v_max
+    speed_limit: float = 20.0  # per m/s above the cruise speed (v_max where "faster" applies)
     smooth: float = 0.0  # per (m/s^2)^2 of control
     language: float = 1.0  # goal directive map, per unit of normalised cost
     constraint: float = 0.5  # constraint maps (stay-away), per unit
-    velocity: float = 1.0  # faster / slower constraints, per unit of speed ratio
+    # faster / slower constraints, per unit of speed ratio beyond the target; "faster" is kept
+    # under the task cost's scale (metres) so the robot hurries toward its goal, not anywhere
+    faster: float = 0.1
+    slower: float = 1.0
+    fast_ratio: float = 0.9  # "faster": speeds under this fraction of v_max cost
+    slow_ratio: float = 0.4  # "slower": speeds over this fraction of v_cruise cost
+    brake_m: float = 0.03  # "faster" fades out this close to the task goal
     terminal_scale: float = 5.0  # extra weight on the last horizon step
 
     def __post_init__(self) -> None:

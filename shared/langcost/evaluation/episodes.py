@@ -67,6 +67,7 @@ class EpisodeSpec:
     corrections: list[LanguageCost] = field(default_factory=list)  # applied at t = 0
     meta: dict = field(default_factory=dict)  # identifiers carried into the result
     stop_on_success: bool = True
+    budget: int | None = None  # steps this episode may take (None: the run's budget)
 
 
 @dataclass
@@ -102,7 +103,14 @@ def footprint_distance(scene: Scene, xy: np.ndarray) -> dict[str, float]:
     return out
 
 
-StepHook = Callable[[int, EpisodeSpec, CorrectionState, np.ndarray, int], None]
+def segment_distance(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> float:
+    """Distance from p to the segment a-b: a robot moving 1 cm a step can pass a 5 mm circle between samples."""
+    ab = b - a
+    t = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-18), 0.0, 1.0))
+    return float(np.linalg.norm(a + t * ab - p))
+
+
+StepHook = Callable[[int, EpisodeSpec, CorrectionState, np.ndarray, int], "bool | None"]
 
 
 def run_episodes(
@@ -120,7 +128,7 @@ def run_episodes(
 
     ``on_step(slot, spec, correction_state, position, t)`` is called after
     every step of every running episode; a simulated user can apply
-    corrections through it. ``world_kind`` picks the 2-D world or the
+    corrections through it, and end the episode by returning True. ``world_kind`` picks the 2-D world or the
     pybullet Franka world (same planner, same Algorithm 1).
     """
     wcfg = world or WorldConfig()
@@ -198,12 +206,11 @@ def run_episodes(
             paths[slot].append(pos)
             modes[slot].append(ctl.corrections[slot].mode)
             t_in[slot] += 1
-            if on_step is not None:
-                on_step(slot, sp, ctl.corrections[slot], pos, int(t_in[slot]))
-            reached = np.linalg.norm(pos - np.asarray(sp.target)) < radius
+            stop = bool(on_step(slot, sp, ctl.corrections[slot], pos, int(t_in[slot]))) if on_step is not None else False
+            reached = segment_distance(paths[slot][-2], pos, np.asarray(sp.target)) < radius
             if reached and sp.stop_on_success:
                 finish(slot, True)
-            elif t_in[slot] >= budget:
+            elif t_in[slot] >= (sp.budget or budget) or stop:
                 finish(slot, bool(reached))
     adapter.close()
     return [r for r in results if r is not None]

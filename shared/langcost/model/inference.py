@@ -40,7 +40,7 @@ class Prediction:
             return cv2.resize(m.astype(np.float32), (px, px), interpolation=cv2.INTER_LINEAR)
 
         mask = (rs(self.mask) > 0.5).astype(np.float32) if self.kind == "goal" else np.ones((px, px), np.float32)
-        return LanguageCost(id=id, text=text, position=rs(self.position), velocity=rs(self.velocity), mask=mask)
+        return LanguageCost(id=id, text=text, position=rs(self.position), velocity=rs(self.velocity), mask=mask, assigned_kind=self.kind)
 
 
 def validate_text(text: object) -> str:

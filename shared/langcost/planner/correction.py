@@ -40,9 +40,10 @@ class LanguageCost:
     position: np.ndarray
     velocity: np.ndarray
     mask: np.ndarray
+    assigned_kind: str | None = None  # set by inference, which classifies at the model's resolution
 
     def kind(self, cfg: Algorithm1Config) -> str:
-        return classify_mask(self.mask, cfg)
+        return self.assigned_kind or classify_mask(self.mask, cfg)
 
     def masked_cost(self, cfg: Algorithm1Config) -> np.ndarray:
         """C*M with masked-out states at the off-mask cost."""
@@ -50,7 +51,7 @@ class LanguageCost:
         return (self.position * m + cfg.off_mask_cost * (1 - m)).astype(np.float32)
 
     def speed_weights(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per-position (fast, slow) weights decoded from the velocity map."""
+        """Per-position (fast, slow) weights decoded from the velocity map (1 where the map says so)."""
         m = np.clip(self.velocity, 0, 1) * 2.0  # back to the paper's 0 / 1 / 2
         fast = np.clip(1 - np.abs(m - 0.0), 0, 1)
         slow = np.clip(1 - np.abs(m - 1.0), 0, 1)

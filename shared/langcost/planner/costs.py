@@ -81,7 +81,8 @@ class RunningCost:
         used = s.channels_used
         looked = sample_maps(s.maps[:, :used], x, y, size)  # (N, used, K, T)
 
-        task = task_cost(x, y, s.goal) * (w.task * s.task_on[:, None, None])
+        dist = task_cost(x, y, s.goal)
+        task = dist * (w.task * s.task_on[:, None, None])
         if used > CH["goal"]:
             task = task + (w.language * s.goal_on[:, None, None]) * looked[:, CH["goal"]]
         cost = task.clone()
@@ -89,14 +90,21 @@ class RunningCost:
         cost += w.bounds * bounds_cost(x, y, size)
         cost += w.collision * looked[:, CH["collision"]]
         speed = _norm2(vx.clone(), vy.clone())
-        cost += w.speed_limit * torch.relu(speed - self.world.v_max)
+        wc = self.world
+        if used > CH["fast"]:
+            fast = looked[:, CH["fast"]].clamp(0, 1)
+            # "faster" lifts the cruise limit to the physical one and asks for speed; it fades out
+            # within brake_m of the task goal, where the robot must brake
+            limit = wc.v_cruise + fast * (wc.v_max - wc.v_cruise)
+            gate = torch.where(s.task_on[:, None, None] > 0, (dist / w.brake_m).clamp(max=1.0), torch.ones_like(dist))
+            cost += w.faster * fast * torch.relu(w.fast_ratio - speed / wc.v_max) * gate
+            if used > CH["slow"]:
+                cost += w.slower * looked[:, CH["slow"]] * torch.relu(speed / wc.v_cruise - w.slow_ratio)
+        else:
+            limit = wc.v_cruise
+        cost += w.speed_limit * torch.relu(speed - limit)
         if used > CH["constraint"]:
             cost += w.constraint * looked[:, CH["constraint"]]
-        if used > CH["fast"]:
-            v_ratio = (speed / self.world.v_max).clamp(max=1.0)
-            cost += w.velocity * looked[:, CH["fast"]] * (1 - v_ratio)
-            if used > CH["slow"]:
-                cost += w.velocity * looked[:, CH["slow"]] * v_ratio
         if w.smooth > 0:
             cost += w.smooth * roll.actions.square().sum(0)
         return cost
