@@ -43,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timeout", type=float, default=30.0, help="per correction, seconds")
     p.add_argument("--json", dest="json_out", default=None, metavar="OUT", help="write the result here")
     p.add_argument("--workdir", default=None, help="keep the services' logs here (default: a temporary directory)")
+    p.add_argument("--checkpoint", default=None, help="model checkpoint for inference (default: the shipped model)")
     return p
 
 
@@ -79,17 +80,20 @@ def wait_observed(cl: Client, n: int, timeout: float) -> None:
     raise TimeoutError(f"control had no collision mask for all {n} envs after {timeout:.0f} s")
 
 
-def bench_size(n: int, repeats: int, timeout: float, workdir: Path) -> dict[str, Any]:
-    with LocalStack(workdir / f"envs-{n}", envs=n) as stack:
+def bench_size(n: int, repeats: int, timeout: float, workdir: Path, checkpoint: str | None = None) -> dict[str, Any]:
+    env = {"LC_INFERENCE_CHECKPOINT": checkpoint} if checkpoint else {}
+    with LocalStack(workdir / f"envs-{n}", envs=n, env=env) as stack:
         t0 = time.monotonic()
         stack.up()
         startup_s = time.monotonic() - t0
         cl = Client(stack.session())
         wait_observed(cl, n, 60.0)
         for text in TEXTS[:2]:  # warm-up: text encoder cache, first model call
+            stack.check_running()
             cl.say(text, timeout=timeout)
         rows, failures = [], []
         for i in range(repeats):
+            stack.check_running()
             res = cl.say(TEXTS[i % len(TEXTS)], timeout=timeout)
             b = breakdown(res)
             if b is None:
@@ -125,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for n in sizes:
             print(f"bench stack: {n} envs ...", file=sys.stderr, flush=True)
-            r = bench_size(n, a.repeats, a.timeout, workdir)
+            r = bench_size(n, a.repeats, a.timeout, workdir, a.checkpoint)
             out["say_to_applied_ms"][str(n)] = r["median"]["say_to_applied_ms"]
             out["breakdown"][str(n)] = r
             print(f"bench stack: {n} envs: say -> applied {r['median']['say_to_applied_ms']:.1f} ms median "

@@ -288,6 +288,10 @@ class LocalStack:
                 raise TimeoutError(f"not live within {timeout:.0f} s: {waiting}\n" + "\n".join(self.log_tail(n) for n in waiting))
             time.sleep(0.2)
 
+    def check_running(self, names: list[str] | tuple[str, ...] | None = None) -> None:
+        """RuntimeError with the log tail if a started service has exited."""
+        self._check_died(list(names) if names is not None else list(self.procs))
+
     def _check_died(self, names: list[str]) -> None:
         for n in names:
             p = self.procs.get(n)
