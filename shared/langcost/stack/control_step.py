@@ -95,7 +95,8 @@ class ControlCore:
         corr = self.ctrl.corrections[r]
         px = self.cfg.map_px
         lc = LanguageCost(id=msg.id, text=msg.text, position=resize_map(msg.position, px),
-                          velocity=resize_map(msg.velocity, px), mask=(resize_map(msg.mask, px, nearest=True) > 0.5).astype(np.float32))
+                          velocity=resize_map(msg.velocity, px), mask=(resize_map(msg.mask, px, nearest=True) > 0.5).astype(np.float32),
+                          assigned_kind=msg.kind)  # inference classified at the model's resolution; do not redo it here
         if msg.id in corr.applied_ids:
             return lc.kind(corr.cfg), False
         received = self.clock() if received is None else received
