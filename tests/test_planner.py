@@ -108,3 +108,22 @@ def test_batched_episodes_report_each_environment() -> None:
     res = run_episodes(specs, batch=4)
     assert [r.spec.meta for r in res] == [sp.meta for sp in specs]
     assert sum(r.success for r in res) >= len(res) - 1
+
+
+def test_slower_and_faster_change_speed_and_still_reach_the_goal() -> None:
+    from langcost.planner.correction import LanguageCost
+
+    px = W.image_px
+    s = Scene(seed=0, objects=[PlacedObject("spam", 0.45, 0.45, 0)], starts=[(0.05, 0.1)], config=W)
+
+    def speed_map(value: float) -> LanguageCost:
+        return LanguageCost(str(value), "", np.zeros((px, px), np.float32), np.full((px, px), value, np.float32), np.ones((px, px), np.float32))
+
+    goal = (0.35, 0.3)
+    specs = [EpisodeSpec(s, (0.05, 0.1), goal, goal, c) for c in ([], [speed_map(0.5)], [speed_map(0.0)])]
+    base, slow, fast = run_episodes(specs)
+    assert base.success and slow.success and fast.success
+    assert slow.mean_speed <= 0.8 * base.mean_speed
+    assert fast.mean_speed > base.mean_speed
+    fast_peak = (np.linalg.norm(np.diff(fast.trajectory, axis=0), axis=1) / W.dt).max()
+    assert fast_peak > W.v_cruise * 1.05  # "faster" lifted the cruise limit

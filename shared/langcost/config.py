@@ -80,7 +80,7 @@ class CostWeights:
     constraint: float = 0.5  # constraint maps (stay-away), per unit
     # faster / slower constraints, per unit of speed ratio beyond the target; "faster" is kept
     # under the task cost's scale (metres) so the robot hurries toward its goal, not anywhere
-    faster: float = 0.1
+    faster: float = 0.15
     slower: float = 1.0
     fast_ratio: float = 0.9  # "faster": speeds under this fraction of v_max cost
     slow_ratio: float = 0.4  # "slower": speeds over this fraction of v_cruise cost

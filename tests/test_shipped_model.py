@@ -1,0 +1,45 @@
+"""Regression: the shipped model keeps a minimum goal-as-language success on a small fixed evaluation.
+
+The scenes come from a seed the shipped model never trained on; the planner
+runs first (as datagen does) so only solvable goals are asked for.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from langcost.data.datagen import generate_dataset
+from langcost.evaluation.language_eval import evaluate_goal_as_language
+from langcost.model.checkpoint import default_checkpoint, load_checkpoint
+from langcost.model.inference import CostPredictor
+
+# measured on this evaluation when the model was shipped (see the model card), less a margin for
+# the planner's sampling; a retrained model must not fall below it
+MIN_SUCCESS = 0.30
+EPISODES = 40
+
+
+@pytest.fixture(scope="module")
+def fixed_eval_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("regression") / "data"
+    generate_dataset(out, envs=4, starts=3, seed=2024, px=64, progress=False, min_hard=0)
+    return out
+
+
+def test_shipped_checkpoint_is_small_and_self_describing() -> None:
+    path = default_checkpoint()
+    assert path.stat().st_size < 25 * 2**20
+    _, blob = load_checkpoint(path)
+    meta = blob["meta"]
+    assert meta["encoder_id"].startswith("minilm")
+    assert meta["data_fingerprint"] and meta["val_metrics"]
+
+
+@pytest.mark.slow
+def test_shipped_model_goal_as_language_success(fixed_eval_data: Path) -> None:
+    res = evaluate_goal_as_language(CostPredictor(), fixed_eval_data, split="all", suite="solvable", seed=0,
+                                    max_episodes=EPISODES, progress=False)
+    assert res["episodes"] == EPISODES
+    assert res["success_rate"] >= MIN_SUCCESS, res["by_type"]
