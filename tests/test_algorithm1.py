@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from langcost.config import Algorithm1Config, WorldConfig
 from langcost.evaluation.episodes import EpisodeSpec, run_episodes
 from langcost.planner.controller import BatchedController

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
+
 from langcost.config import WorldConfig
 from langcost.evaluation import corrections as C
 from langcost.language.templates import load_phrasings

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from langcost.config import WorldConfig
 from langcost.evaluation import corrector as corrector_mod
 from langcost.evaluation.corrector import (

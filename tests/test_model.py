@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+
 from langcost.model.checkpoint import load_checkpoint, save_checkpoint
 from langcost.model.config import ABLATIONS, ModelConfig, TrainConfig
 from langcost.model.data import load_dataset, make_batch

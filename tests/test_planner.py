@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+
 from langcost.config import PlannerConfig, WorldConfig
 from langcost.evaluation.episodes import EpisodeSpec, run_episodes
 from langcost.planner.costs import CostState, RunningCost, bounds_cost, sample_maps, sample_maps_at

@@ -5,6 +5,7 @@ from __future__ import annotations
 import msgpack
 import numpy as np
 import pytest
+
 from langcost.config import WorldConfig
 from langcost.world.objects import OBJECTS
 from langcost.world.render import PixelMap, collision_mask, mask_from_height, render_frame, robot_state_map

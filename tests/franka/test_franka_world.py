@@ -6,6 +6,7 @@ import numpy as np
 import pybullet as p
 import pytest
 import torch
+
 from langcost.config import FrankaConfig, PlannerConfig, WorldConfig
 from langcost.franka.assets import SceneBuilder, clutter_positions, object_poses
 from langcost.franka.camera import TopDownCamera
