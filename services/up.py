@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from honcho.manager import KILL_WAIT, Manager
+
 from langcost.stack.configs import DEFAULT_PORT, WORLDS, env_var
 from langcost.stack.launch import gate_argv, load_compose, local_argv, local_endpoint, localize
 

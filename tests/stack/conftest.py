@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
 from langcost.stack import protocol as P
 from langcost.stack.clientlib import Client
 from langcost.stack.launch import LocalStack

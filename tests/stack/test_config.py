@@ -6,6 +6,7 @@ import dataclasses
 from pathlib import Path
 
 import pytest
+
 from langcost.config import Algorithm1Config, FrankaConfig, PlannerConfig, WorldConfig
 from langcost.stack.configs import (
     PREFIXES,

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import msgpack
 import pytest
+
 from langcost.stack import configs as C
 from langcost.stack import protocol as P
 

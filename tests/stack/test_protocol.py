@@ -10,6 +10,7 @@ from pathlib import Path
 import msgpack
 import numpy as np
 import pytest
+
 from langcost.stack import protocol as P
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -16,6 +16,7 @@ import msgpack
 import numpy as np
 import pytest
 from conftest import N_ENVS, collect, run_client, say_json, states_now, wait_observed
+
 from langcost.stack import protocol as P
 from langcost.stack.clientlib import Client
 from langcost.stack.launch import LocalStack, free_port

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.model.inference import Prediction
 from langcost.stack import protocol as P

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 from conftest import run_client
+
 from langcost.stack.launch import free_port
 
 pytestmark = pytest.mark.stack
