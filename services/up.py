@@ -12,6 +12,7 @@ Examples::
     langcost up                          # 4 envs of the 2-D world on tcp/127.0.0.1:7447
     langcost up --envs 16 --world franka
     langcost up --port 7450 -f compose.yaml
+    langcost up --envs 16 --demo "go to the left of the bleach" --demo-then "go slower"
 """
 
 from __future__ import annotations
@@ -88,6 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"router port on 127.0.0.1 (default {DEFAULT_PORT})")
     p.add_argument("--only", default=None, help="comma-separated subset of services to run")
     p.add_argument("--gate-timeout", type=float, default=180.0, help="seconds a service waits for its dependencies")
+    p.add_argument("--demo", default=None, metavar="TEXT",
+                   help="once every service is live, broadcast this correction, watch the robots, then stop the stack")
+    p.add_argument("--demo-then", default=None, metavar="TEXT", help="with --demo: a second correction (e.g. 'go slower')")
+    p.add_argument("--demo-watch", type=float, default=30.0, help="with --demo: seconds to watch")
     return p
 
 
@@ -126,10 +131,17 @@ def main(argv: list[str] | None = None) -> int:
         deps = [d for d in s.depends_on if d in names]
         cmd = gate_argv(deps, endpoint, a.gate_timeout, local_argv(s.command))
         m.add_process(s.name, "exec " + shlex.join(cmd), env=env)
+    if a.demo:
+        demo = [sys.executable, "-m", "services.demo", "--text", a.demo, "--connect", endpoint, "--watch", str(a.demo_watch)]
+        demo += ["--then", a.demo_then] if a.demo_then else []
+        env = {**os.environ, "PYTHONUNBUFFERED": "1", "TQDM_DISABLE": "1"}
+        m.add_process("demo", "exec " + shlex.join(gate_argv(sorted(names), endpoint, a.gate_timeout, demo)), env=env)
     print(f"langcost up: {', '.join(s.name for s in specs)} from {path} on {endpoint}", file=sys.stderr)
     m.loop()
     if m.first_stop is not None:
         name, rc = m.first_stop
+        if name == "demo":  # the demo ending is the planned stop
+            return int(rc or 0)
         print(f"langcost up: {name} died (exit code {rc}); stopped the other services", file=sys.stderr)
         return rc if isinstance(rc, int) and rc > 0 else 1
     return 0
