@@ -90,3 +90,19 @@ def test_up_names_the_service_that_died(tmp_path: Path) -> None:
     assert rc != 0
     assert "langcost up: sim died" in text, text[-2000:]
     assert all(gone(p) for p in pids(log).values())
+
+
+def test_demo_broadcasts_a_correction_and_stops_the_stack(tmp_path: Path) -> None:
+    proc, log, _ = start_up(tmp_path, "--envs", "2", "--demo", "go to the left of the bleach", "--demo-then", "go slower",
+                            "--demo-watch", "2")
+    try:
+        rc = proc.wait(timeout=240)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    out = log.read_text()
+    assert rc == 0, out[-3000:]
+    assert "task goals set for 2 environments" in out
+    assert "'go to the left of the bleach': 2/2 environments applied it" in out
+    assert "'go slower': 2/2 environments applied it" in out
+    assert "control stopped" in out and "sim stopped" in out
