@@ -95,9 +95,9 @@ def load_tasks(data_dir: Path, split: str, suite: str) -> tuple[list[Task], list
     return tasks, scenes
 
 
-def _constraint_goal(scene: Scene, start: tuple[float, float]) -> tuple[float, float] | None:
-    """An xy goal for a constraint episode: the edge goal farthest from the start."""
-    goals = scene.edge_goals()
+def _constraint_goal(scene: Scene, start: tuple[float, float], avoid: str | None) -> tuple[float, float] | None:
+    """An xy goal for a constraint episode: the edge goal farthest from the start, off the object to stay away from."""
+    goals = [g for g in scene.edge_goals() if g.object != avoid] or scene.edge_goals()
     if not goals:
         return None
     g = max(goals, key=lambda g: np.hypot(g.x - start[0], g.y - start[1]))
@@ -150,7 +150,7 @@ def evaluate_goal_as_language(
         assert p is not None
         lc = p.language_cost(f"eval-{i}", t.text, wcfg.image_px)
         if t.type in CONSTRAINT_TYPES:
-            goal = _constraint_goal(t.scene, t.start)
+            goal = _constraint_goal(t.scene, t.start, t.object if t.type == "stay_away" else None)
             if goal is None:
                 continue
             meta = {"task": i, "with": True}
