@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
 import numpy as np
@@ -16,14 +15,9 @@ WARMUP = 2  # untimed calls before each measurement (first renders and solves al
 
 
 def _median_ms(fn: Callable[[], object], repeats: int) -> float:
-    for _ in range(WARMUP):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times) * 1e3)
+    from langcost.bench import median_ms
+
+    return median_ms(fn, repeats, warmup=WARMUP)
 
 
 def bench_franka(
