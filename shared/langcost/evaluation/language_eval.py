@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from langcost.config import PlannerConfig, WorldConfig
-from langcost.evaluation.episodes import EpisodeResult, EpisodeSpec, run_episodes
+from langcost.evaluation.episodes import EpisodeResult, EpisodeSpec, footprint_distance, run_episodes
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor, Prediction
 from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL
@@ -96,12 +96,39 @@ def load_tasks(data_dir: Path, split: str, suite: str) -> tuple[list[Task], list
 
 
 def _constraint_goal(scene: Scene, start: tuple[float, float], avoid: str | None) -> tuple[float, float] | None:
-    """An xy goal for a constraint episode: the edge goal farthest from the start, off the object to stay away from."""
-    goals = [g for g in scene.edge_goals() if g.object != avoid] or scene.edge_goals()
+    """An xy goal for a constraint episode.
+
+    For ``stay_away X`` it is the goal of another object whose straight route from the start passes
+    closest to X (a person asks to stay away from what the robot is about to pass); otherwise the
+    edge goal farthest from the start.
+    """
+    goals = scene.edge_goals()
     if not goals:
         return None
+    if avoid is not None:
+        others = [g for g in goals if g.object != avoid]
+        if others:
+            obj = scene.object(avoid)
+            ts = np.linspace(0, 1, 50)[:, None]
+
+            def route_gap(g: object) -> float:
+                pts = np.asarray(start) + ts * (np.array([g.x, g.y]) - np.asarray(start))  # type: ignore[attr-defined]
+                return float(np.hypot(pts[:, 0] - obj.x, pts[:, 1] - obj.y).min())
+
+            g = min(others, key=route_gap)
+            return (g.x, g.y)
     g = max(goals, key=lambda g: np.hypot(g.x - start[0], g.y - start[1]))
     return (g.x, g.y)
+
+
+def route_clearance(r: EpisodeResult, key: str, margin_m: float = 0.02) -> float:
+    """Closest approach to an object's footprint along the route, leaving out the first and last
+    ``margin_m`` (near the start and the goal the distance is fixed by the task, not the route)."""
+    traj = r.trajectory
+    start, goal = traj[0], np.asarray(r.spec.target)
+    keep = (np.linalg.norm(traj - start, axis=1) > margin_m) & (np.linalg.norm(traj - goal, axis=1) > margin_m)
+    pts = traj[keep] if keep.any() else traj
+    return footprint_distance(r.spec.scene, pts)[key]
 
 
 def evaluate_goal_as_language(
@@ -178,7 +205,7 @@ def evaluate_goal_as_language(
         elif t.type == "stay_away":
             base = pair[False]
             assert t.object is not None
-            grow = r.min_object_distance[t.object] - base.min_object_distance[t.object]
+            grow = route_clearance(r, t.object) - route_clearance(base, t.object)
             ok = r.success and grow > 0
             extra = {"approach_growth_m": grow}
         else:
