@@ -96,8 +96,12 @@ def train(
     ds = load_dataset(data_dir, encoder)
     mc = ModelConfig(**{**asdict(mc), "px": ds.px, "text_dim": encoder.text_dim, "image_dim": encoder.image_dim})
     model = LanguageCostModel(mc)
+    train_idx = ds.indices("train")
+    texts = sorted({ds.records[i]["text"] for i in train_idx})
+    if len(texts) > 1:
+        model.fit_text_whitening(torch.from_numpy(encoder.encode_text(texts)))
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
-    train_idx, val_idx = ds.indices("train"), ds.indices("val")
+    val_idx = ds.indices("val")
     if limit_samples:
         train_idx = train_idx[:limit_samples]
         val_idx = val_idx[: max(limit_samples // 4, 8)]

@@ -124,10 +124,32 @@ class LanguageCostModel(nn.Module):
         self.cfg = cfg
         self.cost_net = LanguageUNet(cfg, 2)
         self.mask_net = LanguageUNet(cfg, 1)
+        # a fixed whitening of the frozen text embedding, fitted on the training texts (see fit_text_whitening)
+        self.register_buffer("text_mean", torch.zeros(cfg.text_dim))
+        self.register_buffer("text_whiten", torch.eye(cfg.text_dim))
+
+    @torch.no_grad()
+    def fit_text_whitening(self, embeddings: torch.Tensor, floor: float = 1e-3) -> None:
+        """PCA-whiten the text embeddings (eigenvalues floored at ``floor``).
+
+        Sentence embeddings of "go to the left of the bleach" and "... right of the bleach"
+        have a cosine of 0.99: the object dominates and the spatial word is a small
+        direction. Whitening over the training texts brings that to 0.83 (above / below
+        0.98 -> 0.65) so the trainable layers see the relation words from the start.
+        """
+        e = embeddings.double()
+        mean = e.mean(0)
+        cov = torch.cov((e - mean).T)
+        vals, vecs = torch.linalg.eigh(cov)
+        w = vecs @ torch.diag(vals.clamp_min(floor).rsqrt()) @ vecs.T
+        w = w / ((e - mean) @ w).norm(dim=1).mean()  # whitened training texts keep a mean norm of 1, as before
+        self.text_mean.copy_(mean.float())
+        self.text_whiten.copy_(w.float())
 
     def forward(
         self, image: torch.Tensor, state: torch.Tensor, text: torch.Tensor, vision: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
+        text = (text - self.text_mean) @ self.text_whiten
         cost = torch.sigmoid(self.cost_net(image, state, text, vision))
         mask_logits = self.mask_net(image, state, text, vision)
         return cost, mask_logits
