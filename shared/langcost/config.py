@@ -77,7 +77,7 @@ class CostWeights:
     speed_limit: float = 20.0  # per m/s above the cruise speed (v_max where "faster" applies)
     smooth: float = 0.0  # per (m/s^2)^2 of control
     language: float = 1.0  # goal directive map, per unit of normalised cost
-    constraint: float = 0.3  # constraint maps (stay-away), per unit: under the task cost, so the goal is still reached
+    constraint: float = 0.25  # constraint maps (stay-away), per unit: under the task cost, so the goal is still reached
     # faster / slower constraints, per unit of speed ratio beyond the target; "faster" is kept
     # under the task cost's scale (metres) so the robot hurries toward its goal, not anywhere
     faster: float = 0.15

@@ -194,9 +194,13 @@ def evaluate_goal_as_language(
     for r in results:
         paired[r.spec.meta["task"]][r.spec.meta["with"]] = r
     rows = []
+    unsolvable_constraint_tasks = 0
     for i, pair in sorted(paired.items()):
         t = tasks[i]
         r = pair[True]
+        if t.type in CONSTRAINT_TYPES and not pair[False].success:
+            unsolvable_constraint_tasks += 1  # the planner alone misses this goal: not a solvable task
+            continue
         if t.type in ("faster", "slower"):
             base = pair[False]
             ratio = r.mean_speed / max(base.mean_speed, 1e-9)
@@ -224,6 +228,7 @@ def evaluate_goal_as_language(
         "model_ablation": predictor.cfg.ablation,
         "model_path": str(getattr(predictor, "path", "")),
         **summarise(rows),
+        "constraint_tasks_dropped_unsolvable": unsolvable_constraint_tasks,
         "seconds": time.time() - t0,
         "rows": rows,
     }
