@@ -82,6 +82,10 @@ class ReportConfig:
     def from_args(cls, a: argparse.Namespace) -> ReportConfig:
         sizes = dict(gal_episodes=12, hard_episodes=12, all_episodes=16, composition_episodes=8,
                      generalisation_episodes=8) if a.quick else dict(all_episodes=0, composition_episodes=100)
+        if getattr(a, "max_episodes", 0):
+            n = a.max_episodes
+            sizes = {k: (min(v, n) if v else n) for k, v in {**dict(gal_episodes=0, hard_episodes=0, all_episodes=0,
+                     composition_episodes=0, generalisation_episodes=0), **sizes}.items()}
         return cls(out=Path(a.out), data=Path(a.data) if a.data else None, model=a.model, seed=a.seed, split=a.split,
                    quick=a.quick, threads=a.threads, **sizes)
 
@@ -402,6 +406,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", default=None, help="dataset directory (default: with --quick, a tiny one made with datagen)")
     p.add_argument("--model", default=None, help="checkpoint (default: the shipped model; 'oracle': ground-truth maps)")
     p.add_argument("--quick", action="store_true", help="a few dozen episodes per section")
+    p.add_argument("--max-episodes", type=int, default=0, help="cap every section at this many episodes (seeded subsets)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--split", default="test", choices=["train", "val", "test", "all"])
     p.add_argument("--threads", type=int, default=2)
