@@ -118,8 +118,6 @@ def cmd_eval(a: argparse.Namespace) -> int:
 def cmd_bench(a: argparse.Namespace) -> int:
     import langcost.bench as bench
 
-    if a.target == "stack":
-        return importlib.import_module("services.bench_stack").main(a.rest + (["--json", a.json_out] if a.json_out else []))
     res = bench.run(a.target, a)
     _write_json(res, a.json_out)
     print(json.dumps(res, indent=2))
@@ -206,12 +204,11 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_eval)
 
-    b = sub.add_parser("bench", help="benchmarks: planner, inference, stack, franka")
-    b.add_argument("target", choices=["planner", "inference", "stack", "franka"])
+    b = sub.add_parser("bench", help="benchmarks: planner, inference, franka; `bench stack --help` for the stack")
+    b.add_argument("target", choices=["planner", "inference", "franka", "stack"])
     b.add_argument("--json", dest="json_out", default=None, metavar="OUT")
     b.add_argument("--repeats", type=int, default=20)
     b.add_argument("--model", default=None)
-    b.add_argument("rest", nargs=argparse.REMAINDER, help="further flags for `bench stack`")
     b.set_defaults(func=cmd_bench)
 
     r = sub.add_parser("render", help="draw a scene, its goals and a planned trajectory")
@@ -245,6 +242,8 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in SERVICE_COMMANDS:
         return int(importlib.import_module(SERVICE_COMMANDS[argv[0]][0]).main(argv[1:]) or 0)
+    if argv[:2] == ["bench", "stack"]:  # the stack benchmark has flags of its own
+        return int(importlib.import_module("services.bench_stack").main(argv[2:]) or 0)
     if argv and argv[0] == "report":
         return int(importlib.import_module("langcost.evaluation.report").main(argv[1:]) or 0)
     args = build_parser().parse_args(argv)

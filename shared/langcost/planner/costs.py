@@ -85,11 +85,11 @@ class RunningCost:
         task = dist * (w.task * s.task_on[:, None, None])
         if used > CH["goal"]:
             task = task + (w.language * s.goal_on[:, None, None]) * looked[:, CH["goal"]]
-        cost = task.clone()
-        cost[..., -1] += w.terminal_scale * task[..., -1]
+        cost = task  # a fresh tensor: safe to accumulate into
+        cost[..., -1] *= 1 + w.terminal_scale
         cost += w.bounds * bounds_cost(x, y, size)
         cost += w.collision * looked[:, CH["collision"]]
-        speed = _norm2(vx.clone(), vy.clone())
+        speed = torch.addcmul(vx * vx, vy, vy).sqrt_()
         wc = self.world
         if used > CH["fast"]:
             fast = looked[:, CH["fast"]].clamp(0, 1)
