@@ -33,13 +33,13 @@ def model_card(checkpoint: str | Path, command: str, eval_json: str | Path | Non
         "",
         "## Validation, per epoch",
         "",
-        "| epoch | minutes | train loss | cost error on path | velocity error | mask IoU |",
-        "|---|---|---|---|---|---|",
+        "| epoch | minutes | train loss | cost error on path | velocity error | mask IoU | path IoU (demos) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for h in meta["history"]:
         v = h["val"]
         lines.append(f"| {h['epoch']} | {h['minutes']:.1f} | {h['train']['loss']:.4f} | {v['cost_error_on_path']:.4f} | "
-                     f"{v['velocity_error']:.4f} | {v['mask_iou']:.3f} |")
+                     f"{v['velocity_error']:.4f} | {v['mask_iou']:.3f} | {v.get('path_iou', float('nan')):.3f} |")
     if eval_json:
         res = json.loads(Path(eval_json).read_text())
         lines += ["", f"## Goal-as-language, {res['suite']} {res['split']} split (seed {res['seed']})", "",
