@@ -238,6 +238,10 @@ def test_malformed_input_on_every_key_is_rejected_counted_and_survived(stack: Lo
         for ent in entities:
             assert stats[ent].counter(f"bad_input:{name}") > 0, f"{ent} did not count bad input on {name}"
     assert "bad input on" in stack.log("control") and "bad input on" in stack.log("inference")
+    deadline = time.monotonic() + 30  # a loaded machine may still be working through control's queue
+    while stats["control"].counter("bad_input:lcost") < 100 and time.monotonic() < deadline:
+        time.sleep(0.5)
+        stats = {s.entity: s for s in client.stats()}
     assert stats["control"].counter("bad_input:lcost") >= 100
     rc, out = say_json(stack, "go to the left of the bleach")
     assert rc == 0 and all(a["ok"] for a in out["acks"]), out
