@@ -66,7 +66,7 @@ services:
     command: ["langcost", "inference"]
     environment:
       LC_ZENOH_CONNECT: "tcp/router:7447"
-      LC_INFERENCE_THREADS: "2"  # inference runs in bursts: give a correction both cores
+      LC_INFERENCE_THREADS: "1"  # 2 threads oversubscribe a 2-core machine shared with control and sim
       LC_INFERENCE_COST_PX: "128"
       LC_INFERENCE_BATCH_WINDOW_MS: "3"
       LC_INFERENCE_OBSERVATION_QUEUE: "1"

@@ -122,7 +122,7 @@ class PerceptionConfig:
 class InferenceConfig:
     checkpoint: str = ""  # model checkpoint (empty: the shipped langcost/weights/default.pt)
     device: str = "cpu"
-    threads: int = 2  # torch threads: inference runs in bursts, a correction may use both cores
+    threads: int = 1  # torch threads: with 2 the model call was 2x slower beside control and sim on 2 cores (oversubscribed OpenMP)
     cost_px: int = 128  # side of the published maps (the planner's map size)
     batch_window_ms: float = 3.0  # wait this long for more requests to share a model call
     max_batch_requests: int = 64
