@@ -74,7 +74,8 @@ def test_demo_cost_loss_sees_only_trajectory_pixels_and_cmap_sees_all() -> None:
 
 def test_no_mask_ablation_has_no_mask_loss() -> None:
     m = LanguageCostModel(ModelConfig(**TINY, ablation="no-mask"))
-    assert float(losses(m, _batch(False), 3.0)["mask"]) == 0.0
+    with torch.no_grad():
+        assert float(losses(m, _batch(False), 3.0)["mask"]) == 0.0
 
 
 def test_checkpoint_round_trip(tmp_path: Path) -> None:
