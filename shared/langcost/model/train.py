@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from langcost.model.checkpoint import load_checkpoint, save_checkpoint
+from langcost.model.checkpoint import save_checkpoint
 from langcost.model.config import ModelConfig, TrainConfig
 from langcost.model.data import LoadedDataset, load_dataset, make_batch
 from langcost.model.encoders import make_encoder
@@ -166,6 +166,3 @@ def train(
     save_checkpoint(out, model, meta)
     return meta
 
-
-def load_for_inference(path: str | Path | None = None) -> tuple[LanguageCostModel, dict]:
-    return load_checkpoint(path)
