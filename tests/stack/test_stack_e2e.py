@@ -15,11 +15,14 @@ from typing import Any
 import msgpack
 import numpy as np
 import pytest
+import zenoh
 from conftest import N_ENVS, collect, run_client, say_json, states_now, wait_observed
 
 from langcost.stack import protocol as P
 from langcost.stack.clientlib import Client
 from langcost.stack.launch import LocalStack, free_port
+
+BLOCK = zenoh.CongestionControl.BLOCK
 
 pytestmark = pytest.mark.stack
 
@@ -203,10 +206,10 @@ def test_malformed_input_on_every_key_is_rejected_counted_and_survived(stack: Lo
         msg = samples.get(name)
         if how == "sub":
             for payload in junk_payloads(rng, msg, 300):
-                sess.put(k, payload)
+                sess.put(k, payload, congestion_control=BLOCK)  # the test is of the services, not of transport drops
             # keys a service matches by wildcard but cannot parse
             for bad_key in ("lc/env/abc/" + name, "lc/env/007/" + name, "lc/env/9999999/" + name):
-                sess.put(bad_key, msg.encode() if msg else b"x")
+                sess.put(bad_key, msg.encode() if msg else b"x", congestion_control=BLOCK)
         else:
             replies[name] = []
             for payload in junk_payloads(rng, msg, 40 if name != "reset" else 15):
