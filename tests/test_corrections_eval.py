@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -120,9 +121,36 @@ def test_background_object_stays_off_the_route() -> None:
         assert not t.scene.objects[2].contains(*t.goal, 0.02).item()
 
 
-def test_wrong_world_is_refused(tmp_path: Path) -> None:
-    with pytest.raises(ValueError, match="2-D"):
-        C.run_cli(cli_args(tmp_path, "single-correction", world="franka"))
+def test_single_correction_in_the_franka_world(tmp_path: Path) -> None:
+    """The same protocol with the pybullet Panda: the JSON says so and counts hands that went through an object."""
+    data = write_dataset(tmp_path / "d")
+    res = C.run_cli(cli_args(data, "single-correction", model="oracle", world="franka", max_episodes=1))
+    assert res["world"] == "franka" and res["episodes"] == 1
+    assert set(res["table1"]) >= {"planner", "planner_rerun", "single_correction"}
+    assert 0.0 <= res["entered_object_rate"] <= 1.0
+    row = res["rows"][0]
+    assert isinstance(row["entered_object"], bool) and row["final_distance"] >= 0.0
+    json.dumps(res)
+
+
+def test_franka_variants_drop_tasks_that_clutter_or_a_turned_object_covers() -> None:
+    from langcost.config import FrankaConfig
+    from langcost.franka.assets import CLUTTER_ITEMS, clutter_positions, object_poses
+
+    tasks = hard_tasks()
+    same, skipped = C.franka_variant_tasks(tasks, FrankaConfig())
+    assert skipped == 0 and [t.start for t in same] == [t.start for t in tasks]  # nothing added, nothing dropped
+    for fcfg in (FrankaConfig(unseen_poses=True), FrankaConfig(clutter=True, clutter_count=8)):
+        kept, skipped = C.franka_variant_tasks(tasks, fcfg)
+        assert len(kept) + skipped == len(tasks) and [t.index for t in kept] == list(range(len(kept)))
+        for t in kept:
+            poses = object_poses(t.scene, fcfg)
+            for pt in (t.start, t.goal):
+                assert not any(p.contains(pt) for p, o in zip(poses, t.scene.objects, strict=True) if p.yaw_deg != o.yaw_deg)
+                assert all(math.dist(pt, (x, y)) >= CLUTTER_ITEMS[i].radius_m for i, x, y in clutter_positions(t.scene, fcfg, poses))
+    # the box's long sides are 4.5 mm from these starts: any turn of the box covers them
+    kept, skipped = C.franka_variant_tasks(tasks, FrankaConfig(unseen_poses=True))
+    assert skipped == len(tasks)
 
 
 @pytest.mark.slow

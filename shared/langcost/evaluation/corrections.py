@@ -40,6 +40,14 @@ used in training, (c) scenes with a third object added in the background
 four objects, so the "clutter" is one of them). Unseen poses are not run: the
 Scene type holds yaws that are multiples of 90 degrees only (see
 ``UNSEEN_POSES_NOTE``).
+
+``--world franka`` runs every mode in the pybullet Franka world: the same
+tasks (the hard set is the 2-D planner's failures; the planner rerun row says
+how hard they are for the Franka planner), the model fed the Franka camera's
+image, the planner the camera's height mask. The hand is checked against the
+table only (as the paper's Franka setup), so it can pass through an object
+where the costs let it: ``entered_object_rate`` counts those episodes.
+Generalisation adds real clutter from pybullet_data and unseen object poses.
 """
 
 from __future__ import annotations
@@ -56,7 +64,7 @@ from pathlib import Path
 
 import numpy as np
 
-from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig, as_dict
+from langcost.config import Algorithm1Config, FrankaConfig, PlannerConfig, WorldConfig, as_dict
 from langcost.data.targets import (
     VELOCITY_FASTER,
     VELOCITY_NONE,
@@ -67,7 +75,7 @@ from langcost.data.targets import (
 )
 from langcost.evaluation.corrector import Corrector, CorrectorConfig, Grid, RouteUser, astar, path_to_world
 from langcost.evaluation.episodes import EpisodeResult, EpisodeSpec, footprint_distance, run_episodes
-from langcost.evaluation.language_eval import SPEED_MARGIN
+from langcost.evaluation.language_eval import SPEED_MARGIN, SceneCamera
 from langcost.language.templates import Instruction, Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor, Prediction
 from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL, CorrectionState, LanguageCost
@@ -143,19 +151,24 @@ Speaker = Callable[..., Spoken]
 
 
 class ModelSpeaker:
-    """The learned model: text, the current render and the robot position -> C, M (it never sees the true goal)."""
+    """The learned model: text, the current render and the robot position -> C, M (it never sees the true goal).
+
+    The render is the 2-D world's or the Franka world's overhead camera (``use_world``), the same camera the
+    episodes run under, so the model sees what perception would hand it.
+    """
 
     def __init__(self, predictor: CostPredictor, world: WorldConfig) -> None:
         self.predictor = predictor
         self.world = world
-        self._renders: dict[int, np.ndarray] = {}
+        self.camera = SceneCamera("2d", world)
         self.name = str(getattr(predictor, "path", "") or "shipped")
 
+    def use_world(self, kind: str, franka: FrankaConfig | None = None) -> None:
+        self.camera.close()
+        self.camera = SceneCamera(kind, self.world, franka)
+
     def render(self, scene: Scene) -> np.ndarray:
-        key = id(scene)
-        if key not in self._renders:
-            self._renders[key] = render_frame(scene, px=self.world.image_px).rgb
-        return self._renders[key]
+        return self.camera.rgb(scene)
 
     def __call__(self, ins: Instruction, goal: tuple[float, float] | None, scene: Scene, robot: tuple[float, float],
                  cid: str) -> Spoken:
@@ -176,6 +189,9 @@ class OracleSpeaker:
         self.px = px
         self.cfg = cfg or CorrectorConfig()
         self._grids: dict[int, Grid] = {}
+
+    def use_world(self, kind: str, franka: FrankaConfig | None = None) -> None:
+        """Ground truth does not depend on the camera."""
 
     def __call__(self, ins: Instruction, goal: tuple[float, float] | None, scene: Scene, robot: tuple[float, float],
                  cid: str) -> Spoken:
@@ -254,8 +270,10 @@ def run_corrections(
     batch: int = 64,
     progress: bool = True,
     desc: str = "corrections",
+    world_kind: str = "2d",
+    franka: FrankaConfig | None = None,
 ) -> list[CorrectedEpisode]:
-    """Run every task with a corrector allowed ``max_corrections`` (0: the planner alone)."""
+    """Run every task with a corrector allowed ``max_corrections`` (0: the planner alone), in the 2-D or Franka world."""
     from tqdm import tqdm
 
     wcfg = world or WorldConfig()
@@ -276,7 +294,8 @@ def run_corrections(
 
     bar = tqdm(total=len(specs), desc=desc, unit="ep", disable=not progress)
     results = run_episodes(specs, wcfg, planner, algo, batch=batch, budget=wcfg.step_budget + max_corrections * ccfg.extra_steps,
-                           progress=bar.update, on_step=hook if max_corrections > 0 else None)
+                           progress=bar.update, on_step=hook if max_corrections > 0 else None, world_kind=world_kind,
+                           franka=franka)
     bar.close()
     return [CorrectedEpisode(tasks[k], r, users[k], spoken[k]) for k, r in enumerate(results)]
 
@@ -289,6 +308,7 @@ def episode_row(ep: CorrectedEpisode, radius: float, max_corrections: int) -> di
         "success": ep.success_with(max_corrections, radius),
         "steps": int(ep.result.steps), "budget": int(ep.user.budget),
         "final_distance": ep.distance_at_budget(),
+        "entered_object": bool(min(ep.result.min_object_distance.values(), default=1.0) <= 0.0),
         "corrections": [{**u.to_dict(), "predicted_kind": s.kind} for u, s in zip(ep.user.said, ep.spoken, strict=False)],
     }
     for n in range(1, max_corrections):
@@ -354,6 +374,7 @@ def evaluate_corrections(
     rerun_planner: bool = True,
     progress: bool = True,
     keep: list | None = None,
+    world_kind: str = "2d",
 ) -> dict:
     """Table I's correction rows (see the module docstring); ``keep`` receives the CorrectedEpisodes."""
     t0 = time.time()
@@ -364,10 +385,11 @@ def evaluate_corrections(
     tasks = subset(tasks, max_episodes, seed)
     for i, t in enumerate(tasks):
         t.index = i
+    speaker.use_world(world_kind)
     eps = run_corrections(tasks, speaker, phr, max_corrections, seed, wcfg, planner, corrector=ccfg, progress=progress,
-                          desc=f"{max_corrections}-correction ({suite})")
+                          desc=f"{max_corrections}-correction ({suite})", world_kind=world_kind)
     rerun = run_corrections(tasks, speaker, phr, 0, seed, wcfg, planner, corrector=ccfg, progress=progress,
-                            desc="planner rerun") if rerun_planner else None
+                            desc="planner rerun", world_kind=world_kind) if rerun_planner else None
     radius = wcfg.success_radius_m
     rows = [episode_row(e, radius, max_corrections) for e in eps]
     said = Counter(len(e.user.said) for e in eps)
@@ -380,7 +402,7 @@ def evaluate_corrections(
         keep.extend(eps)
     return {
         "mode": {1: "single-correction", 2: "two-corrections"}.get(max_corrections, f"{max_corrections}-corrections"),
-        "suite": suite, "split": split, "seed": seed, "data": str(data_dir), "phrasings": phr.name,
+        "world": world_kind, "suite": suite, "split": split, "seed": seed, "data": str(data_dir), "phrasings": phr.name,
         **_model_info(speaker),
         "budget": {"base_steps": wcfg.step_budget, "extra_steps_per_correction": ccfg.extra_steps,
                    "rule": "budget = max(base, t_last_correction + extra)", "max_corrections": max_corrections},
@@ -392,6 +414,7 @@ def evaluate_corrections(
         "table1": table1_rows(eps, counts, suite, max_corrections, radius, rerun),
         "corrections_said": {str(k): v for k, v in sorted(said.items())},
         "uncorrected_successes": sum(r["success"] and not r["corrections"] for r in rows),
+        "entered_object_rate": _rate([r["entered_object"] for r in rows]),
         "by_first_correction_type": by_first_type,
         "final_distances": [r["final_distance"] for r in rows],
         "seconds": time.time() - t0,
@@ -481,6 +504,7 @@ def evaluate_composition(
     corrector: CorrectorConfig | None = None,
     progress: bool = True,
     keep: list | None = None,
+    world_kind: str = "2d",
 ) -> dict:
     """Two directives in sequence with a constraint active throughout, paired with the same run without it."""
     from tqdm import tqdm
@@ -491,6 +515,7 @@ def evaluate_composition(
     phr = phrasings or load_phrasings()
     tasks = route_tasks(data_dir, split, seed, max_episodes)
     budget = wcfg.step_budget + ccfg.extra_steps * 2
+    speaker.use_world(world_kind)
     specs: list[EpisodeSpec] = []
     users: dict[tuple[int, bool], RouteUser] = {}
     constraint_text: dict[int, str] = {}
@@ -513,7 +538,8 @@ def evaluate_composition(
             cs.apply(s.cost)
 
     bar = tqdm(total=len(specs), desc="composition", unit="ep", disable=not progress)
-    results = run_episodes(specs, wcfg, planner, batch=64, budget=budget, progress=bar.update, on_step=hook)
+    results = run_episodes(specs, wcfg, planner, batch=64, budget=budget, progress=bar.update, on_step=hook,
+                           world_kind=world_kind)
     bar.close()
     by: dict[int, dict[bool, EpisodeResult]] = {}
     for r in results:
@@ -547,7 +573,7 @@ def evaluate_composition(
         })
     n_dir = max((len(t.directives) for t in tasks), default=0)
     return {
-        "mode": "composition", "split": split, "seed": seed, "data": str(data_dir), "phrasings": phr.name,
+        "mode": "composition", "world": world_kind, "split": split, "seed": seed, "data": str(data_dir), "phrasings": phr.name,
         **_model_info(speaker),
         "budget": {"steps": budget, "rule": "base + extra_steps per directive"},
         "definition": "success = every directive reached (within waypoint_radius_m) in order, then the task goal within "
@@ -616,6 +642,37 @@ def cluttered_tasks(tasks: list[Task], seed: int, cfg: CorrectorConfig | None = 
     return out, skipped
 
 
+def _clear_of(points: list[tuple[float, float]], fcfg: FrankaConfig, scene: Scene, margin_m: float) -> bool:
+    """No point within ``margin_m`` of what the Franka scene adds: a turned object's footprint or a clutter item's disc.
+
+    Objects standing as in the 2-D scene are not checked: the task was valid there.
+    """
+    from langcost.franka.assets import CLUTTER_ITEMS, clutter_positions, object_poses
+
+    poses = object_poses(scene, fcfg)
+    turned = [pose for pose, obj in zip(poses, scene.objects, strict=True) if pose.yaw_deg != obj.yaw_deg]
+    ring = margin_m * np.stack([np.cos(np.linspace(0, 2 * np.pi, 16, endpoint=False)),
+                                np.sin(np.linspace(0, 2 * np.pi, 16, endpoint=False))], axis=1)
+    for pt in points:
+        probe = np.vstack([pt, np.asarray(pt) + ring])
+        if any(pose.contains(probe).any() for pose in turned):
+            return False
+        if any(math.dist(pt, (x, y)) < CLUTTER_ITEMS[i].radius_m + margin_m for i, x, y in clutter_positions(scene, fcfg, poses)):
+            return False
+    return True
+
+
+def franka_variant_tasks(tasks: list[Task], fcfg: FrankaConfig, margin_m: float = 0.01) -> tuple[list[Task], int]:
+    """The tasks whose start and goal stay clear of the objects and clutter as the Franka scene places them; skipped count.
+
+    Clutter goes into free space away from the objects only, and an unseen pose turns an object about its
+    centre, so either may cover a start or a goal that was free in the 2-D scene: such a task is not solvable
+    by anyone and is left out.
+    """
+    out = [dataclasses.replace(t, index=i) for i, t in enumerate(t for t in tasks if _clear_of([t.start, t.goal], fcfg, t.scene, margin_m))]
+    return out, len(tasks) - len(out)
+
+
 def evaluate_generalisation(
     speaker: ModelSpeaker | OracleSpeaker,
     data_dir: str | Path,
@@ -626,8 +683,14 @@ def evaluate_generalisation(
     planner: PlannerConfig | None = None,
     corrector: CorrectorConfig | None = None,
     progress: bool = True,
+    world_kind: str = "2d",
 ) -> dict:
-    """Table IV's rows in 2-D, each the single-correction protocol on the split's hard episodes."""
+    """Table IV's rows, each the single-correction protocol on the split's hard episodes.
+
+    In 2-D: training language, new templates, new object expressions and a fourth-object background. In the
+    Franka world the same language rows, and clutter from pybullet_data (mug, blocks, tray, ...) and unseen
+    object poses (yaws off the four of training), which the Franka scene builder draws from the scene seed.
+    """
     t0 = time.time()
     wcfg = world or WorldConfig()
     default, unseen = load_phrasings("default"), load_phrasings("unseen")
@@ -641,19 +704,30 @@ def evaluate_generalisation(
         "unseen_references": (tasks, mixed_phrasings(default, unseen, "unseen-expressions"),
                               "object expressions never used in training"),
     }
-    clutter, skipped = cluttered_tasks(tasks, seed, corrector)
-    variants["clutter"] = (clutter, default, f"a third object in the background ({skipped} episodes skipped: no room)")
+    franka_of: dict[str, FrankaConfig | None] = {name: None for name in variants}
+    if world_kind == "2d":
+        clutter, skipped = cluttered_tasks(tasks, seed, corrector)
+        variants["clutter"] = (clutter, default, f"a third object in the background ({skipped} episodes skipped: no room)")
+    else:
+        for name, fcfg, what in (("clutter", FrankaConfig(clutter=True), "pybullet_data clutter (mug, blocks, tray, ...) on the table"),
+                                 ("unseen_poses", FrankaConfig(unseen_poses=True), "object yaws off the four training ones")):
+            ts, skipped = franka_variant_tasks(tasks, fcfg)
+            variants[name] = (ts, default, f"{what} ({skipped} episodes skipped: start or goal covered)")
+            franka_of[name] = fcfg
     out: dict[str, dict] = {}
     for name, (ts, phr, what) in variants.items():
         t1 = time.time()
-        eps = run_corrections(ts, speaker, phr, 1, seed, wcfg, planner, corrector=corrector, progress=progress, desc=f"gen: {name}")
+        speaker.use_world(world_kind, franka_of.get(name))
+        eps = run_corrections(ts, speaker, phr, 1, seed, wcfg, planner, corrector=corrector, progress=progress, desc=f"gen: {name}",
+                              world_kind=world_kind, franka=franka_of.get(name))
         ok = [e.success_with(1, wcfg.success_radius_m) for e in eps]
         out[name] = {"what": what, "phrasings": phr.name, "episodes": len(ok), "successes": int(sum(ok)),
                      "success_rate": _rate(ok), "seconds": time.time() - t1}
-    out["unseen_poses"] = {"what": "object yaws off the four training ones", "episodes": 0, "successes": None,
-                           "success_rate": None, "note": UNSEEN_POSES_NOTE}
+    if world_kind == "2d":
+        out["unseen_poses"] = {"what": "object yaws off the four training ones", "episodes": 0, "successes": None,
+                               "success_rate": None, "note": UNSEEN_POSES_NOTE}
     return {
-        "mode": "generalisation", "split": split, "seed": seed, "data": str(data_dir), **_model_info(speaker),
+        "mode": "generalisation", "world": world_kind, "split": split, "seed": seed, "data": str(data_dir), **_model_info(speaker),
         "protocol": "single-correction on the split's hard episodes", "split_counts": counts,
         "episodes": sum(v["episodes"] for v in out.values()),
         "success_rate": out["reference"]["success_rate"] or 0.0,
@@ -664,14 +738,12 @@ def evaluate_generalisation(
 
 # ---- command line ------------------------------------------------------------------------------
 def run_cli(args: argparse.Namespace) -> dict:
-    """``langcost eval --mode single-correction|two-corrections|composition|generalisation``."""
-    if getattr(args, "world", "2d") != "2d":
-        raise ValueError(f"--world {args.world}: corrections are evaluated in the 2-D world only")
+    """``langcost eval --mode single-correction|two-corrections|composition|generalisation [--world franka]``."""
     wcfg = WorldConfig()
     speaker = make_speaker(args.model, wcfg)
     phr = load_phrasings(args.phrasings) if args.phrasings else None
     progress = not args.quiet
-    common = {"seed": args.seed, "max_episodes": args.max_episodes, "progress": progress}
+    common = {"seed": args.seed, "max_episodes": args.max_episodes, "progress": progress, "world_kind": getattr(args, "world", "2d")}
     if args.mode in ("single-correction", "two-corrections"):
         suite = "all" if args.suite == "all" else "hard"
         if args.suite == "solvable":

@@ -123,13 +123,14 @@ def run_episodes(
     progress: Callable[[int], None] | None = None,
     on_step: StepHook | None = None,
     world_kind: str = "2d",
+    franka: FrankaConfig | None = None,
 ) -> list[EpisodeResult]:
     """Run every spec to success or the step budget; results in the order given.
 
     ``on_step(slot, spec, correction_state, position, t)`` is called after
     every step of every running episode; a simulated user can apply
     corrections through it, and end the episode by returning True. ``world_kind`` picks the 2-D world or the
-    pybullet Franka world (same planner, same Algorithm 1).
+    pybullet Franka world (same planner, same Algorithm 1); ``franka`` its clutter / pose options.
     """
     wcfg = world or WorldConfig()
     pcfg = planner or PlannerConfig()
@@ -139,7 +140,7 @@ def run_episodes(
     budget = budget or wcfg.step_budget
     n = min(batch, len(specs))
     radius = wcfg.success_radius_m
-    adapter = WorldAdapter(world_kind, [specs[i].scene for i in range(n)], wcfg)
+    adapter = WorldAdapter(world_kind, [specs[i].scene for i in range(n)], wcfg, franka)
     sim = adapter.sim
     coll = np.stack([collision_mask(specs[i].scene) for i in range(n)])
     ctl = BatchedController(coll, pcfg, wcfg, algo)

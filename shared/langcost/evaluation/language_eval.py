@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from langcost.config import PlannerConfig, WorldConfig
+from langcost.config import FrankaConfig, PlannerConfig, WorldConfig
 from langcost.evaluation.episodes import EpisodeResult, EpisodeSpec, footprint_distance, run_episodes
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor, Prediction
@@ -47,8 +47,8 @@ class Task:
 class SceneCamera:
     """The overhead camera image of a scene, in the 2-D world or the Franka world (cached per scene)."""
 
-    def __init__(self, world_kind: str, wcfg: WorldConfig) -> None:
-        self.kind, self.wcfg = world_kind, wcfg
+    def __init__(self, world_kind: str, wcfg: WorldConfig, franka: FrankaConfig | None = None) -> None:
+        self.kind, self.wcfg, self.franka = world_kind, wcfg, franka
         self._cache: dict[int, np.ndarray] = {}
         self._franka = None
 
@@ -61,7 +61,7 @@ class SceneCamera:
                 if self._franka is None:
                     from langcost.franka.env import FrankaWorld
 
-                    self._franka = FrankaWorld([scene], self.wcfg)
+                    self._franka = FrankaWorld([scene], self.wcfg, self.franka)
                 else:
                     self._franka.set_scene(0, scene)
                 self._cache[key] = self._franka.render(0).rgb
