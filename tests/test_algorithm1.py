@@ -138,3 +138,25 @@ def test_directive_detour_then_task_goal_reached() -> None:
     assert modes[0] == "directive" and modes[-1] == "task"
     # the robot went up first (the detour), not straight to the task goal
     assert res.trajectory[:, 1].max() > 0.38 and res.trajectory[np.argmax(res.trajectory[:, 1]), 0] < 0.2
+
+
+def test_idle_robot_brakes_and_holds_even_with_constraints() -> None:
+    """No task goal and no directive: the robot stops where it is instead of following the sampling noise."""
+    from langcost.world.sim2d import World2D
+
+    w = WorldConfig()
+    scene = Scene(seed=0, objects=[PlacedObject("spam", 0.45, 0.05, 0)], starts=[(0.25, 0.25)], config=w)
+    sim = World2D([scene, scene], w)
+    sim.set_positions(np.array([[0.25, 0.25], [0.25, 0.25]]))
+    sim.states[:, 2:4] = [[0.1, 0.0], [0.0, -0.08]]  # moving when it goes idle
+    ctl = BatchedController(np.zeros((2, PX, PX), np.float32), world=w)
+    ctl.apply(1, lc("slow", velocity=2.0))  # a constraint alone gives nothing to go to either
+    for _ in range(40):
+        out = ctl.step(sim.states)
+        sim.step(out.actions)
+    assert [c.mode for c in ctl.corrections] == ["idle", "idle"]
+    assert np.abs(sim.states[:, 2:4]).max() < 1e-6
+    held = sim.states[:, :2].copy()
+    for _ in range(20):
+        sim.step(ctl.step(sim.states).actions)
+    assert np.abs(sim.states[:, :2] - held).max() < 1e-9

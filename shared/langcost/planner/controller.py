@@ -100,8 +100,13 @@ class BatchedController:
         if done.any():
             self._sync()
         plan = self.mppi.step(st, self.cost)
+        actions = plan.action.cpu().numpy().astype(np.float64)
+        idle = np.array([c.mode == "idle" for c in self.corrections])
+        if idle.any():  # nothing to go to: brake and hold, rather than follow the sampling noise around
+            v = np.asarray(states, np.float64)[idle, 2:4]
+            actions[idle] = np.clip(-v / self.world.dt, -self.world.a_max, self.world.a_max)
         return ControlStep(
-            actions=plan.action.cpu().numpy().astype(np.float64),
+            actions=actions,
             language_cost=lang_np,
             directive_done=done,
             plans=plan.best_positions.cpu().numpy(),
