@@ -31,6 +31,7 @@ SERVICE_COMMANDS = {
     "inference": ("services.inference", "answer corrections with batched language-cost inference"),
     "control": ("services.control", "batched MPPI control with Algorithm 1"),
     "up": ("services.up", "run the compose.yaml services as local processes"),
+    "stack-eval": ("services.stack_eval", "the acceptance check (directive within 2 cm, stay-away) through a real stack"),
 }
 
 
@@ -84,6 +85,10 @@ def cmd_eval(a: argparse.Namespace) -> int:
     import torch
 
     torch.set_num_threads(a.threads)
+    if a.mode == "planner" and a.world != "2d":
+        print("langcost eval: --mode planner defines the hard set in the 2-D world; the Franka planner's rate on it is "
+              "the planner rerun row of --mode single-correction --world franka", file=sys.stderr)
+        return 2
     if a.mode == "planner":
         from langcost.evaluation.planner_eval import evaluate_planner, save_trajectories
 
@@ -194,7 +199,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
     e.add_argument("--ablation", default=None, help="label only: the ablation the --model was trained with")
     e.add_argument("--phrasings", default=None, help="phrasings JSON replacing the training templates")
-    e.add_argument("--world", default="2d", choices=["2d", "franka"])
+    e.add_argument("--world", default="2d", choices=["2d", "franka"],
+                   help="franka: run the episodes in the pybullet Panda world, the model fed its camera (every mode but planner)")
     e.add_argument("--max-episodes", type=int, default=0, help="evaluate a seeded subset of this size (0: all)")
     e.add_argument("--threads", type=int, default=2)
     e.add_argument("--out", default=None, help="planner mode: directory for every trajectory")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import subprocess
@@ -20,22 +21,36 @@ from langcost.stack.launch import LocalStack
 N_ENVS = 3
 
 
-@pytest.fixture(scope="module")
-def stack_module(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LocalStack]:
-    """Router, sim (2-D, 3 envs), perception, inference and control, shared by a module's tests."""
+@contextlib.contextmanager
+def running_stack(workdir: Path, envs: int, world: str = "2d") -> Iterator[LocalStack]:
+    """A LocalStack that is up and observing every env; stopped (and odd exit codes printed) on the way out."""
     env = {"LC_PLANNER_PARTICLES": "200", "LC_LOG_LEVEL": "INFO"}
     if os.environ.get("LANGCOST_TEST_CHECKPOINT"):  # run against another model than the shipped one
         env["LC_INFERENCE_CHECKPOINT"] = os.environ["LANGCOST_TEST_CHECKPOINT"]
-    st = LocalStack(tmp_path_factory.mktemp("stack"), envs=N_ENVS, env=env)
+    st = LocalStack(workdir, envs=envs, world=world, env=env)
     try:
         st.up(timeout=150)
-        wait_observed(Client(st.session()), N_ENVS, 60)
+        wait_observed(Client(st.session()), envs, 60)
         yield st
     finally:
         codes = st.stop_all()
         bad = {n: c for n, c in codes.items() if c not in (0, None, -9)}
         if bad:
             print("services exited with", bad, file=sys.stderr)
+
+
+@pytest.fixture(scope="module")
+def stack_module(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LocalStack]:
+    """Router, sim (2-D, 3 envs), perception, inference and control, shared by a module's tests."""
+    with running_stack(tmp_path_factory.mktemp("stack"), N_ENVS) as st:
+        yield st
+
+
+@pytest.fixture(scope="module")
+def franka_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LocalStack]:
+    """The same five services over the pybullet Franka world, 2 envs (scenes 0 and 1), shared by a module's tests."""
+    with running_stack(tmp_path_factory.mktemp("franka-stack"), 2, world="franka") as st:
+        yield st
 
 
 @pytest.fixture
