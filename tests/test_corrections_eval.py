@@ -164,3 +164,8 @@ def test_report_quick(tmp_path: Path, tiny_dataset: Path) -> None:
         assert needle in text
     assert (out / "success_vs_radius.png").stat().st_size > 0
     assert (out / "table1-hard.json").exists() and (out / "composition.json").exists()
+    assert "The Franka world" in text and "Hard (Franka)" in text
+    assert json.loads((out / "franka-table1-hard.json").read_text())["world"] == "franka"
+    gal = json.loads((out / "franka-goal-as-language.json").read_text())
+    assert gal["world"] == "franka" and gal["episodes"] >= 1
+    assert set(json.loads((out / "franka-generalisation.json").read_text())["table4"]) >= {"clutter", "unseen_poses"}

@@ -2,8 +2,10 @@
 
 Sections: the planner evaluation (from the dataset directory), goal-as-
 language on the split (Table III and Table I's last row), Table I with the
-simulated corrector (Hard, and Solvable + Hard), composition in time (Fig. 7)
-and generalisation (Table IV, 2-D). Each section records the command and
+simulated corrector (Hard, and Solvable + Hard), composition in time (Fig. 7),
+generalisation (Table IV, 2-D), and the Franka world (goal-as-language on its
+camera, Table I on the hard set, Table IV with pybullet clutter and unseen
+poses). Each section records the command and
 seed that reproduce it and the time it took; every result is also written as
 JSON beside the report. Figures (PNG): image / C / M / C*M / trajectory
 panels of corrected episodes, success as a function of the success radius,
@@ -76,16 +78,17 @@ class ReportConfig:
     all_episodes: int = 0  # Table I, solvable + hard suite
     composition_episodes: int = 0
     generalisation_episodes: int = 0
+    franka_episodes: int = 0  # per Franka run (0: the hard set / the split)
     panels: int = 4
 
     @classmethod
     def from_args(cls, a: argparse.Namespace) -> ReportConfig:
         sizes = dict(gal_episodes=12, hard_episodes=12, all_episodes=16, composition_episodes=8,
-                     generalisation_episodes=8) if a.quick else dict(all_episodes=0, composition_episodes=100)
+                     generalisation_episodes=8, franka_episodes=2) if a.quick else dict(all_episodes=0, composition_episodes=100)
         if getattr(a, "max_episodes", 0):
             n = a.max_episodes
             sizes = {k: (min(v, n) if v else n) for k, v in {**dict(gal_episodes=0, hard_episodes=0, all_episodes=0,
-                     composition_episodes=0, generalisation_episodes=0), **sizes}.items()}
+                     composition_episodes=0, generalisation_episodes=0, franka_episodes=0), **sizes}.items()}
         return cls(out=Path(a.out), data=Path(a.data) if a.data else None, model=a.model, seed=a.seed, split=a.split,
                    quick=a.quick, threads=a.threads, **sizes)
 
@@ -364,10 +367,53 @@ class Report:
             ours = "not run" if not v["episodes"] else f"{v['successes']}/{v['episodes']} ({pct(v['success_rate'])})"
             rows.append([TABLE4_LABELS[key], ours, f"{paper[0]}/{paper[1]}" if paper else "–", v["what"]])
         body = (f"Protocol: {res['protocol']} (the paper's Table IV is on the real robot). Unseen poses: "
-                f"{res['table4']['unseen_poses']['note']}.\n\n" + md_table(["generalisation", "ours", "paper", "what"], rows))
-        return Section("Generalisation (Table IV, 2-D)", body,
-                       ["(run by `langcost report`; `corrections.run_cli` also takes `--mode generalisation` once the CLI "
-                        "lists that mode)"], time.time() - t0)
+                f"{res['table4']['unseen_poses']['note']}; the Franka section below has them.\n\n"
+                + md_table(["generalisation", "ours", "paper", "what"], rows))
+        flags = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
+        if self.cfg.generalisation_episodes:
+            flags += ["--max-episodes", self.cfg.generalisation_episodes]
+        return Section("Generalisation (Table IV, 2-D)", body, [_cmd("eval", "--mode", "generalisation", *flags)], time.time() - t0)
+
+    def franka(self, speaker: object, predictor: object | None) -> Section:
+        """The same protocols in the pybullet Panda world: the model sees its camera, the planner its height mask."""
+        from langcost.evaluation.language_eval import evaluate_goal_as_language
+
+        t0 = time.time()
+        n = self.cfg.franka_episodes
+        base = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, "--world", "franka", *self.model_flag()]
+        flags = [*base, "--max-episodes", n] if n else base
+        cmds, parts = [], []
+        if predictor is not None:
+            gal = evaluate_goal_as_language(predictor, self.data, self.cfg.split, "solvable", seed=self.cfg.seed,  # type: ignore[arg-type]
+                                            max_episodes=n or 60, world_kind="franka")
+            self.save_json("franka-goal-as-language", gal)
+            two_d = self.json.get("goal-as-language-solvable")
+            parts.append(f"Goal-as-language on the Franka camera, {gal['episodes']} seeded solvable episodes: "
+                         f"**{pct(gal['success_rate'])}** (2-D, this report: {pct(two_d['success_rate']) if two_d else '–'}).")
+            cmds.append(_cmd("eval", "--mode", "goal-as-language", "--suite", "solvable", *base, "--max-episodes", n or 60))
+        t1 = C.evaluate_corrections(speaker, self.data, 2, self.cfg.split, "hard", seed=self.cfg.seed,  # type: ignore[arg-type]
+                                    max_episodes=n, world_kind="franka")
+        self.save_json("franka-table1-hard", t1)
+        cmds.append(_cmd("eval", "--mode", "two-corrections", "--suite", "hard", *flags))
+        tab = t1["table1"]
+        rows = [[label, pct(tab.get(key, {}).get("hard")), pct(PAPER_TABLE1.get(key, (None,))[0])]
+                for key, label in (("planner_rerun", "Planner (Franka, no correction)"), ("single_correction", "Single-correction"),
+                                   ("two_corrections", "Two-corrections"))]
+        parts.append(f"Table I on {t1['episodes']} hard episodes (the 2-D planner's failures, so the planner row is the Franka "
+                     "planner's own rate on them); episodes in which the hand passed through an object's footprint (the arm is "
+                     f"checked against the table only): {pct(t1['entered_object_rate'])}.\n\n"
+                     + md_table(["", "Hard (Franka)", "paper Hard"], rows))
+        gen = C.evaluate_generalisation(speaker, self.data, self.cfg.split, self.cfg.seed, n, world_kind="franka")  # type: ignore[arg-type]
+        self.save_json("franka-generalisation", gen)
+        cmds.append(_cmd("eval", "--mode", "generalisation", *flags))
+        grows = []
+        for key, v in gen["table4"].items():
+            paper = PAPER_TABLE4.get(key)
+            grows.append([TABLE4_LABELS[key], f"{v['successes']}/{v['episodes']} ({pct(v['success_rate'])})" if v["episodes"] else "none",
+                          f"{paper[0]}/{paper[1]}" if paper else "–", v["what"]])
+        parts.append("Table IV in the Franka world (single correction on the hard episodes):\n\n"
+                     + md_table(["generalisation", "ours", "paper", "what"], grows))
+        return Section("The Franka world (goal-as-language, Table I, Table IV)", "\n\n".join(parts), cmds, time.time() - t0)
 
     # -- output ---------------------------------------------------------------------------------
     def write(self, argv: list[str], total: float) -> Path:
@@ -410,7 +456,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--split", default="test", choices=["train", "val", "test", "all"])
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--skip", nargs="*", default=[], choices=["goal-as-language", "table1", "composition", "generalisation"],
+    p.add_argument("--skip", nargs="*", default=[], choices=["goal-as-language", "table1", "composition", "generalisation", "franka"],
                    help="sections to leave out")
     return p
 
@@ -448,6 +494,8 @@ def main(argv: list[str] | None = None) -> int:
         steps.append(("composition", lambda: rep.composition(speaker)))
     if "generalisation" not in a.skip:
         steps.append(("generalisation", lambda: rep.generalisation(speaker)))
+    if "franka" not in a.skip:
+        steps.append(("franka", lambda: rep.franka(speaker, predictor)))
     for name, fn in tqdm(steps, desc="report", unit="section"):
         tqdm.write(f"report: {name}")
         rep.sections.append(fn())
