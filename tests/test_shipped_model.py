@@ -15,9 +15,9 @@ from langcost.evaluation.language_eval import evaluate_goal_as_language
 from langcost.model.checkpoint import default_checkpoint, load_checkpoint
 from langcost.model.inference import CostPredictor
 
-# measured on this evaluation when the model was shipped (see the model card), less a margin for
+# measured on this evaluation when the model was shipped: 62.5 % (see the model card), less a margin for
 # the planner's sampling; a retrained model must not fall below it
-MIN_SUCCESS = 0.30
+MIN_SUCCESS = 0.45
 EPISODES = 40
 
 
