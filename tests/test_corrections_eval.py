@@ -7,6 +7,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -151,6 +152,24 @@ def test_franka_variants_drop_tasks_that_clutter_or_a_turned_object_covers() -> 
     # the box's long sides are 4.5 mm from these starts: any turn of the box covers them
     kept, skipped = C.franka_variant_tasks(tasks, FrankaConfig(unseen_poses=True))
     assert skipped == len(tasks)
+
+
+def test_a_goal_a_turned_object_covers_moves_to_the_same_side() -> None:
+    from langcost.config import FrankaConfig
+    from langcost.franka.assets import object_poses
+
+    sc = hard_scene()
+    fcfg = FrankaConfig(unseen_poses=True)
+    box = object_poses(sc, fcfg)[0]
+    for g in (g for g in sc.edge_goals() if g.object == "cheezit"):
+        new = C.turned_goal((g.x, g.y), fcfg, sc, clearance_m=0.005)
+        assert new is not None
+        assert not box.contains(np.array(new))
+        # moved outward along the line from the box's centre: the same side of the box
+        out_old = np.array([g.x - box.x, g.y - box.y])
+        out_new = np.array([new[0] - box.x, new[1] - box.y])
+        assert np.dot(out_old, out_new) > 0 and np.linalg.norm(out_new) >= np.linalg.norm(out_old) - 1e-9
+    assert C.turned_goal((0.45, 0.45), fcfg, sc, 0.005) == (0.45, 0.45)  # nothing near: unchanged
 
 
 @pytest.mark.slow

@@ -662,14 +662,55 @@ def _clear_of(points: list[tuple[float, float]], fcfg: FrankaConfig, scene: Scen
     return True
 
 
+def turned_goal(goal: tuple[float, float], fcfg: FrankaConfig, scene: Scene, clearance_m: float) -> tuple[float, float] | None:
+    """The task goal kept beside its object when an unseen pose turns that object over it.
+
+    An edge goal sits 4.9 mm off its object; turned, the object may cover it. The goal then moves away from
+    the object's centre, along the line through the old goal, until it is ``clearance_m`` clear of the turned
+    footprint: the same side of the same object. None if that leaves the workspace or hits another object.
+    """
+    from langcost.franka.assets import object_poses
+
+    poses = object_poses(scene, fcfg)
+    ring = clearance_m * np.stack([np.cos(np.linspace(0, 2 * np.pi, 16, endpoint=False)),
+                                   np.sin(np.linspace(0, 2 * np.pi, 16, endpoint=False))], axis=1)
+
+    def covered(pt: np.ndarray) -> list:
+        probe = np.vstack([pt, pt + ring])
+        return [pose for pose in poses if pose.contains(probe).any()]
+
+    g = np.asarray(goal, np.float64)
+    hit = covered(g)
+    if not hit:
+        return goal
+    centre = np.array([hit[0].x, hit[0].y])
+    d = (g - centre) / max(float(np.linalg.norm(g - centre)), 1e-9)
+    size = scene.config.size_m
+    for step in np.arange(1, 121) * 1e-3:
+        pt = g + step * d
+        if not (0 <= pt[0] <= size and 0 <= pt[1] <= size):
+            return None
+        if not covered(pt):
+            return (float(pt[0]), float(pt[1]))
+    return None
+
+
 def franka_variant_tasks(tasks: list[Task], fcfg: FrankaConfig, margin_m: float = 0.01) -> tuple[list[Task], int]:
-    """The tasks whose start and goal stay clear of the objects and clutter as the Franka scene places them; skipped count.
+    """The tasks as the Franka scene places clutter and turned objects, with the skipped count.
 
     Clutter goes into free space away from the objects only, and an unseen pose turns an object about its
-    centre, so either may cover a start or a goal that was free in the 2-D scene: such a task is not solvable
-    by anyone and is left out.
+    centre, so either may cover a start or a goal that was free in the 2-D scene. A covered start, or a goal
+    under clutter, makes the task unsolvable and it is left out; a goal a turned object covers moves to the
+    same side of the turned object (:func:`turned_goal`).
     """
-    out = [dataclasses.replace(t, index=i) for i, t in enumerate(t for t in tasks if _clear_of([t.start, t.goal], fcfg, t.scene, margin_m))]
+    out: list[Task] = []
+    for t in tasks:
+        if not _clear_of([t.start], fcfg, t.scene, margin_m):
+            continue
+        goal = turned_goal(t.goal, fcfg, t.scene, clearance_m=0.005) if fcfg.unseen_poses else t.goal
+        if goal is None or not _clear_of([goal], fcfg, t.scene, 0.004):
+            continue
+        out.append(dataclasses.replace(t, goal=goal, index=len(out)))
     return out, len(tasks) - len(out)
 
 
