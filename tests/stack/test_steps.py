@@ -314,6 +314,11 @@ def test_step_waits_for_all_states_or_the_timeout_and_holds_unobserved_envs() ->
     core.on_state(state(0, tick=5))
     core.on_state(state(1, tick=5))
     cmds = core.step()
+    assert cmds[0].accel == pytest.approx((-0.3, 0.0))  # observed, but idle (no goal, no directive): it brakes and holds
+    core.set_goal(0, (0.4, 0.4))
+    core.on_state(state(0, tick=6))
+    core.on_state(state(1, tick=6))
+    cmds = core.step()
     assert cmds[0].accel != pytest.approx((-0.3, 0.0))  # planned
     assert core.status(0).observed and not core.status(1).observed
 
