@@ -24,13 +24,12 @@ import json
 import platform
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
 from langcost.stack.clientlib import Client, SayResult
-from langcost.stack.launch import LocalStack
+from langcost.stack.launch import LocalStack, workdir_or_temp
 
 TEXTS = ("go to the left of the bleach", "go slower", "stay away from the mug", "go to the right of the mustard",
          "move faster", "go below the cracker box")
@@ -118,12 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError:
         print(f"langcost bench stack: --envs {a.envs!r}: expected sizes like 1,16,64", file=sys.stderr)
         return 2
-    tmp = None
-    if a.workdir:
-        workdir = Path(a.workdir)
-    else:
-        tmp = tempfile.TemporaryDirectory(prefix="lc-bench-stack-")
-        workdir = Path(tmp.name)
+    workdir, tmp = workdir_or_temp(a.workdir, "lc-bench-stack-")
     out: dict[str, Any] = {"say_to_applied_ms": {}, "breakdown": {}, "repeats": a.repeats,
                            "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()}}
     try:

@@ -48,7 +48,6 @@ import contextlib
 import json
 import platform
 import sys
-import tempfile
 import threading
 import time
 from pathlib import Path
@@ -60,7 +59,7 @@ from langcost.config import WorldConfig
 from langcost.stack import acceptance as A
 from langcost.stack import protocol as P
 from langcost.stack.clientlib import Client, SayResult, StackError
-from langcost.stack.launch import LocalStack
+from langcost.stack.launch import LocalStack, workdir_or_temp
 from langcost.stack.session import QueryFailed
 from langcost.world.objects import OBJECT_KEYS
 from langcost.world.scene import GOAL_TYPES, generate_scene
@@ -358,12 +357,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"langcost stack-eval: {bad}", file=sys.stderr)
         return 2
     wcfg = WorldConfig()
-    tmp = None
-    if a.workdir:
-        workdir = Path(a.workdir)
-    else:
-        tmp = tempfile.TemporaryDirectory(prefix="lc-stack-eval-")
-        workdir = Path(tmp.name)
+    workdir, tmp = workdir_or_temp(a.workdir, "lc-stack-eval-")
     env = {}
     if a.checkpoint:
         env["LC_INFERENCE_CHECKPOINT"] = a.checkpoint

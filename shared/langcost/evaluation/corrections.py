@@ -642,6 +642,12 @@ def cluttered_tasks(tasks: list[Task], seed: int, cfg: CorrectorConfig | None = 
     return out, skipped
 
 
+def _ring(radius_m: float, n: int = 16) -> np.ndarray:
+    """(n, 2) offsets on a circle: a point and its ring probe "within radius of" against a footprint test."""
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return radius_m * np.stack([np.cos(a), np.sin(a)], axis=1)
+
+
 def _clear_of(points: list[tuple[float, float]], fcfg: FrankaConfig, scene: Scene, margin_m: float) -> bool:
     """No point within ``margin_m`` of what the Franka scene adds: a turned object's footprint or a clutter item's disc.
 
@@ -651,8 +657,7 @@ def _clear_of(points: list[tuple[float, float]], fcfg: FrankaConfig, scene: Scen
 
     poses = object_poses(scene, fcfg)
     turned = [pose for pose, obj in zip(poses, scene.objects, strict=True) if pose.yaw_deg != obj.yaw_deg]
-    ring = margin_m * np.stack([np.cos(np.linspace(0, 2 * np.pi, 16, endpoint=False)),
-                                np.sin(np.linspace(0, 2 * np.pi, 16, endpoint=False))], axis=1)
+    ring = _ring(margin_m)
     for pt in points:
         probe = np.vstack([pt, np.asarray(pt) + ring])
         if any(pose.contains(probe).any() for pose in turned):
@@ -672,8 +677,7 @@ def turned_goal(goal: tuple[float, float], fcfg: FrankaConfig, scene: Scene, cle
     from langcost.franka.assets import object_poses
 
     poses = object_poses(scene, fcfg)
-    ring = clearance_m * np.stack([np.cos(np.linspace(0, 2 * np.pi, 16, endpoint=False)),
-                                   np.sin(np.linspace(0, 2 * np.pi, 16, endpoint=False))], axis=1)
+    ring = _ring(clearance_m)
 
     def covered(pt: np.ndarray) -> list:
         probe = np.vstack([pt, pt + ring])

@@ -16,7 +16,7 @@ from langcost.config import Algorithm1Config, FrankaConfig, PlannerConfig, World
 from langcost.planner.controller import BatchedController
 from langcost.planner.correction import CorrectionState, LanguageCost
 from langcost.world.render import Frame, collision_mask, mask_from_height, render_frame
-from langcost.world.scene import Scene
+from langcost.world.scene import PlacedObject, Scene
 from langcost.world.sim2d import World2D
 
 WORLDS = ("2d", "franka")
@@ -92,15 +92,18 @@ class EpisodeResult:
         }
 
 
+def footprint_distances(obj: PlacedObject, xy: np.ndarray) -> np.ndarray:
+    """Distance of each point (M, 2) to one object's footprint, metres (0 inside)."""
+    xy = np.asarray(xy, np.float64).reshape(-1, 2)
+    hx, hy = obj.half_extents
+    dx = np.maximum(np.abs(xy[:, 0] - obj.x) - hx, 0.0)
+    dy = np.maximum(np.abs(xy[:, 1] - obj.y) - hy, 0.0)
+    return np.hypot(dx, dy)
+
+
 def footprint_distance(scene: Scene, xy: np.ndarray) -> dict[str, float]:
     """Closest approach of a path (M, 2) to each object's footprint, metres."""
-    out = {}
-    for obj in scene.objects:
-        hx, hy = obj.half_extents
-        dx = np.maximum(np.abs(xy[:, 0] - obj.x) - hx, 0)
-        dy = np.maximum(np.abs(xy[:, 1] - obj.y) - hy, 0)
-        out[obj.key] = float(np.hypot(dx, dy).min())
-    return out
+    return {obj.key: float(footprint_distances(obj, xy).min()) for obj in scene.objects}
 
 
 def segment_distance(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> float:

@@ -16,15 +16,18 @@ Nothing here touches the network, so it is unit-tested on its own
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
+from typing import TypeVar
 
 import numpy as np
 
 from langcost.config import WorldConfig
+from langcost.evaluation.episodes import footprint_distances
 from langcost.world.render import PixelMap
 from langcost.world.scene import PlacedObject, Scene, generate_scene
 
+T = TypeVar("T")
 MAX_SEED_SPAN = 100_000  # scene seeds searched past --seed before giving up
 
 
@@ -48,15 +51,23 @@ def true_goal(scene: Scene, goal_type: str, obj: str | None, start: tuple[float,
 def choose_scenes(n: int, seed: int, goal_type: str, obj: str | None, config: WorldConfig | None = None,
                   max_span: int = MAX_SEED_SPAN) -> list[int]:
     """The first ``n`` scene seeds >= ``seed`` whose scene has the object and that goal of it."""
+    return _scan_seeds(n, seed, lambda sc: int(sc.seed) if true_goal(sc, goal_type, obj) is not None else None,
+                       f"have a {goal_type} goal of {obj!r}", config, max_span)
+
+
+def _scan_seeds(n: int, seed: int, pick: Callable[[Scene], T | None], what: str, config: WorldConfig | None,
+                max_span: int) -> list[T]:
+    """What ``pick`` finds in the scenes of seeds ``seed``, ``seed + 1``, ... until it has ``n`` of them."""
     if n < 0 or seed < 0:
         raise ValueError(f"need n >= 0 and seed >= 0, got n={n}, seed={seed}")
-    out: list[int] = []
+    out: list[T] = []
     s = seed
     while len(out) < n:
         if s - seed > max_span:
-            raise ValueError(f"only {len(out)} of {n} scenes in seeds {seed}-{s - 1} have a {goal_type} goal of {obj!r}")
-        if true_goal(generate_scene(s, config), goal_type, obj) is not None:
-            out.append(s)
+            raise ValueError(f"only {len(out)} of {n} scenes in seeds {seed}-{s - 1} {what}")
+        found = pick(generate_scene(s, config))
+        if found is not None:
+            out.append(found)
         s += 1
     return out
 
@@ -93,15 +104,6 @@ def assign_rounds(scene_seeds: Sequence[int], n_envs: int) -> list[list[tuple[in
 
 
 # ---- geometry --------------------------------------------------------------------
-
-
-def footprint_distances(obj: PlacedObject, xy: np.ndarray) -> np.ndarray:
-    """Distance of each point (M, 2) to the object's footprint (0 inside), as ``episodes.footprint_distance``."""
-    xy = np.asarray(xy, np.float64).reshape(-1, 2)
-    hx, hy = obj.half_extents
-    dx = np.maximum(np.abs(xy[:, 0] - obj.x) - hx, 0.0)
-    dy = np.maximum(np.abs(xy[:, 1] - obj.y) - hy, 0.0)
-    return np.hypot(dx, dy)
 
 
 def signed_footprint_distances(obj: PlacedObject, xy: np.ndarray) -> np.ndarray:
@@ -185,18 +187,11 @@ def choose_stay_away_goal(scene: Scene, avoid: str, start: tuple[float, float] |
 def choose_stay_away_scenes(n: int, seed: int, avoid: str, max_clearance: float = 0.05, config: WorldConfig | None = None,
                             max_span: int = MAX_SEED_SPAN) -> list[StayAwayTask]:
     """The first ``n`` scenes >= ``seed`` with ``avoid`` and a goal whose straight route passes within ``max_clearance`` of it."""
-    if n < 0 or seed < 0:
-        raise ValueError(f"need n >= 0 and seed >= 0, got n={n}, seed={seed}")
-    out: list[StayAwayTask] = []
-    s = seed
-    while len(out) < n:
-        if s - seed > max_span:
-            raise ValueError(f"only {len(out)} of {n} scenes in seeds {seed}-{s - 1} have a route passing {avoid!r}")
-        t = choose_stay_away_goal(generate_scene(s, config), avoid)
-        if t is not None and t.straight_clearance <= max_clearance:
-            out.append(t)
-        s += 1
-    return out
+    def pick(sc: Scene) -> StayAwayTask | None:
+        t = choose_stay_away_goal(sc, avoid)
+        return t if t is not None and t.straight_clearance <= max_clearance else None
+
+    return _scan_seeds(n, seed, pick, f"have a route passing {avoid!r}", config, max_span)
 
 
 # ---- watched trajectories ------------------------------------------------------------

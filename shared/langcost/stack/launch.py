@@ -19,6 +19,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -121,6 +122,14 @@ def localize(spec: ServiceSpec, port: int, overrides: dict[str, str] | None = No
     env["LC_ZENOH_CONNECT"] = local_endpoint(port)
     env.update(overrides or {})
     return env
+
+
+def workdir_or_temp(path: str | None, prefix: str) -> tuple[Path, tempfile.TemporaryDirectory | None]:
+    """The given log directory, or a temporary one (returned so the caller can clean it up)."""
+    if path:
+        return Path(path), None
+    tmp = tempfile.TemporaryDirectory(prefix=prefix)
+    return Path(tmp.name), tmp
 
 
 def free_port() -> int:
