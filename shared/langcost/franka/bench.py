@@ -2,22 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
+from langcost.bench import median_ms
 from langcost.config import FrankaConfig, WorldConfig
 from langcost.franka.env import FrankaWorld
 from langcost.franka.kinematics import DOWN
 from langcost.world.scene import generate_scene
 
 WARMUP = 2  # untimed calls before each measurement (first renders and solves allocate)
-
-
-def _median_ms(fn: Callable[[], object], repeats: int) -> float:
-    from langcost.bench import median_ms
-
-    return median_ms(fn, repeats, warmup=WARMUP)
 
 
 def bench_franka(
@@ -41,15 +34,15 @@ def bench_franka(
     try:
         centre = np.full(2, wcfg.size_m / 2)
         world.set_positions(np.tile(centre, (envs, 1)))
-        camera_ms = _median_ms(lambda: world.render(0), repeats)
+        camera_ms = median_ms(lambda: world.render(0), repeats, warmup=WARMUP)
 
         kin = world.kin
         q = world.q_ref[0].copy()
         near = world.to_base(centre + np.array([wcfg.v_max * wcfg.dt, 0.0]))
-        ik_ms = _median_ms(lambda: kin.solve(q, near, DOWN), repeats)
+        ik_ms = median_ms(lambda: kin.solve(q, near, DOWN), repeats, warmup=WARMUP)
         ik_iters = kin.solve(q, near, DOWN).iterations
         far = world.to_base(centre)
-        ik_reset_ms = _median_ms(lambda: kin.solve(kin.home, far, DOWN, iterations=fcfg.ik_reset_iterations), repeats)
+        ik_reset_ms = median_ms(lambda: kin.solve(kin.home, far, DOWN, iterations=fcfg.ik_reset_iterations), repeats, warmup=WARMUP)
 
         # a slow circle around the centre: every step is a real move, and the hands stay in reach
         k = [0]
@@ -60,7 +53,7 @@ def bench_franka(
             accel = wcfg.a_max * np.tile([np.cos(angle), np.sin(angle)], (envs, 1))
             world.step(accel)
 
-        control_ms = _median_ms(control, repeats)
+        control_ms = median_ms(control, repeats, warmup=WARMUP)
     finally:
         world.close()
     return {
