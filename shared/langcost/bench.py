@@ -100,16 +100,16 @@ def bench_pytorch_mppi(n: int, repeats: int) -> float:
     return median_ms(lambda: ctl.command(states), repeats, warmup=2)
 
 
-def bench_inference(repeats: int, model: str | None) -> dict:
+def bench_inference(repeats: int, model: str | None, precision: str = "auto") -> dict:
     from langcost.model.inference import CostPredictor
 
-    pred = CostPredictor(model)
+    pred = CostPredictor(model, precision=precision)
     wcfg = WorldConfig()
     scenes = [generate_scene(2000 + i, wcfg) for i in range(64)]
     ims = np.stack([render_frame(s).rgb for s in scenes])
     xy = np.array([s.starts[0] for s in scenes])
     text = "go to the left of the bleach"
-    out: dict[str, object] = {"model_px": pred.px}
+    out: dict[str, object] = {"model_px": pred.px, "precision": pred.precision}
     for n in (1, 16, 64):
         out[f"latency_ms_{n}env" if n < 64 else "latency_ms_64env_batched"] = median_ms(lambda n=n: pred.predict(text, ims[:n], xy[:n]), repeats)
     out["latency_ms_64env_sequential"] = median_ms(lambda: [pred.predict(text, ims[i : i + 1], xy[i : i + 1]) for i in range(64)],
@@ -125,7 +125,7 @@ def run(target: str, args: argparse.Namespace) -> dict:
     if target == "planner":
         return {**meta, **bench_planner(args.repeats)}
     if target == "inference":
-        return {**meta, **bench_inference(args.repeats, args.model)}
+        return {**meta, **bench_inference(args.repeats, args.model, getattr(args, "precision", "auto"))}
     if target == "franka":
         from langcost.franka.bench import bench_franka
 

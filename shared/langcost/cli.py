@@ -67,18 +67,19 @@ def cmd_train(a: argparse.Namespace) -> int:
     from langcost.model.train import train
 
     mc = ModelConfig(encoder=a.encoder, encoder_model=a.clip_model, encoder_pretrained=a.clip_pretrained, ablation=a.ablation,
-                     base_channels=a.base_channels)
-    tc = TrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, seed=a.seed, max_minutes=a.max_minutes, threads=a.threads)
+                     base_channels=a.base_channels, depth=a.depth)
+    tc = TrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, seed=a.seed, max_minutes=a.max_minutes, threads=a.threads,
+                     precision=a.precision)
     meta = train(a.data, a.out, mc, tc, resume=a.resume, progress=not a.quiet, limit_samples=a.limit)
     out = {"checkpoint": a.out, "minutes": meta["minutes"], **meta["val_metrics"]}
     _print_result(out, a.json, list(out))
     return 0
 
 
-def _predictor(path: str | None):
+def _predictor(path: str | None, precision: str = "auto"):
     from langcost.model.inference import CostPredictor
 
-    return CostPredictor(path)
+    return CostPredictor(path, precision=precision)
 
 
 def cmd_eval(a: argparse.Namespace) -> int:
@@ -102,7 +103,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
         from langcost.language.templates import load_phrasings
 
         res = evaluate_goal_as_language(
-            _predictor(a.model), a.data, a.split, a.suite, load_phrasings(a.phrasings), a.seed, a.max_episodes, progress=not a.quiet,
+            _predictor(a.model, a.precision), a.data, a.split, a.suite, load_phrasings(a.phrasings), a.seed, a.max_episodes, progress=not a.quiet,
             world_kind=a.world,
         )
         if not a.rows:
@@ -176,11 +177,14 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--clip-pretrained", default="", help="open_clip tag or local checkpoint path, with --encoder clip")
     t.add_argument("--epochs", type=int, default=8)
     t.add_argument("--batch-size", type=int, default=32)
-    t.add_argument("--base-channels", type=int, default=16)
+    t.add_argument("--base-channels", type=int, default=16, help="channels of the full-resolution level (doubling per level)")
+    t.add_argument("--depth", type=int, default=4, help="down-sampling levels; with 128-px data, --depth 5 --base-channels 8 "
+                   "adds one cheap full-resolution level to the 64-px network")
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2)
     t.add_argument("--max-minutes", type=float, default=0.0, help="stop after this many minutes (0: no limit)")
+    t.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"], help="auto: bfloat16 where the CPU (or GPU) has it natively, else float32")
     t.add_argument("--limit", type=int, default=0, help="use only this many training samples (0: all)")
     t.add_argument("--resume", action="store_true", help="continue from OUT.state")
     t.add_argument("--json", action="store_true")
@@ -203,6 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="franka: run the episodes in the pybullet Panda world, the model fed its camera (every mode but planner)")
     e.add_argument("--max-episodes", type=int, default=0, help="evaluate a seeded subset of this size (0: all)")
     e.add_argument("--threads", type=int, default=2)
+    e.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"], help="auto: bfloat16 where the CPU (or GPU) has it natively, else float32")
     e.add_argument("--out", default=None, help="planner mode: directory for every trajectory")
     e.add_argument("--json", dest="json_out", default=None, metavar="OUT", help="write the result JSON here")
     e.add_argument("--print-json", dest="json", action="store_true", help="print the whole result as JSON")
@@ -215,6 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", dest="json_out", default=None, metavar="OUT")
     b.add_argument("--repeats", type=int, default=20)
     b.add_argument("--model", default=None)
+    b.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"], help="auto: bfloat16 where the CPU (or GPU) has it natively, else float32")
     b.set_defaults(func=cmd_bench)
 
     r = sub.add_parser("render", help="draw a scene, its goals and a planned trajectory")

@@ -216,11 +216,11 @@ class OracleSpeaker:
         return Spoken(p.language_cost(cid, ins.text, self.world.image_px), p.kind, image, p.position, p.mask)
 
 
-def make_speaker(model: str | None, world: WorldConfig) -> ModelSpeaker | OracleSpeaker:
+def make_speaker(model: str | None, world: WorldConfig, precision: str = "auto") -> ModelSpeaker | OracleSpeaker:
     """``oracle`` -> ground-truth maps; anything else -> the checkpoint at that path (None: the shipped one)."""
     if model == ORACLE:
         return OracleSpeaker(world)
-    return ModelSpeaker(CostPredictor(model), world)
+    return ModelSpeaker(CostPredictor(model, precision=precision), world)
 
 
 # ---- the corrections run ---------------------------------------------------------------------
@@ -785,7 +785,7 @@ def evaluate_generalisation(
 def run_cli(args: argparse.Namespace) -> dict:
     """``langcost eval --mode single-correction|two-corrections|composition|generalisation [--world franka]``."""
     wcfg = WorldConfig()
-    speaker = make_speaker(args.model, wcfg)
+    speaker = make_speaker(args.model, wcfg, getattr(args, "precision", "auto"))
     phr = load_phrasings(args.phrasings) if args.phrasings else None
     progress = not args.quiet
     common = {"seed": args.seed, "max_episodes": args.max_episodes, "progress": progress, "world_kind": getattr(args, "world", "2d")}

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 ABLATIONS = ("none", "no-language", "no-vision", "no-unet-encoder", "no-mask")
 ENCODERS = ("minilm", "clip")
+PRECISIONS = ("auto", "fp32", "bf16")  # see precision.py
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,7 @@ class TrainConfig:
     mask_pos_weight: float = 10.0  # trajectory pixels are rare: weight them up in the mask's BCE
     threads: int = 2
     max_minutes: float = 0.0  # stop after this many minutes (0: no limit)
+    precision: str = "auto"  # "bf16" where the CPU has native bfloat16 (2.4x faster steps here), else "fp32"; see precision.py
 
     def __post_init__(self) -> None:
         if self.epochs < 1:
@@ -61,3 +63,5 @@ class TrainConfig:
             raise ValueError("batch_size: must be >= 1")
         if self.lr <= 0:
             raise ValueError("lr: must be positive")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision: {self.precision!r} is not one of {PRECISIONS}")

@@ -18,6 +18,7 @@ import torch
 from langcost.config import Algorithm1Config
 from langcost.model.checkpoint import load_checkpoint
 from langcost.model.encoders import CachedEncoder, make_encoder
+from langcost.model.precision import autocast, resolve_precision
 from langcost.planner.correction import LanguageCost, classify_mask
 from langcost.world.render import PixelMap, robot_state_map
 
@@ -59,10 +60,13 @@ class CostPredictor:
     """The shipped (or any) checkpoint with its encoder, ready for batched calls."""
 
     def __init__(self, checkpoint: str | Path | None = None, device: str = "cpu", encoder: CachedEncoder | None = None,
-                 algo: Algorithm1Config | None = None) -> None:
+                 algo: Algorithm1Config | None = None, precision: str = "auto") -> None:
         self.model, self.blob = load_checkpoint(checkpoint, device)
         self.cfg = self.model.cfg
         self.device = torch.device(device)
+        self.precision = resolve_precision(precision, self.device)
+        if self.precision == "bf16":  # oneDNN's bfloat16 convolutions are fastest on channels-last tensors
+            self.model = self.model.to(memory_format=torch.channels_last)
         self.algo = algo or Algorithm1Config()
         self.encoder = encoder or make_encoder(self.cfg.encoder, self.cfg.encoder_model, self.cfg.encoder_pretrained)
         want = self.blob["meta"].get("encoder_id")
@@ -96,11 +100,12 @@ class CostPredictor:
         v_emb = torch.from_numpy(self.encoder.encode_image(ims)) if self.encoder.image_dim else None
         image = torch.from_numpy(ims).permute(0, 3, 1, 2).float().div_(255.0)
         state = torch.from_numpy(robot_state_map(xy, PixelMap(size_m, self.px)))[:, None]
-        with self._lock:
-            cost, logits = self.model(image.to(self.device), state.to(self.device), t_emb.to(self.device),
-                                      v_emb.to(self.device) if v_emb is not None else None)
-        cost = cost.cpu().numpy()
-        prob = torch.sigmoid(logits).cpu().numpy()[:, 0]
+        fmt = torch.channels_last if self.precision == "bf16" else torch.contiguous_format
+        with self._lock, autocast(self.precision, self.device):
+            cost, logits = self.model(image.to(self.device, memory_format=fmt), state.to(self.device, memory_format=fmt),
+                                      t_emb.to(self.device), v_emb.to(self.device) if v_emb is not None else None)
+        cost = cost.float().cpu().numpy()
+        prob = torch.sigmoid(logits.float()).cpu().numpy()[:, 0]
         out = []
         for i in range(n):
             mask = np.ones_like(prob[i]) if self.cfg.ablation == "no-mask" else prob[i]

@@ -26,12 +26,15 @@ from langcost.model.checkpoint import save_checkpoint
 from langcost.model.config import ModelConfig, TrainConfig
 from langcost.model.data import LoadedDataset, load_dataset, make_batch
 from langcost.model.encoders import make_encoder
+from langcost.model.precision import autocast, resolve_precision
 from langcost.model.unet import LanguageCostModel
 
 
-def losses(model: LanguageCostModel, batch: dict[str, torch.Tensor], mask_pos_weight: float) -> dict[str, torch.Tensor]:
-    """Negative log-likelihoods (up to constants) of one batch."""
-    cost, mask_logits = model(batch["image"], batch["state"], batch["text"], batch["vision"])
+def losses(model: LanguageCostModel, batch: dict[str, torch.Tensor], mask_pos_weight: float, precision: str = "fp32") -> dict[str, torch.Tensor]:
+    """Negative log-likelihoods (up to constants) of one batch; the network runs at ``precision``, the losses in float32."""
+    with autocast(precision):
+        cost, mask_logits = model(batch["image"], batch["state"], batch["text"], batch["vision"])
+    cost, mask_logits = cost.float(), mask_logits.float()
     pos, vel = cost[:, 0], cost[:, 1]
     target_m = batch["mask"]
     sup = torch.where(batch["everywhere"][:, None, None], torch.ones_like(target_m), target_m)
@@ -45,8 +48,8 @@ def losses(model: LanguageCostModel, batch: dict[str, torch.Tensor], mask_pos_we
 
 
 @torch.no_grad()
-def validate(model: LanguageCostModel, ds: LoadedDataset, idx: np.ndarray, batch_size: int = 64) -> dict[str, float]:
-    """Cost error on the path (demos), velocity error, and mask IoU."""
+def validate(model: LanguageCostModel, ds: LoadedDataset, idx: np.ndarray, batch_size: int = 64, precision: str = "fp32") -> dict[str, float]:
+    """Cost error on the path (demos), velocity error, and mask IoU (the network at ``precision``)."""
     model.eval()
     err_sum = err_n = 0.0
     vel_err = []
@@ -54,7 +57,9 @@ def validate(model: LanguageCostModel, ds: LoadedDataset, idx: np.ndarray, batch
     p_inter = p_union = 0.0
     for s in range(0, len(idx), batch_size):
         b = make_batch(ds, idx[s : s + batch_size])
-        cost, logits = model(b["image"], b["state"], b["text"], b["vision"])
+        with autocast(precision):
+            cost, logits = model(b["image"], b["state"], b["text"], b["vision"])
+        cost, logits = cost.float(), logits.float()
         demo = ~b["everywhere"]
         m = b["mask"]
         on = m * demo[:, None, None]
@@ -91,6 +96,7 @@ def train(
     tc = train_cfg or TrainConfig()
     torch.manual_seed(tc.seed)
     torch.set_num_threads(tc.threads)
+    precision = resolve_precision(tc.precision)
     mc = model_cfg or ModelConfig()
     encoder = make_encoder(mc.encoder, mc.encoder_model, mc.encoder_pretrained, cache=Path(data_dir) / f"embeddings-{mc.encoder}.npz")
     ds = load_dataset(data_dir, encoder)
@@ -128,7 +134,7 @@ def train(
         run = {"loss": 0.0, "pos": 0.0, "vel": 0.0, "mask": 0.0}
         for step in bar:
             b = make_batch(ds, order[step * tc.batch_size : (step + 1) * tc.batch_size])
-            parts = losses(model, b, tc.mask_pos_weight)
+            parts = losses(model, b, tc.mask_pos_weight, precision)
             opt.zero_grad(set_to_none=True)
             parts["loss"].backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
@@ -139,7 +145,7 @@ def train(
                 run[k] = 0.95 * run[k] + 0.05 * v if step else v
             bar.set_postfix({k: f"{v:.4f}" for k, v in run.items()})
         bar.close()
-        metrics = validate(model, ds, val_idx)
+        metrics = validate(model, ds, val_idx, precision=precision)
         history.append({"epoch": epoch + 1, "train": run, "val": metrics, "minutes": (time.time() - t0) / 60})
         if progress:
             print(json.dumps(history[-1]), flush=True)
@@ -156,6 +162,7 @@ def train(
         "data_fingerprint": ds.summary.get("fingerprint"),
         "data_seed": ds.summary.get("seed"),
         "train_config": asdict(tc),
+        "precision": precision,
         "train_samples": int(len(train_idx)),
         "val_samples": int(len(val_idx)),
         "history": history,
