@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         from langcost.model.inference import CostPredictor
 
         t0 = time.perf_counter()
-        predictor = CostPredictor(cfg.checkpoint or None, device=cfg.device)
+        predictor = CostPredictor(cfg.checkpoint or None, device=cfg.device, precision=cfg.precision)
         log.info("model loaded in %.1f s (image %d px, encoder %s)", time.perf_counter() - t0, predictor.px, predictor.encoder.id)
         core = InferenceCore(predictor, cfg)
         with Service("inference", cfg.instance, zc, log) as svc:

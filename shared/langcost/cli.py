@@ -215,8 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_eval)
 
-    b = sub.add_parser("bench", help="benchmarks: planner, inference, franka; `bench stack --help` for the stack")
-    b.add_argument("target", choices=["planner", "inference", "franka", "stack"])
+    b = sub.add_parser("bench", help="benchmarks: planner, inference, franka, train; `bench stack --help` for the stack")
+    b.add_argument("target", choices=["planner", "inference", "franka", "train", "stack"])
     b.add_argument("--json", dest="json_out", default=None, metavar="OUT")
     b.add_argument("--repeats", type=int, default=20)
     b.add_argument("--model", default=None)

@@ -28,6 +28,7 @@ def model_card(checkpoint: str | Path, command: str, eval_json: str | Path | Non
         f"| data | `{meta['data_dir']}`, seed {meta['data_seed']}, fingerprint {meta['data_fingerprint']} |",
         f"| training samples | {meta['train_samples']} (validation {meta['val_samples']}) |",
         f"| training config | {json.dumps(meta['train_config'])} |",
+        f"| precision | {meta.get('precision', 'fp32')} (autocast; weights and losses float32) |",
         f"| time taken | {meta['minutes']:.1f} min on 2 CPU cores |",
         f"| file size | {size_mb:.1f} MB (float16 weights) |",
         "",

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from langcost.config import _check, from_env
+from langcost.model.config import PRECISIONS
 
 T = TypeVar("T")
 
@@ -122,6 +123,7 @@ class PerceptionConfig:
 class InferenceConfig:
     checkpoint: str = ""  # model checkpoint (empty: the shipped langcost/weights/default.pt)
     device: str = "cpu"
+    precision: str = "auto"  # "bf16" where the hardware has native bfloat16, else "fp32" (langcost.model.precision)
     threads: int = 1  # torch threads: with 2 the model call was 2x slower beside control and sim on 2 cores (oversubscribed OpenMP)
     cost_px: int = 128  # side of the published maps (the planner's map size)
     batch_window_ms: float = 3.0  # wait this long for more requests to share a model call
@@ -133,6 +135,7 @@ class InferenceConfig:
 
     def __post_init__(self) -> None:
         _check(self.threads >= 1, "threads", "must be >= 1")
+        _check(self.precision in PRECISIONS, "precision", f"must be one of {PRECISIONS}")
         _check(16 <= self.cost_px <= 1024, "cost_px", "must be in [16, 1024]")
         _check(0 <= self.batch_window_ms <= 1000, "batch_window_ms", "must be in [0, 1000]")
         _check(self.max_batch_requests >= 1, "max_batch_requests", "must be >= 1")
