@@ -103,6 +103,25 @@ def test_composed_maps_put_each_term_in_its_channel() -> None:
     assert maps[CH["goal"], 0, 3] == pytest.approx(ALGO.off_mask_cost)  # off the mask: the fixed high cost
 
 
+def test_goal_mask_readings_keep_the_part_with_the_lowest_cost_and_draw_the_robot_toward_it() -> None:
+    mask = path_mask()
+    mask[2:4, 12:14] = 1  # a stray blob, higher cost than the path's end
+    pos = np.full((PX, PX), 0.6, np.float32)
+    pos[8, :] = np.linspace(0.5, 0.0, PX)  # the path ramps down to (8, 15)
+    shaped = Algorithm1Config(off_mask_slope=0.5, goal_component_only=True)
+    cost = lc("g", mask=mask, position=pos).masked_cost(shaped)
+    assert cost[7, 15] == pytest.approx(shaped.off_mask_cost + 0.5 / np.hypot(PX, PX))  # one cell from the goal point
+    assert cost[8, 15] == pytest.approx(0.0) and cost[8, 0] == pytest.approx(0.5)  # the path keeps C
+    assert cost[2, 12] > shaped.off_mask_cost  # the blob is ruled out, not a second goal
+    off = np.delete(cost, 8, axis=0)
+    assert off.min() > shaped.off_mask_cost  # off the path everything costs more than on it
+    assert cost[7, 15] < cost[7, 8] < cost[7, 0]  # and less the nearer the goal point
+    flat = ALGO  # the defaults: the literal C*M with a flat off-mask cost
+    cost_flat = lc("g", mask=mask, position=pos).masked_cost(flat)
+    assert cost_flat[2, 12] == pytest.approx(0.6) and cost_flat[0, 0] == pytest.approx(flat.off_mask_cost)
+    assert lc("e", mask=np.zeros((PX, PX), np.float32)).masked_cost(ALGO) == pytest.approx(np.full((PX, PX), ALGO.off_mask_cost))
+
+
 def test_controller_switches_the_task_cost_per_environment() -> None:
     ctl = BatchedController(np.zeros((2, PX, PX), np.float32), world=WorldConfig())
     ctl.set_goal(0, (0.4, 0.4))

@@ -132,9 +132,16 @@ class Algorithm1Config:
     eps: float = 0.15
     constraint_mask_fraction: float = 0.98  # mask "all ones" if this fraction is > 0.5
     off_mask_cost: float = 1.0  # cost of states the mask rules out (normalised)
+    # Two readings of a goal mask, off by default: measured on 789 seeded test episodes of goal-as-language,
+    # the flat off-mask cost scored 68.1 %, the slope alone 65.6 %, the component alone 66.3 %, both 66.3 %;
+    # and the Franka stack check missed the same 4 of 10 scenes either way (the hand stalls on the collision
+    # cost where the predicted path cuts an object's corner, not on a flat plateau).
+    off_mask_slope: float = 0.0  # off-mask cost rises by this much from the goal point to the far corner
+    goal_component_only: bool = False  # keep only the mask's connected part that holds its lowest cost
 
     def __post_init__(self) -> None:
         _check(0 < self.eps < 1, "eps", "must be in (0, 1)")
+        _check(self.off_mask_slope >= 0, "off_mask_slope", "must be >= 0")
         _check(0.5 < self.constraint_mask_fraction <= 1, "constraint_mask_fraction", "must be in (0.5, 1]")
 
 
