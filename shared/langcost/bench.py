@@ -157,7 +157,7 @@ def run(target: str, args: argparse.Namespace) -> dict:
     if target == "planner":
         return {**meta, **bench_planner(args.repeats)}
     if target == "inference":
-        return {**meta, **bench_inference(args.repeats, args.model, getattr(args, "precision", "auto"))}
+        return {**meta, **bench_inference(args.repeats, args.model, args.precision)}
     if target == "train":
         return {**meta, **bench_train(max(3, args.repeats // 4))}
     if target == "franka":

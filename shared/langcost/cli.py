@@ -153,6 +153,12 @@ def cmd_predict(a: argparse.Namespace) -> int:
     return 0
 
 
+def _add_precision(p: argparse.ArgumentParser) -> None:
+    from langcost.model.config import PRECISIONS
+
+    p.add_argument("--precision", default="auto", choices=PRECISIONS, help="auto: bfloat16 where the CPU (or GPU) has it natively, else float32")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="langcost", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
@@ -184,7 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2)
     t.add_argument("--max-minutes", type=float, default=0.0, help="stop after this many minutes (0: no limit)")
-    t.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"], help="auto: bfloat16 where the CPU (or GPU) has it natively, else float32")
+    _add_precision(t)
     t.add_argument("--limit", type=int, default=0, help="use only this many training samples (0: all)")
     t.add_argument("--resume", action="store_true", help="continue from OUT.state")
     t.add_argument("--json", action="store_true")
@@ -207,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="franka: run the episodes in the pybullet Panda world, the model fed its camera (every mode but planner)")
     e.add_argument("--max-episodes", type=int, default=0, help="evaluate a seeded subset of this size (0: all)")
     e.add_argument("--threads", type=int, default=2)
-    e.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"], help="auto: bfloat16 where the CPU (or GPU) has it natively, else float32")
+    _add_precision(e)
     e.add_argument("--out", default=None, help="planner mode: directory for every trajectory")
     e.add_argument("--json", dest="json_out", default=None, metavar="OUT", help="write the result JSON here")
     e.add_argument("--print-json", dest="json", action="store_true", help="print the whole result as JSON")
@@ -220,7 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--json", dest="json_out", default=None, metavar="OUT")
     b.add_argument("--repeats", type=int, default=20)
     b.add_argument("--model", default=None)
-    b.add_argument("--precision", default="auto", choices=["auto", "fp32", "bf16"], help="auto: bfloat16 where the CPU (or GPU) has it natively, else float32")
+    _add_precision(b)
     b.set_defaults(func=cmd_bench)
 
     r = sub.add_parser("render", help="draw a scene, its goals and a planned trajectory")
