@@ -158,3 +158,30 @@ def test_config_validates() -> None:
         CorrectorConfig(types=("faster",))
     with pytest.raises(ValueError, match="window_steps"):
         CorrectorConfig(window_steps=1)
+
+
+def test_stuck_demos_start_at_the_stalled_robot_and_route_around_objects() -> None:
+    from langcost.data.datagen import stuck_routes
+
+    scene = box_scene()
+    start, goal = behind_box()
+    routes = stuck_routes(scene, np.array(start), goal, 3, np.random.default_rng(0))
+    assert len(routes) == 3
+    first = choose_instruction(scene, start, goal)
+    assert first is not None and (routes[0][0].x, routes[0][0].y, routes[0][0].type) == (
+        first.goal.x, first.goal.y, first.goal.type)  # the corrector's choice comes first
+    assert len({(g.x, g.y, g.type) for g, _ in routes}) == 3
+    for g, path in routes:
+        assert tuple(path[0]) == start and tuple(path[-1]) == (g.x, g.y)
+        assert not scene.in_collision(path[1:-1, 0], path[1:-1, 1]).any()
+
+
+def test_scene_split_is_stable_as_scenes_are_added() -> None:
+    from collections import Counter
+
+    from langcost.evaluation.planner_eval import split_of_scenes
+
+    small, large = split_of_scenes(200, 0), split_of_scenes(400, 0)
+    assert all(large[k] == v for k, v in small.items())
+    assert Counter(large.values()) == {"train": 320, "val": 40, "test": 40}
+    assert split_of_scenes(400, 1) != large  # seeded

@@ -56,7 +56,8 @@ def cmd_datagen(a: argparse.Namespace) -> int:
     from langcost.data.datagen import generate_dataset
     from langcost.language.templates import load_phrasings
 
-    summary = generate_dataset(Path(a.out), a.envs, a.starts, a.seed, px=a.px, phrasings=load_phrasings(a.phrasings), progress=not a.quiet)
+    summary = generate_dataset(Path(a.out), a.envs, a.starts, a.seed, px=a.px, phrasings=load_phrasings(a.phrasings),
+                               progress=not a.quiet, stuck_demos=a.stuck_demos)
     _print_result(summary, a.json, ["samples", "envs", "fingerprint", "seconds"])
     print(f"wrote {a.out}/dataset.npz, samples.json, sheet.png", file=sys.stderr)
     return 0
@@ -169,6 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--px", type=int, default=64, help="side of the model's image and target maps")
     d.add_argument("--phrasings", default=None, help="phrasings JSON (default: the shipped training set)")
+    d.add_argument("--stuck-demos", type=int, default=3, help="goal directives per stalled planner episode, each a demo "
+                   "from where the robot stalled along the A* route to its goal (0: demos from the starts only)")
     d.add_argument("--out", required=True, help="output directory")
     d.add_argument("--json", action="store_true", help="print the summary as JSON")
     d.add_argument("--quiet", action="store_true", help="no progress bars")

@@ -6,7 +6,13 @@
    seen from the start). Failures are the hard set.
 2. The planner also runs to the robot-relative displacement goals
    (``go_up`` ...), whose successes become demos too.
-3. D_cmap adds, per start, ``faster`` / ``slower`` velocity maps and a
+3. Where the planner stalled (the last position of every failed episode),
+   the robot is where a person would speak: from there, ``stuck_demos``
+   goal directives each become a demo whose path is the clearance-weighted
+   A* route to the instruction's goal (the first the simulated corrector's
+   choice, the others drawn from what can be said there). Demos from the
+   starts alone never show the model a robot pressed against an object.
+4. D_cmap adds, per start, ``faster`` / ``slower`` velocity maps and a
    ``stay_away`` map for each object.
 
 Everything is deterministic from the seed. Output directory:
@@ -35,12 +41,14 @@ from langcost.data.targets import (
     path_targets,
     stay_away_cost,
 )
+from langcost.evaluation.corrector import CorrectorConfig, Grid, candidate_goals, choose_instruction, route
 from langcost.evaluation.episodes import EpisodeSpec, run_episodes
 from langcost.evaluation.planner_eval import evaluate_planner, length_class, save_trajectories
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.world.render import PixelMap, render_frame
+from langcost.world.scene import Goal, Scene
 
-DATASET_VERSION = 1
+DATASET_VERSION = 2  # 2: demos from stalled positions, a split stable as scenes are added
 
 
 def _same(a: tuple[float, float] | list[float], b: tuple[float, float] | list[float]) -> bool:
@@ -58,6 +66,7 @@ def generate_dataset(
     planner: PlannerConfig | None = None,
     progress: bool = True,
     min_hard: int = 50,
+    stuck_demos: int = 3,
 ) -> dict:
     from tqdm import tqdm
 
@@ -88,7 +97,8 @@ def generate_dataset(
     full: list[bool] = []
     robot: list[tuple[float, float]] = []
 
-    def add(meta: dict, type_: str, obj: str | None, c: np.ndarray, m: np.ndarray, v: float, everywhere: bool, xy) -> None:
+    def add(meta: dict, type_: str, obj: str | None, c: np.ndarray, m: np.ndarray, v: float, everywhere: bool, xy,
+            source: str = "") -> None:
         ins = phr.make(type_, obj, rng)
         records.append(
             {
@@ -98,7 +108,7 @@ def generate_dataset(
                 "text": ins.text,
                 "template_id": ins.template_id,
                 "expression_id": ins.expression_id,
-                "source": "cmap" if everywhere else "demo",
+                "source": source or ("cmap" if everywhere else "demo"),
             }
         )
         costs.append(np.round(c * 255).astype(np.uint8))
@@ -133,6 +143,17 @@ def generate_dataset(
                 if g.object == meta["object"] and _same((g.x, g.y), r.spec.target):
                     add(base, g.type, g.object, c, m, VELOCITY_NONE, False, st)
     demo_bar.close()
+
+    stalled = [r for r in list(ev.results) + dir_results if not r.success]
+    for r in tqdm(stalled, desc="stuck demos", unit="ep", disable=not progress or not stuck_demos):
+        if not stuck_demos:
+            break
+        k = r.spec.meta["scene_index"]
+        base = {"scene_index": k, "start_index": r.spec.meta["start_index"], "split": ev.split[k], "steps": 0,
+                "length": None}
+        for g, path in stuck_routes(ev.scenes[k], r.trajectory[-1], r.spec.target, stuck_demos, rng):
+            c, m = path_targets(path, pm)
+            add({**base, "goal": [g.x, g.y]}, g.type, g.object, c, m, VELOCITY_NONE, False, path[0], source="stuck")
 
     ones = constant_map(1.0, px)
     zeros = constant_map(0.0, px)
@@ -169,7 +190,9 @@ def generate_dataset(
         "px": px,
         "size_m": wcfg.size_m,
         "phrasings": phr.name,
+        "stuck_demos": stuck_demos,
         "samples": len(records),
+        "by_source": {src: sum(r["source"] == src for r in records) for src in ("demo", "stuck", "cmap")},
         "by_type": by_type,
         "by_split": {s: sum(r["split"] == s for r in records) for s in ("train", "val", "test")},
         "planner": ev.summary(seed),
@@ -179,6 +202,26 @@ def generate_dataset(
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     write_sheet(out, arrays, records)
     return summary
+
+
+def stuck_routes(scene: Scene, robot: np.ndarray, task_goal: tuple[float, float], n: int,
+                 rng: np.random.Generator) -> list[tuple[Goal, np.ndarray]]:
+    """Up to ``n`` (goal directive, A* route from the robot to its goal) said from a stalled position.
+
+    The first is what the simulated corrector would say there (the instruction nearest its waypoint
+    home); the rest are other instructions that can be said from there, drawn without replacement.
+    """
+    cfg = CorrectorConfig()
+    grid = Grid.of(scene, cfg.grid_px)
+    xy = (float(robot[0]), float(robot[1]))
+    cands = candidate_goals(scene, xy, cfg.types)
+    if not cands:
+        return []
+    choice = choose_instruction(scene, xy, task_goal, cfg, grid)
+    first = [choice.goal] if choice is not None else []
+    rest = [g for g in cands if not first or (g.x, g.y, g.type) != (first[0].x, first[0].y, first[0].type)]
+    picked = first + [rest[i] for i in rng.permutation(len(rest))[: max(0, n - len(first))]]
+    return [(g, route(grid, xy, (g.x, g.y), cfg)) for g in picked[:n]]
 
 
 def dataset_fingerprint(data_dir: Path) -> str:

@@ -73,7 +73,7 @@ from langcost.data.targets import (
     path_targets,
     stay_away_cost,
 )
-from langcost.evaluation.corrector import Corrector, CorrectorConfig, Grid, RouteUser, astar, path_to_world
+from langcost.evaluation.corrector import Corrector, CorrectorConfig, Grid, RouteUser, astar, path_to_world, route
 from langcost.evaluation.episodes import EpisodeResult, EpisodeSpec, footprint_distance, run_episodes
 from langcost.evaluation.language_eval import SPEED_MARGIN, SceneCamera
 from langcost.language.templates import Instruction, Phrasings, load_phrasings
@@ -206,11 +206,7 @@ class OracleSpeaker:
             if goal is None:
                 raise ValueError("the oracle needs the instruction's true goal")
             grid = self._grids.setdefault(id(scene), Grid.of(scene, self.cfg.grid_px))
-            cells = astar(grid, grid.cell(robot), grid.cell(goal), self.cfg.clearance_m / self.world.size_m * grid.px,
-                          self.cfg.clearance_weight)
-            path = np.array([robot, goal]) if cells is None else path_to_world(grid, cells)
-            path[0], path[-1] = robot, goal
-            c, m = path_targets(path, pm)
+            c, m = path_targets(route(grid, robot, goal, self.cfg), pm)
             p = Prediction(position=c, velocity=ones, mask=m, kind=KIND_GOAL)
         image = render_frame(scene, px=self.world.image_px).rgb
         return Spoken(p.language_cost(cid, ins.text, self.world.image_px), p.kind, image, p.position, p.mask)

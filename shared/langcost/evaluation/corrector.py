@@ -197,6 +197,19 @@ def path_to_world(grid: Grid, path: list[tuple[int, int]]) -> np.ndarray:
     return np.stack([grid.centre(rc) for rc in path])
 
 
+def route(grid: Grid, robot: tuple[float, float], goal: tuple[float, float], cfg: CorrectorConfig) -> np.ndarray:
+    """(M, 2) metres: the clearance-weighted A* path from the robot to a goal, ending exactly on both.
+
+    The straight segment when no free path exists. This is the ground truth of a goal directive said from
+    anywhere (the oracle's maps, and the demos datagen adds from where the planner stalled).
+    """
+    cells = astar(grid, grid.cell(robot), grid.cell(goal), cfg.clearance_m / grid.pm.size_m * grid.px,
+                  cfg.clearance_weight)
+    path = np.array([robot, goal], np.float64) if cells is None else path_to_world(grid, cells)
+    path[0], path[-1] = robot, goal
+    return path
+
+
 def point_along(path_xy: np.ndarray, s: float) -> tuple[np.ndarray, int]:
     """The point at arc length ``s`` along a polyline (clamped to its end), with its segment index."""
     seg = np.linalg.norm(np.diff(path_xy, axis=0), axis=1)

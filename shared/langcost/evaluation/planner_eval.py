@@ -32,14 +32,21 @@ def scene_seed(dataset_seed: int, index: int) -> int:
     return dataset_seed * 100_003 + index
 
 
-def split_of_scenes(n: int, seed: int, fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)) -> dict[int, str]:
-    """Scene index -> split, a seeded permutation cut by ``fractions``."""
-    perm = np.random.default_rng(seed + 7).permutation(n)
-    n_train = int(round(fractions[0] * n))
-    n_val = int(round(fractions[1] * n))
+def split_of_scenes(n: int, seed: int, fractions: tuple[float, float, float] = (0.8, 0.1, 0.1),
+                    block: int = 10) -> dict[int, str]:
+    """Scene index -> split: each block of ``block`` consecutive scenes is a seeded permutation cut by ``fractions``.
+
+    Per block, so a scene keeps its split when more scenes are generated: a model trained on a smaller
+    dataset of the same seed has seen none of a larger one's test scenes.
+    """
     out = {}
-    for rank, idx in enumerate(perm):
-        out[int(idx)] = "train" if rank < n_train else ("val" if rank < n_train + n_val else "test")
+    for b0 in range(0, n, block):
+        size = min(block, n - b0)
+        perm = np.random.default_rng([seed + 7, b0 // block]).permutation(size)
+        n_train = int(round(fractions[0] * size))
+        n_val = int(round(fractions[1] * size))
+        for rank, idx in enumerate(perm):
+            out[b0 + int(idx)] = "train" if rank < n_train else ("val" if rank < n_train + n_val else "test")
     return out
 
 
