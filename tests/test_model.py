@@ -154,3 +154,21 @@ def test_dataset_batches_have_documented_shapes(tiny_dataset: Path) -> None:
     b = make_batch(ds, np.arange(4))
     assert b["image"].shape == (4, 3, 32, 32) and b["state"].shape == (4, 1, 32, 32)
     assert b["text"].shape == (4, 384) and b["cost"].shape == (4, 32, 32)
+
+
+def test_goal_as_language_tasks_are_demos_from_starts_and_constraints(tiny_dataset: Path, tmp_path: Path) -> None:
+    """Samples from a stalled position are training data only: no goal-as-language task starts there."""
+    import shutil
+
+    from langcost.evaluation.language_eval import load_tasks
+
+    data = tmp_path / "data"
+    shutil.copytree(tiny_dataset, data)
+    recs = json.loads((data / "samples.json").read_text())
+    demo = next(r for r in recs if r["source"] == "demo")
+    recs.append({**demo, "source": "stuck", "length": None, "goal": [0.1, 0.1]})
+    (data / "samples.json").write_text(json.dumps(recs))
+    tasks, _ = load_tasks(data, "all", "solvable")
+    assert len(tasks) == sum(r["source"] in ("demo", "cmap") for r in recs)
+    for t in tasks:
+        assert (t.type in ("faster", "slower", "stay_away")) == bool(np.isnan(t.goal[0]))

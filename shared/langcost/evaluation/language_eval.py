@@ -84,8 +84,9 @@ def load_tasks(data_dir: Path, split: str, suite: str) -> tuple[list[Task], list
             st = sc.starts[r["start_index"]]
             if r["source"] == "demo":
                 tasks.append(Task(sc, st, r["type"], r["object"], tuple(r["goal"]), r["length"]))
-            else:
+            elif r["source"] == "cmap":
                 tasks.append(Task(sc, st, r["type"], r["object"], (np.nan, np.nan), None))
+            # "stuck" samples start where the planner stalled, not at a start: no goal-as-language task
     if suite in ("hard", "all"):
         for e in json.loads((data_dir / "planner" / "episodes.json").read_text()):
             if e["success"] or (e["split"] != split and split != "all"):
@@ -215,7 +216,8 @@ def evaluate_goal_as_language(
         else:
             ok = r.success
             extra = {"predicted_kind": r.spec.meta.get("kind")}
-        rows.append({"type": t.type, "object": t.object, "text": t.text, "length": t.length, "success": bool(ok),
+        rows.append({"scene_seed": t.scene.seed, "type": t.type, "object": t.object, "text": t.text,
+                     "length": t.length, "success": bool(ok),
                      "steps": r.steps, "final_distance": r.final_distance, **extra})
     return {
         "mode": "goal-as-language",
