@@ -97,8 +97,7 @@ def generate_dataset(
     full: list[bool] = []
     robot: list[tuple[float, float]] = []
 
-    def add(meta: dict, type_: str, obj: str | None, c: np.ndarray, m: np.ndarray, v: float, everywhere: bool, xy,
-            source: str = "") -> None:
+    def add(meta: dict, type_: str, obj: str | None, c: np.ndarray, m: np.ndarray, v: float, source: str, xy) -> None:
         ins = phr.make(type_, obj, rng)
         records.append(
             {
@@ -108,13 +107,13 @@ def generate_dataset(
                 "text": ins.text,
                 "template_id": ins.template_id,
                 "expression_id": ins.expression_id,
-                "source": source or ("cmap" if everywhere else "demo"),
+                "source": source,
             }
         )
         costs.append(np.round(c * 255).astype(np.uint8))
         masks.append(m.astype(np.uint8))
         vel.append(v)
-        full.append(everywhere)
+        full.append(source == "cmap")  # D_cmap costs are supervised over the whole map
         robot.append((float(xy[0]), float(xy[1])))
 
     demo_bar = tqdm(total=len(ev.results) + len(dir_results), desc="targets", unit="demo", disable=not progress)
@@ -137,33 +136,33 @@ def generate_dataset(
             "steps": r.steps,
             "length": length_class(r.steps),
         }
-        add(base, meta["type"], meta["object"], c, m, VELOCITY_NONE, False, st)
+        add(base, meta["type"], meta["object"], c, m, VELOCITY_NONE, "demo", st)
         if meta["object"] is not None:
             for g in sc.robot_relative_goals(st):
                 if g.object == meta["object"] and _same((g.x, g.y), r.spec.target):
-                    add(base, g.type, g.object, c, m, VELOCITY_NONE, False, st)
+                    add(base, g.type, g.object, c, m, VELOCITY_NONE, "demo", st)
     demo_bar.close()
 
-    stalled = [r for r in list(ev.results) + dir_results if not r.success]
-    for r in tqdm(stalled, desc="stuck demos", unit="ep", disable=not progress or not stuck_demos):
-        if not stuck_demos:
-            break
+    stalled = [r for r in list(ev.results) + dir_results if not r.success] if stuck_demos else []
+    grids: dict[int, Grid] = {}  # one planning grid per scene, shared by its stalled episodes
+    for r in tqdm(stalled, desc="stuck demos", unit="ep", disable=not progress or not stalled):
         k = r.spec.meta["scene_index"]
+        grid = grids.setdefault(k, Grid.of(ev.scenes[k], CorrectorConfig().grid_px))
         base = {"scene_index": k, "start_index": r.spec.meta["start_index"], "split": ev.split[k], "steps": 0,
                 "length": None}
-        for g, path in stuck_routes(ev.scenes[k], r.trajectory[-1], r.spec.target, stuck_demos, rng):
+        for g, path in stuck_routes(ev.scenes[k], r.trajectory[-1], r.spec.target, stuck_demos, rng, grid):
             c, m = path_targets(path, pm)
-            add({**base, "goal": [g.x, g.y]}, g.type, g.object, c, m, VELOCITY_NONE, False, path[0], source="stuck")
+            add({**base, "goal": [g.x, g.y]}, g.type, g.object, c, m, VELOCITY_NONE, "stuck", path[0])
 
     ones = constant_map(1.0, px)
     zeros = constant_map(0.0, px)
     for k, sc in enumerate(ev.scenes):
         for si, st in enumerate(sc.starts):
             base = {"scene_index": k, "start_index": si, "split": ev.split[k], "goal": None, "steps": 0, "length": None}
-            add(base, "faster", None, zeros, ones, VELOCITY_FASTER, True, st)
-            add(base, "slower", None, zeros, ones, VELOCITY_SLOWER, True, st)
+            add(base, "faster", None, zeros, ones, VELOCITY_FASTER, "cmap", st)
+            add(base, "slower", None, zeros, ones, VELOCITY_SLOWER, "cmap", st)
             for obj in sc.objects:
-                add(base, "stay_away", obj.key, stay_away_cost((obj.x, obj.y), pm), ones, VELOCITY_NONE, True, st)
+                add(base, "stay_away", obj.key, stay_away_cost((obj.x, obj.y), pm), ones, VELOCITY_NONE, "cmap", st)
 
     images = np.stack([render_frame(sc, px=px).rgb for sc in ev.scenes])
     out.mkdir(parents=True, exist_ok=True)
@@ -205,14 +204,14 @@ def generate_dataset(
 
 
 def stuck_routes(scene: Scene, robot: np.ndarray, task_goal: tuple[float, float], n: int,
-                 rng: np.random.Generator) -> list[tuple[Goal, np.ndarray]]:
+                 rng: np.random.Generator, grid: Grid | None = None) -> list[tuple[Goal, np.ndarray]]:
     """Up to ``n`` (goal directive, A* route from the robot to its goal) said from a stalled position.
 
     The first is what the simulated corrector would say there (the instruction nearest its waypoint
     home); the rest are other instructions that can be said from there, drawn without replacement.
     """
     cfg = CorrectorConfig()
-    grid = Grid.of(scene, cfg.grid_px)
+    grid = grid or Grid.of(scene, cfg.grid_px)
     xy = (float(robot[0]), float(robot[1]))
     cands = candidate_goals(scene, xy, cfg.types)
     if not cands:
