@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from langcost.config import Algorithm1Config
 from langcost.model.checkpoint import load_checkpoint, save_checkpoint
 from langcost.model.config import ABLATIONS, ModelConfig, TrainConfig
 from langcost.model.data import load_dataset, make_batch
@@ -172,3 +173,53 @@ def test_goal_as_language_tasks_are_demos_from_starts_and_constraints(tiny_datas
     assert len(tasks) == sum(r["source"] in ("demo", "cmap") for r in recs)
     for t in tasks:
         assert (t.type in ("faster", "slower", "stay_away")) == bool(np.isnan(t.goal[0]))
+
+
+def test_goal_mask_reading_cuts_blends_and_leaves_constraints_whole() -> None:
+    """Under mask_low a state is ruled out, over mask_high it keeps C, in between C blends to the off cost."""
+    from langcost.model.inference import MaskReading, Prediction
+
+    prob = np.full((8, 8), 0.1, np.float32)
+    prob[2:6, 3] = 0.9  # the confident path
+    prob[2:6, 4] = 0.6  # a band the literal 0.5 cut keeps
+    cost = np.full((8, 8), 0.2, np.float32)
+    vel = np.ones((8, 8), np.float32)
+    literal = Prediction(cost, vel, prob, "goal").language_cost("a", "go left", 8)
+    assert literal.mask[2:6, 3:5].all() and literal.mask.sum() == 8
+    assert np.allclose(literal.masked_cost(Algorithm1Config())[2:6, 3:5], 0.2)
+    tight = Prediction(cost, vel, prob, "goal", MaskReading(0.8, 0.8)).language_cost("b", "go left", 8)
+    assert tight.mask[2:6, 3].all() and tight.mask.sum() == 4
+    soft = Prediction(cost, vel, prob, "goal", MaskReading(0.5, 0.9)).language_cost("c", "go left", 8)
+    mc = soft.masked_cost(Algorithm1Config())
+    assert np.allclose(mc[2:6, 3], 0.2) and np.allclose(mc[2:6, 4], 0.2 * 0.25 + 0.75) and np.allclose(mc[0], 1.0)
+    const = Prediction(cost, vel, prob, "constraint", MaskReading(0.8, 0.8)).language_cost("d", "slower", 8)
+    assert const.mask.all() and np.allclose(const.position, 0.2)
+
+
+def test_predictor_takes_the_reading_its_checkpoint_carries(tmp_path: Path) -> None:
+    from langcost.model.inference import CostPredictor, MaskReading
+
+    model = LanguageCostModel(ModelConfig(px=32, base_channels=4, depth=2))
+    plain = save_checkpoint(tmp_path / "plain.pt", model, {"encoder_id": "minilm:all-MiniLM-L6-v2"})
+    read = save_checkpoint(tmp_path / "read.pt", model, {"encoder_id": "minilm:all-MiniLM-L6-v2", "mask_reading": [0.3, 0.9]})
+    assert CostPredictor(plain).reading == MaskReading(0.5, 0.5)
+    p = CostPredictor(read)
+    assert p.reading == MaskReading(0.3, 0.9)
+    out = p.predict("go to the left of the bleach", np.zeros((2, 32, 32, 3), np.uint8), np.array([[0.1, 0.1], [0.2, 0.3]]))
+    assert all(o.reading == p.reading for o in out)
+
+
+def test_calibration_scores_each_reading_and_stores_the_best(tiny_dataset: Path, tmp_path: Path) -> None:
+    from langcost.evaluation.calibrate import calibrate_mask_reading, store_mask_reading
+    from langcost.model.inference import CostPredictor, MaskReading
+
+    path = save_checkpoint(tmp_path / "m.pt", LanguageCostModel(ModelConfig(px=32, base_channels=4, depth=2)),
+                           {"encoder_id": "minilm:all-MiniLM-L6-v2"})
+    cands = ((0.5, 0.5), (0.3, 0.9))
+    res = calibrate_mask_reading(CostPredictor(path), tiny_dataset, split="all", episodes=4, seed=0, candidates=cands, progress=False)
+    assert res["episodes"] == 4 and [(r["low"], r["high"]) for r in res["readings"]] == list(cands)
+    best = max(res["readings"], key=lambda r: r["success_rate"])
+    assert res["best"] == [best["low"], best["high"]]
+    store_mask_reading(path, [0.3, 0.9], res)
+    assert CostPredictor(path).reading == MaskReading(0.3, 0.9)
+    assert load_checkpoint(path)[1]["meta"]["mask_calibration"]["readings"] == res["readings"]

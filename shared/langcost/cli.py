@@ -6,6 +6,7 @@ Examples::
     langcost train --data data/default --out runs/model.pt
     langcost eval --mode planner --envs 100 --starts 10 --seed 0 --json out/planner.json
     langcost eval --mode goal-as-language --suite solvable --split test --data data/default
+    langcost calibrate --model runs/model.pt --data data/default --write   # how it reads its masks (val split)
     langcost bench planner --json out/bench-planner.json
     langcost render --seed 3 --out scene.png
     langcost predict --seed 3 --start 0 --text "go to the left of the bleach" --out predict.png
@@ -122,6 +123,28 @@ def cmd_eval(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_calibrate(a: argparse.Namespace) -> int:
+    import torch
+
+    from langcost.evaluation.calibrate import calibrate_mask_reading, store_mask_reading
+    from langcost.model.checkpoint import default_checkpoint
+
+    torch.set_num_threads(a.threads)
+    path = a.model or str(default_checkpoint())
+    res = calibrate_mask_reading(_predictor(path, a.precision), a.data, a.split, a.episodes, a.seed, progress=not a.quiet)
+    res["checkpoint"] = path
+    if a.write:
+        store_mask_reading(path, res["best"], res)
+    _write_json(res, a.json_out)
+    if a.json:
+        print(json.dumps(res, indent=2))
+    else:
+        for r in res["readings"]:
+            print(f"  low {r['low']:.2f} high {r['high']:.2f}: {r['success_rate']:.3f}")
+        print(f"best (low, high) = {tuple(res['best'])}{' (written to ' + path + ')' if a.write else ''}; {res['seconds']:.0f} s")
+    return 0
+
+
 def cmd_bench(a: argparse.Namespace) -> int:
     import langcost.bench as bench
 
@@ -223,6 +246,20 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--rows", action="store_true", help="keep the per-episode rows in the JSON")
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_eval)
+
+    c = sub.add_parser("calibrate", help="choose how a checkpoint reads its goal masks, on the validation split")
+    c.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
+    c.add_argument("--data", default="data/default", help="dataset directory from `langcost datagen`")
+    c.add_argument("--split", default="val", choices=["train", "val", "test", "all"], help="never the split you report")
+    c.add_argument("--episodes", type=int, default=800, help="seeded goal-directive episodes per candidate reading")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--write", action="store_true", help="store the best reading in the checkpoint (mask_reading in its meta)")
+    c.add_argument("--threads", type=int, default=2)
+    _add_precision(c)
+    c.add_argument("--json", dest="json_out", default=None, metavar="OUT", help="write the result JSON here")
+    c.add_argument("--print-json", dest="json", action="store_true", help="print the result as JSON")
+    c.add_argument("--quiet", action="store_true")
+    c.set_defaults(func=cmd_calibrate)
 
     b = sub.add_parser("bench", help="benchmarks: planner, inference, franka, train; `bench stack --help` for the stack")
     b.add_argument("target", choices=["planner", "inference", "franka", "train", "stack"])

@@ -131,6 +131,14 @@ class Algorithm1Config:
     # costs sqrt(r / diagonal), 0.15 means about 1.6 cm of path still to go
     eps: float = 0.15
     constraint_mask_fraction: float = 0.98  # mask "all ones" if this fraction is > 0.5
+    # How a predicted goal mask (a probability per state) is read: states at or under mask_low are ruled
+    # out (the off-mask cost), states at or over mask_high are on the path (C), and in between the cost
+    # blends linearly from the off-mask cost to C. Training weights path pixels up (mask_pos_weight 10), so
+    # the network's 0.5 stands for a true probability near 1 / 11 and the literal 0.5 cut keeps a wide band
+    # whose cost was never supervised. These defaults (the literal cut) apply to checkpoints that carry no
+    # reading of their own; `langcost calibrate` chooses one on the validation split and stores it.
+    mask_low: float = 0.5
+    mask_high: float = 0.5
     off_mask_cost: float = 1.0  # cost of states the mask rules out (normalised)
     # Two readings of a goal mask, off by default: measured on 789 seeded test episodes of goal-as-language,
     # the flat off-mask cost scored 68.1 %, the slope alone 65.6 %, the component alone 66.3 %, both 66.3 %;
@@ -142,6 +150,7 @@ class Algorithm1Config:
     def __post_init__(self) -> None:
         _check(0 < self.eps < 1, "eps", "must be in (0, 1)")
         _check(self.off_mask_slope >= 0, "off_mask_slope", "must be >= 0")
+        _check(0 < self.mask_low <= self.mask_high < 1, "mask_low", "need 0 < mask_low <= mask_high < 1")
         _check(0.5 < self.constraint_mask_fraction <= 1, "constraint_mask_fraction", "must be in (0.5, 1]")
 
 

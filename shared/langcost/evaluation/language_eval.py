@@ -132,6 +132,34 @@ def route_clearance(r: EpisodeResult, key: str, margin_m: float = 0.02) -> float
     return footprint_distance(r.spec.scene, pts)[key]
 
 
+def sample_tasks(tasks: list[Task], max_episodes: int, phrasings: Phrasings, rng: np.random.Generator) -> list[Task]:
+    """A seeded subset (all when ``max_episodes`` is 0), each task given a phrasing drawn from ``rng``."""
+    if max_episodes and len(tasks) > max_episodes:
+        tasks = [tasks[i] for i in sorted(rng.choice(len(tasks), max_episodes, replace=False))]
+    for t in tasks:
+        t.text = phrasings.make(t.type, t.object, rng).text
+    return tasks
+
+
+def predict_tasks(predictor: CostPredictor, tasks: list[Task], camera: SceneCamera, wcfg: WorldConfig,
+                  progress: bool = True) -> list[Prediction]:
+    """One forward pass per distinct text, over every task that uses it."""
+    from tqdm import tqdm
+
+    by_text: dict[str, list[int]] = defaultdict(list)
+    for i, t in enumerate(tasks):
+        by_text[t.text].append(i)
+    preds: list[Prediction | None] = [None] * len(tasks)
+    for text, idx in tqdm(by_text.items(), desc="inference", unit="text", disable=not progress):
+        ims = [camera.rgb(tasks[i].scene) for i in idx]
+        out = predictor.predict(text, np.stack(ims), np.array([tasks[i].start for i in idx]), wcfg.size_m)
+        for i, p in zip(idx, out, strict=True):
+            if predictor.cfg.ablation == "no-mask":  # no mask to read the kind from: use the instruction's
+                p = dataclasses.replace(p, kind=KIND_CONSTRAINT if tasks[i].type in CONSTRAINT_TYPES else KIND_GOAL)
+            preds[i] = p
+    return [p for p in preds if p is not None]
+
+
 def evaluate_goal_as_language(
     predictor: CostPredictor,
     data_dir: str | Path,
@@ -153,25 +181,11 @@ def evaluate_goal_as_language(
     data_dir = Path(data_dir)
     tasks, _ = load_tasks(data_dir, split, suite)
     rng = np.random.default_rng(seed)
-    if max_episodes and len(tasks) > max_episodes:
-        tasks = [tasks[i] for i in sorted(rng.choice(len(tasks), max_episodes, replace=False))]
     phr = phrasings or load_phrasings()
-    for t in tasks:
-        t.text = phr.make(t.type, t.object, rng).text
+    tasks = sample_tasks(tasks, max_episodes, phr, rng)
 
-    # one forward pass per distinct text, over every task that uses it
-    by_text: dict[str, list[int]] = defaultdict(list)
-    for i, t in enumerate(tasks):
-        by_text[t.text].append(i)
-    preds: list[Prediction | None] = [None] * len(tasks)
     camera = SceneCamera(world_kind, wcfg)
-    for text, idx in tqdm(by_text.items(), desc="inference", unit="text", disable=not progress):
-        ims = [camera.rgb(tasks[i].scene) for i in idx]
-        out = predictor.predict(text, np.stack(ims), np.array([tasks[i].start for i in idx]), wcfg.size_m)
-        for i, p in zip(idx, out, strict=True):
-            if predictor.cfg.ablation == "no-mask":  # no mask to read the kind from: use the instruction's
-                p = dataclasses.replace(p, kind=KIND_CONSTRAINT if tasks[i].type in CONSTRAINT_TYPES else KIND_GOAL)
-            preds[i] = p
+    preds = predict_tasks(predictor, tasks, camera, wcfg, progress)
 
     specs: list[EpisodeSpec] = []
     for i, (t, p) in enumerate(zip(tasks, preds, strict=True)):

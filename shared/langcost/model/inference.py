@@ -26,6 +26,27 @@ MAX_TEXT_CHARS = 512
 
 
 @dataclass(frozen=True)
+class MaskReading:
+    """How a goal mask's probabilities become the planner's cost (see ``Algorithm1Config.mask_low``)."""
+
+    low: float = 0.5
+    high: float = 0.5
+    off_cost: float = 1.0
+
+    @classmethod
+    def of(cls, algo: Algorithm1Config, stored: list[float] | tuple[float, float] | None = None) -> MaskReading:
+        """The checkpoint's calibrated (low, high) where it has one, else the config's."""
+        low, high = stored if stored else (algo.mask_low, algo.mask_high)
+        return cls(float(low), float(high), algo.off_mask_cost)
+
+    def weight(self, prob: np.ndarray) -> np.ndarray:
+        """0 (ruled out) .. 1 (on the path) per state."""
+        if self.high <= self.low:
+            return (prob > self.low).astype(np.float32)
+        return np.clip((prob - self.low) / (self.high - self.low), 0.0, 1.0).astype(np.float32)
+
+
+@dataclass(frozen=True)
 class Prediction:
     """One environment's output, maps (P, P) in [0, 1] at the model's resolution."""
 
@@ -33,15 +54,26 @@ class Prediction:
     velocity: np.ndarray
     mask: np.ndarray  # probability that a state is on the path
     kind: str  # "constraint" (mask all ones) or "goal"
+    reading: MaskReading = MaskReading()
 
     def language_cost(self, id: str, text: str, px: int) -> LanguageCost:
-        """Resize to the planner's map size and wrap as Algorithm 1's LanguageCost."""
+        """Resize to the planner's map size and wrap as Algorithm 1's LanguageCost.
+
+        A goal's mask is read with ``reading``: the returned mask is the states not ruled out, and its
+        position cost already blends toward the off-mask cost where the mask is unsure.
+        """
 
         def rs(m: np.ndarray) -> np.ndarray:
             return cv2.resize(m.astype(np.float32), (px, px), interpolation=cv2.INTER_LINEAR)
 
-        mask = (rs(self.mask) > 0.5).astype(np.float32) if self.kind == "goal" else np.ones((px, px), np.float32)
-        return LanguageCost(id=id, text=text, position=rs(self.position), velocity=rs(self.velocity), mask=mask, assigned_kind=self.kind)
+        position = rs(self.position)
+        if self.kind == "goal":
+            w = self.reading.weight(rs(self.mask))
+            mask = (w > 0).astype(np.float32)
+            position = position * w + self.reading.off_cost * (1 - w)
+        else:
+            mask = np.ones((px, px), np.float32)
+        return LanguageCost(id=id, text=text, position=position, velocity=rs(self.velocity), mask=mask, assigned_kind=self.kind)
 
 
 def validate_text(text: object) -> str:
@@ -72,6 +104,7 @@ class CostPredictor:
         want = self.blob["meta"].get("encoder_id")
         if want and want != self.encoder.id:
             raise ValueError(f"checkpoint was trained with encoder {want!r}, got {self.encoder.id!r}")
+        self.reading = MaskReading.of(self.algo, self.blob["meta"].get("mask_reading"))
         self._lock = threading.Lock()  # torch modules are not safe to call from several threads at once
 
     @property
@@ -110,5 +143,5 @@ class CostPredictor:
         for i in range(n):
             mask = np.ones_like(prob[i]) if self.cfg.ablation == "no-mask" else prob[i]
             kind = classify_mask(mask, self.algo)
-            out.append(Prediction(position=cost[i, 0], velocity=cost[i, 1], mask=mask, kind=kind))
+            out.append(Prediction(position=cost[i, 0], velocity=cost[i, 1], mask=mask, kind=kind, reading=self.reading))
         return out
