@@ -15,9 +15,9 @@ from langcost.evaluation.language_eval import evaluate_goal_as_language
 from langcost.model.checkpoint import default_checkpoint, load_checkpoint
 from langcost.model.inference import CostPredictor
 
-# measured on this evaluation when the model was shipped: 62.5 % (bfloat16 where native; the replaced model
-# scored 65.0 % here and 1 point less on the 40-scene test split), less a margin for the planner's sampling and
-# for float32 machines; a retrained model must not fall below it
+# measured on this evaluation with the shipped model and its calibrated mask reading: 75.0 % (62.5 % read with
+# the literal 0.5 cut; bfloat16 where native), less a margin for the planner's sampling and for float32
+# machines; a retrained model must not fall below it
 MIN_SUCCESS = 0.50
 EPISODES = 40
 
