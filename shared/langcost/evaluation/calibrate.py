@@ -14,12 +14,12 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from langcost.config import WorldConfig
 from langcost.evaluation.episodes import EpisodeSpec, run_episodes
 from langcost.evaluation.language_eval import SceneCamera, load_tasks, predict_tasks, sample_tasks
 from langcost.language.templates import load_phrasings
+from langcost.model.checkpoint import update_meta
 from langcost.model.inference import CostPredictor
 from langcost.world.scene import CONSTRAINT_TYPES
 
@@ -57,10 +57,5 @@ def calibrate_mask_reading(predictor: CostPredictor, data_dir: str | Path, split
 
 def store_mask_reading(checkpoint: str | Path, reading: list[float], calibration: dict) -> None:
     """Write ``mask_reading`` (and the table it was chosen from) into a checkpoint's meta, in place."""
-    path = Path(checkpoint)
-    blob = torch.load(path, map_location="cpu", weights_only=False)
-    blob["meta"]["mask_reading"] = [float(reading[0]), float(reading[1])]
-    blob["meta"]["mask_calibration"] = {k: v for k, v in calibration.items() if k != "best"}
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)
+    update_meta(checkpoint, mask_reading=[float(reading[0]), float(reading[1])],
+                mask_calibration={k: v for k, v in calibration.items() if k != "best"})

@@ -149,7 +149,7 @@ def predict_tasks(predictor: CostPredictor, tasks: list[Task], camera: SceneCame
     by_text: dict[str, list[int]] = defaultdict(list)
     for i, t in enumerate(tasks):
         by_text[t.text].append(i)
-    preds: list[Prediction | None] = [None] * len(tasks)
+    preds: list[Prediction] = [None] * len(tasks)  # type: ignore[list-item]  # every slot is filled below
     for text, idx in tqdm(by_text.items(), desc="inference", unit="text", disable=not progress):
         ims = [camera.rgb(tasks[i].scene) for i in idx]
         out = predictor.predict(text, np.stack(ims), np.array([tasks[i].start for i in idx]), wcfg.size_m)
@@ -157,7 +157,7 @@ def predict_tasks(predictor: CostPredictor, tasks: list[Task], camera: SceneCame
             if predictor.cfg.ablation == "no-mask":  # no mask to read the kind from: use the instruction's
                 p = dataclasses.replace(p, kind=KIND_CONSTRAINT if tasks[i].type in CONSTRAINT_TYPES else KIND_GOAL)
             preds[i] = p
-    return [p for p in preds if p is not None]
+    return preds
 
 
 def evaluate_goal_as_language(
@@ -189,7 +189,6 @@ def evaluate_goal_as_language(
 
     specs: list[EpisodeSpec] = []
     for i, (t, p) in enumerate(zip(tasks, preds, strict=True)):
-        assert p is not None
         lc = p.language_cost(f"eval-{i}", t.text, wcfg.image_px)
         if t.type in CONSTRAINT_TYPES:
             goal = _constraint_goal(t.scene, t.start, t.object if t.type == "stay_away" else None)

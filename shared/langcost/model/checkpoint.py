@@ -28,11 +28,26 @@ def default_checkpoint() -> Path:
 
 def save_checkpoint(path: str | Path, model: LanguageCostModel, meta: dict[str, Any], extra: dict[str, Any] | None = None) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
     blob = {"format": FORMAT, "model_config": dataclasses.asdict(model.cfg), "state_dict": state, "meta": meta}
     if extra:
         blob.update(extra)
+    return _write(blob, path)
+
+
+def update_meta(path: str | Path, **fields: Any) -> Path:
+    """Add or replace fields of a checkpoint's meta in place; the weights are left as stored."""
+    path = Path(path)
+    blob = torch.load(path, map_location="cpu", weights_only=False)
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise ValueError(f"{path}: not a langcost checkpoint")
+    blob["meta"].update(fields)
+    return _write(blob, path)
+
+
+def _write(blob: dict, path: Path) -> Path:
+    """Write through a temporary file, so a reader never sees half a checkpoint."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
     torch.save(blob, tmp)
     tmp.replace(path)

@@ -19,31 +19,10 @@ from langcost.config import Algorithm1Config
 from langcost.model.checkpoint import load_checkpoint
 from langcost.model.encoders import CachedEncoder, make_encoder
 from langcost.model.precision import autocast, resolve_precision
-from langcost.planner.correction import LanguageCost, classify_mask
+from langcost.planner.correction import LanguageCost, MaskReading, classify_mask
 from langcost.world.render import PixelMap, robot_state_map
 
 MAX_TEXT_CHARS = 512
-
-
-@dataclass(frozen=True)
-class MaskReading:
-    """How a goal mask's probabilities become the planner's cost (see ``Algorithm1Config.mask_low``)."""
-
-    low: float = 0.5
-    high: float = 0.5
-    off_cost: float = 1.0
-
-    @classmethod
-    def of(cls, algo: Algorithm1Config, stored: list[float] | tuple[float, float] | None = None) -> MaskReading:
-        """The checkpoint's calibrated (low, high) where it has one, else the config's."""
-        low, high = stored if stored else (algo.mask_low, algo.mask_high)
-        return cls(float(low), float(high), algo.off_mask_cost)
-
-    def weight(self, prob: np.ndarray) -> np.ndarray:
-        """0 (ruled out) .. 1 (on the path) per state."""
-        if self.high <= self.low:
-            return (prob > self.low).astype(np.float32)
-        return np.clip((prob - self.low) / (self.high - self.low), 0.0, 1.0).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -68,9 +47,9 @@ class Prediction:
 
         position = rs(self.position)
         if self.kind == "goal":
-            w = self.reading.weight(rs(self.mask))
-            mask = (w > 0).astype(np.float32)
-            position = position * w + self.reading.off_cost * (1 - w)
+            prob = rs(self.mask)
+            mask = (self.reading.weight(prob) > 0).astype(np.float32)
+            position = self.reading.cost(position, prob)
         else:
             mask = np.ones((px, px), np.float32)
         return LanguageCost(id=id, text=text, position=position, velocity=rs(self.velocity), mask=mask, assigned_kind=self.kind)

@@ -68,6 +68,32 @@ class LanguageCost:
         return fast.astype(np.float32), slow.astype(np.float32)
 
 
+@dataclass(frozen=True)
+class MaskReading:
+    """How a goal mask's probabilities become the planner's cost (see ``Algorithm1Config.mask_low``)."""
+
+    low: float = Algorithm1Config.mask_low
+    high: float = Algorithm1Config.mask_high
+    off_cost: float = Algorithm1Config.off_mask_cost
+
+    @classmethod
+    def of(cls, algo: Algorithm1Config, stored: list[float] | tuple[float, float] | None = None) -> MaskReading:
+        """The checkpoint's calibrated (low, high) where it has one, else the config's."""
+        low, high = stored if stored else (algo.mask_low, algo.mask_high)
+        return cls(float(low), float(high), algo.off_mask_cost)
+
+    def weight(self, prob: np.ndarray) -> np.ndarray:
+        """0 (ruled out) .. 1 (on the path) per state."""
+        if self.high <= self.low:
+            return (prob > self.low).astype(np.float32)
+        return np.clip((prob - self.low) / (self.high - self.low), 0.0, 1.0).astype(np.float32)
+
+    def cost(self, position: np.ndarray, prob: np.ndarray) -> np.ndarray:
+        """The position cost C as the planner reads it: C where the mask is sure, the off-mask cost where it rules a state out."""
+        w = self.weight(prob)
+        return (position * w + self.off_cost * (1 - w)).astype(np.float32)
+
+
 def goal_region(position: np.ndarray, mask: np.ndarray, component_only: bool = True) -> tuple[np.ndarray, tuple[int, int] | None]:
     """(kept mask as float32 0/1, (row, col) of the lowest cost on it, or None for an empty mask)."""
     m = (np.asarray(mask) > 0.5).astype(np.uint8)

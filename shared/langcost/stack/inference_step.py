@@ -156,7 +156,8 @@ class InferenceCore:
                     if len(previews) < self.cfg.max_preview_envs:
                         previews.append(P.Preview(env=e, size_m=obs.size_m, robot_xy=self.robot_xy(e), image=obs.image,
                                                   position=pr.position.astype(np.float32), velocity=pr.velocity.astype(np.float32),
-                                                  mask=np.clip(pr.mask, 0, 1).astype(np.float32)))
+                                                  mask=np.clip(pr.mask, 0, 1).astype(np.float32),
+                                                  mask_low=pr.reading.low, mask_high=pr.reading.high))
                         acks[e] = P.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency)
                     else:
                         acks[e] = P.Ack(env=e, ok=False, error=f"preview is limited to {self.cfg.max_preview_envs} envs")

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from langcost import viz
+from langcost.planner.correction import MaskReading
 from langcost.stack import protocol as P
 from langcost.world.render import PixelMap, render_frame
 from langcost.world.scene import Scene
@@ -17,7 +18,8 @@ def _panel(img: np.ndarray, text: str) -> np.ndarray:
 
 
 def preview_png(pv: P.Preview, text: str, kind: str, out: str | Path) -> Path:
-    """The env's image with the robot, then C, M and C*M as the model predicts them for ``text``."""
+    """The env's image with the robot, then C, M and C*M as the model predicts them for ``text``
+    (C*M as the planner reads a goal's mask, with the model's mask reading)."""
     pm = PixelMap(pv.size_m, pv.position.shape[0])
     scene = viz.draw_point(viz.upscale(np.asarray(pv.image)), pv.robot_xy, pm, (255, 255, 255))
     c, m = np.asarray(pv.position), np.asarray(pv.mask)
@@ -25,7 +27,7 @@ def preview_png(pv: P.Preview, text: str, kind: str, out: str | Path) -> Path:
         viz.caption(scene, f"env {pv.env}: {text}"[:48]),
         _panel(viz.colorize(c), "C (position cost)"),
         _panel(viz.colorize(m), f"M (mask), kind: {kind}"),
-        _panel(viz.colorize(c * (m > 0.5)), "C*M"),
+        _panel(viz.colorize(MaskReading(low=pv.mask_low, high=pv.mask_high).cost(c, m) if kind == "goal" else c), "C*M"),
     ]
     return viz.save_png(viz.grid(panels, 4), out)
 

@@ -706,6 +706,8 @@ class Preview(Message):
     position: np.ndarray = fld(MAP_F32)
     velocity: np.ndarray = fld(MAP_F32)
     mask: np.ndarray = fld(MAP_F32, doc="mask probability")
+    mask_low: float = fld(Float(0.0, 1.0), default=0.5, doc="the model's mask reading: ruled out at or under this")
+    mask_high: float = fld(Float(0.0, 1.0), default=0.5, doc="the model's mask reading: on the path at or over this")
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
