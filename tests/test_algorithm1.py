@@ -46,10 +46,17 @@ def test_constraints_only_accumulate_and_stay() -> None:
     assert len(st.constraints) == 2
 
 
+def path_cost(lowest: float) -> np.ndarray:
+    """A directive's C: high off the path, falling along it to ``lowest`` at its end."""
+    pos = np.ones((PX, PX), np.float32)
+    pos[8, :] = np.linspace(1.0, lowest, PX)
+    return pos
+
+
 def test_goal_directive_switches_task_off_until_reached() -> None:
     st = CorrectionState(task_goal=(0.4, 0.4))
     st.apply(lc("c1"))
-    assert st.apply(lc("left", mask=path_mask())) == KIND_GOAL
+    assert st.apply(lc("left", mask=path_mask(), position=path_cost(0.0))) == KIND_GOAL
     assert not st.task_active and st.mode == "directive"
     assert not st.update(ALGO.eps * 2)  # not there yet
     assert st.directive is not None
@@ -57,6 +64,20 @@ def test_goal_directive_switches_task_off_until_reached() -> None:
     assert st.directive is None and st.task_active and st.mode == "task"
     assert [h["state"] for h in st.history] == ["active", "done"]
     assert [c.id for c in st.constraints] == ["c1"]  # constraints survive the directive
+
+
+def test_eps_counts_from_the_directive_lowest_cost() -> None:
+    """A predicted map whose minimum stays above eps still hands back to the task once the robot is at it."""
+    low = 0.3
+    st = CorrectionState(task_goal=(0.4, 0.4))
+    st.apply(lc("left", mask=path_mask(), position=path_cost(low)))
+    assert st.directive_floor == pytest.approx(low)
+    assert not st.update(low + ALGO.eps * 1.5)
+    assert st.update(low + ALGO.eps / 2) and st.task_active
+    literal = CorrectionState(cfg=Algorithm1Config(eps_from_floor=False), task_goal=(0.4, 0.4))
+    literal.apply(lc("left", mask=path_mask(), position=path_cost(low)))
+    assert not literal.update(low + ALGO.eps / 2)  # the paper's literal L < eps: never, on this map
+    assert literal.directive is not None
 
 
 def test_without_task_the_language_cost_is_the_only_goal() -> None:
@@ -149,14 +170,15 @@ def test_directive_detour_then_task_goal_reached() -> None:
     waypoint = np.array([0.1, 0.4])
     dist = np.hypot(wx - waypoint[0], wy - waypoint[1])
     directive = LanguageCost("up", "go up", np.sqrt(np.clip(dist / 0.7, 0, 1)).astype(np.float32), np.ones((px, px), np.float32),
-                             (dist < 0.2).astype(np.float32) + (np.abs(wx - 0.1) < 0.02) * (wy < 0.4))
+                             ((dist < 0.2) | ((np.abs(wx - 0.1) < 0.02) & (wy < 0.4))).astype(np.float32))
     modes: list[str] = []
     res = run_episodes([EpisodeSpec(scene, (0.1, 0.1), (0.4, 0.4), (0.4, 0.4), [directive])], budget=200,
                        on_step=lambda slot, spec, st, pos, t: modes.append(st.mode))[0]
     assert res.success
     assert modes[0] == "directive" and modes[-1] == "task"
-    # the robot went up first (the detour), not straight to the task goal
-    assert res.trajectory[:, 1].max() > 0.38 and res.trajectory[np.argmax(res.trajectory[:, 1]), 0] < 0.2
+    # the robot went up first (the detour), not straight to the task goal: the task took over at the waypoint
+    handover = res.trajectory[modes.index("task") + 1]
+    assert np.linalg.norm(handover - waypoint) < 0.02
 
 
 def test_idle_robot_brakes_and_holds_even_with_constraints() -> None:

@@ -130,6 +130,11 @@ class Algorithm1Config:
     # language cost (normalised to [0, 1]) under which a directive is done; with demo
     # costs sqrt(r / diagonal), 0.15 means about 1.6 cm of path still to go
     eps: float = 0.15
+    # eps is counted from the directive's own lowest cost: a training target is 0 at its goal, but a
+    # predicted map's minimum sits above 0 (median 0.15 on the hard test set's corrections), and with the
+    # literal L(s) < eps a robot parked on the directive's goal never handed back to the task. False: the
+    # paper's literal test.
+    eps_from_floor: bool = True
     constraint_mask_fraction: float = 0.98  # mask "all ones" if this fraction is > 0.5
     # How a predicted goal mask (a probability per state) is read: states at or under mask_low are ruled
     # out (the off-mask cost), states at or over mask_high are on the path (C), and in between the cost

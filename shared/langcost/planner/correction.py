@@ -4,7 +4,9 @@
   a list that only grows (until cleared) and stays active.
 * Any other mask makes it a **goal directive**: the task cost is switched off
   while it is active; once the language cost at the robot falls under eps the
-  directive is done and the task cost is restored.
+  directive is done and the task cost is restored. eps is counted from the
+  directive's lowest cost (``Algorithm1Config.eps_from_floor``): a predicted
+  map's minimum is rarely the target's 0.
 * With no task goal, a directive is the only goal and stays active (the
   robot holds the directive's minimum instead of drifting).
 
@@ -122,6 +124,7 @@ class CorrectionState:
     constraints: list[LanguageCost] = field(default_factory=list)
     directive: LanguageCost | None = None
     directive_reached: bool = False
+    directive_floor: float = 0.0  # the directive's lowest masked cost, where eps is counted from
     history: list[dict] = field(default_factory=list)  # applied corrections, in order
     version: int = 0  # bumped whenever the composed cost changes
 
@@ -139,6 +142,7 @@ class CorrectionState:
         else:
             self.directive = lc
             self.directive_reached = False
+            self.directive_floor = float(lc.masked_cost(self.cfg).min()) if self.cfg.eps_from_floor else 0.0
         self.history.append({"id": lc.id, "text": lc.text, "kind": kind, "state": "active"})
         self.version += 1
         return kind
@@ -159,7 +163,7 @@ class CorrectionState:
 
     def update(self, language_cost_at_robot: float) -> bool:
         """Called every control step with L(s_t); returns True if the directive just finished."""
-        if self.directive is None or language_cost_at_robot >= self.cfg.eps:
+        if self.directive is None or language_cost_at_robot - self.directive_floor >= self.cfg.eps:
             return False
         self.directive_reached = True
         if self.task_goal is None:
