@@ -188,3 +188,19 @@ def test_report_quick(tmp_path: Path, tiny_dataset: Path) -> None:
     gal = json.loads((out / "franka-goal-as-language.json").read_text())
     assert gal["world"] == "franka" and gal["episodes"] >= 1
     assert set(json.loads((out / "franka-generalisation.json").read_text())["table4"]) >= {"clutter", "unseen_poses"}
+
+
+def test_success_counts_a_step_that_crosses_the_goal_between_two_positions() -> None:
+    """The runner stops an episode whose last step passed through the goal; the table must count it too."""
+    task = hard_tasks()[0]
+    gx, gy = task.goal
+    r = WorldConfig().success_radius_m
+    traj = np.array([[gx - 0.05, gy], [gx - 0.008, gy], [gx + 0.008, gy]])  # both positions 8 mm off, the step through it
+    spec = C.EpisodeSpec(task.scene, task.start, task.goal, task.goal)
+    res = C.EpisodeResult(spec, True, 2, traj, 0.0, {}, 0.008)
+    user = C.Corrector(task.scene, task.goal, load_phrasings(), np.random.default_rng(0), base_steps=200)
+    ep = C.CorrectedEpisode(task, res, user)
+    assert ep.first_reach(r) == 2
+    assert ep.success_with(0, r) and ep.success_with(1, r)
+    beside = C.EpisodeResult(spec, False, 2, traj + [0.0, 0.008], 0.0, {}, 0.008)  # the same step 8 mm to the side
+    assert C.CorrectedEpisode(task, beside, user).first_reach(r) is None

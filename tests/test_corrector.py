@@ -19,6 +19,7 @@ from langcost.evaluation.corrector import (
     RouteUser,
     StuckDetector,
     astar,
+    basin_share,
     candidate_goals,
     choose_instruction,
     goal_basin,
@@ -76,7 +77,7 @@ def test_goal_basin_marks_the_local_minimum() -> None:
 def test_choice_is_the_candidate_nearest_the_waypoint() -> None:
     scene = box_scene()
     start, goal = behind_box()
-    ch = choose_instruction(scene, start, goal)
+    ch = choose_instruction(scene, start, goal, CorrectorConfig(basin_margin_m=0.0))
     assert ch is not None
     assert ch.goal.type in GOAL_TYPES
     assert ch.finishes
@@ -89,6 +90,24 @@ def test_choice_is_the_candidate_nearest_the_waypoint() -> None:
         if basin[grid.nearest_free(grid.cell((g.x, g.y)))]:
             assert d_best <= math.dist((g.x, g.y), ch.waypoint) + 1e-9
     assert d_best < 0.06
+
+
+def test_with_a_margin_the_choice_is_a_goal_whose_surroundings_finish_too() -> None:
+    """A robot that stops a little off the said goal should still be in the basin of the task goal."""
+    scene = box_scene()
+    start, goal = behind_box()
+    cfg = CorrectorConfig(basin_margin_m=0.02)
+    grid = Grid.of(scene, 128)
+    basin = goal_basin(grid, grid.nearest_free(grid.cell(goal)))
+    ch = choose_instruction(scene, start, goal, cfg, grid)
+    assert ch is not None and ch.finishes
+    assert basin_share(grid, basin, (ch.goal.x, ch.goal.y), 0.02) >= 0.95
+    safe = [g for g in candidate_goals(scene, start, cfg.types) if basin_share(grid, basin, (g.x, g.y), 0.02) >= 0.95]
+    d_best = math.dist((ch.goal.x, ch.goal.y), ch.waypoint)
+    assert all(d_best <= math.dist((g.x, g.y), ch.waypoint) + 1e-9 for g in safe)
+    # the share itself: all of a disc in open table, none of one behind the box (greedy descent stalls there)
+    assert basin_share(grid, basin, goal, 0.02) == pytest.approx(1.0)
+    assert basin_share(grid, basin, start, 0.005) == pytest.approx(0.0)
 
 
 def test_stuck_detector() -> None:

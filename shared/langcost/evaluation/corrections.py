@@ -74,7 +74,13 @@ from langcost.data.targets import (
     stay_away_cost,
 )
 from langcost.evaluation.corrector import Corrector, CorrectorConfig, Grid, RouteUser, astar, path_to_world, route
-from langcost.evaluation.episodes import EpisodeResult, EpisodeSpec, footprint_distance, run_episodes
+from langcost.evaluation.episodes import (
+    EpisodeResult,
+    EpisodeSpec,
+    footprint_distance,
+    path_segment_distances,
+    run_episodes,
+)
 from langcost.evaluation.language_eval import SPEED_MARGIN, SceneCamera
 from langcost.language.templates import Instruction, Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor, Prediction
@@ -230,10 +236,16 @@ class CorrectedEpisode:
     spoken: list[Spoken] = field(default_factory=list)
 
     def first_reach(self, radius: float) -> int | None:
-        """The first step within ``radius`` of the task goal (None: never)."""
-        d = np.linalg.norm(self.result.trajectory - np.asarray(self.task.goal), axis=1)
-        hit = np.nonzero(d < radius)[0]
-        return int(hit[0]) if len(hit) else None
+        """The first step that passed within ``radius`` of the task goal (None: never).
+
+        A step is the segment from t - 1 to t, as the episode runner judges success: a robot moving
+        a centimetre a step can cross the 5 mm circle between two positions.
+        """
+        traj = self.result.trajectory
+        if len(traj) < 2:
+            return 0 if len(traj) and np.linalg.norm(traj[0] - np.asarray(self.task.goal)) < radius else None
+        hit = np.nonzero(path_segment_distances(traj, np.asarray(self.task.goal)) < radius)[0]
+        return int(hit[0]) + 1 if len(hit) else None
 
     def success_with(self, n_corrections: int, radius: float) -> bool:
         """Success had the user said at most ``n_corrections`` (exact for prefixes of this run)."""

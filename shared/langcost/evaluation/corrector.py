@@ -61,6 +61,7 @@ class CorrectorConfig:
     overshoot_m: float = 0.02  # waypoint: this far along the path past the first "finishable" point
     min_ahead_m: float = 0.05  # waypoint at least this far along the path from the robot
     extra_steps: int = 150  # each correction extends the episode's budget to t + extra_steps
+    basin_margin_m: float = 0.02  # prefer goals whose surroundings within this are in the basin too
     waypoint_radius_m: float = 0.02  # RouteUser: a directive counts as reached within this
     types: tuple[str, ...] = TYPE_PREFERENCE  # instruction types the user may say
 
@@ -193,6 +194,17 @@ def goal_basin(grid: Grid, goal: tuple[int, int], reach_px: float = 1.5) -> np.n
     return (end_d <= reach_px) & ~grid.blocked
 
 
+def basin_share(grid: Grid, basin: np.ndarray, xy: tuple[float, float], radius_m: float) -> float:
+    """The share of free cells within ``radius_m`` of a point that lie in the basin (1: a goal with margin)."""
+    r0, c0 = grid.cell(xy)
+    rad = radius_m / grid.pm.size_m * grid.px
+    k = int(math.ceil(rad))
+    rows, cols = np.mgrid[max(r0 - k, 0) : min(r0 + k + 1, grid.px), max(c0 - k, 0) : min(c0 + k + 1, grid.px)]
+    near = np.hypot(rows - r0, cols - c0) <= rad
+    free = near & ~grid.blocked[rows, cols]
+    return float(basin[rows, cols][free].mean()) if free.any() else 0.0
+
+
 def path_to_world(grid: Grid, path: list[tuple[int, int]]) -> np.ndarray:
     return np.stack([grid.centre(rc) for rc in path])
 
@@ -279,6 +291,9 @@ def choose_instruction(scene: Scene, robot: tuple[float, float], goal: tuple[flo
     wp, path = found
     finishes = [bool(basin[grid.nearest_free(grid.cell((g.x, g.y)))]) for g in cands]
     pool = [i for i, f in enumerate(finishes) if f] or list(range(len(cands)))
+    if cfg.basin_margin_m > 0:
+        safe = [i for i in pool if finishes[i] and basin_share(grid, basin, (cands[i].x, cands[i].y), cfg.basin_margin_m) >= 0.95]
+        pool = safe or pool
 
     def key(i: int) -> tuple[float, int]:
         g = cands[i]

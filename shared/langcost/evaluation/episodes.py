@@ -113,6 +113,14 @@ def segment_distance(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> float:
     return float(np.linalg.norm(a + t * ab - p))
 
 
+def path_segment_distances(path: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(M - 1,) distance from p to each step of a path (M, 2): step k runs from point k to point k + 1."""
+    a, b = np.asarray(path[:-1], np.float64), np.asarray(path[1:], np.float64)
+    ab = b - a
+    t = np.clip(np.einsum("ij,ij->i", np.asarray(p) - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0.0, 1.0)
+    return np.linalg.norm(a + t[:, None] * ab - np.asarray(p), axis=1)
+
+
 StepHook = Callable[[int, EpisodeSpec, CorrectionState, np.ndarray, int], "bool | None"]
 
 
