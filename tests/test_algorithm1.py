@@ -201,3 +201,36 @@ def test_idle_robot_brakes_and_holds_even_with_constraints() -> None:
     for _ in range(20):
         sim.step(ctl.step(sim.states).actions)
     assert np.abs(sim.states[:, :2] - held).max() < 1e-9
+
+
+def test_stay_away_map_is_read_as_a_push_near_the_object_and_speed_maps_stay_flat() -> None:
+    from langcost.planner.correction import constraint_cost
+
+    slope = np.tile(np.linspace(0.05, 0.95, PX, dtype=np.float32), (PX, 1))  # 0.95 at the object's side
+    read = constraint_cost(slope, 0.1)
+    assert read.max() == pytest.approx(1.0) and read.min() == pytest.approx(np.exp(-10.0), abs=1e-6)
+    assert np.all(np.diff(read[0]) > 0)  # still rises toward the object
+    assert read[0, PX // 2] < 0.02  # half way across the table it has faded away
+    flat = np.full((PX, PX), 0.001, np.float32)
+    flat[0, 0] = 0.0
+    assert np.array_equal(constraint_cost(flat, 0.1), flat)  # a speed constraint's C: never stretched into a push
+    assert np.array_equal(constraint_cost(slope, 0.0), slope)  # 0: the map as predicted
+
+
+def test_stay_away_keeps_a_passing_route_off_the_object_and_still_reaches_the_goal() -> None:
+    from langcost.data.targets import stay_away_cost
+    from langcost.evaluation.episodes import footprint_distance
+    from langcost.world.render import PixelMap
+
+    w = WorldConfig()
+    can = PlacedObject("spam", 0.25, 0.25, 0)
+    scene = Scene(seed=0, objects=[can], starts=[(0.25, 0.08)], config=w)
+    hx, _ = can.half_extents
+    start, goal = (0.25 + hx + 0.01, 0.08), (0.25 + hx + 0.01, 0.42)  # the straight route grazes the can's side
+    px = w.image_px
+    away = LanguageCost("away", "stay away from the spam", stay_away_cost((can.x, can.y), PixelMap(w.size_m, px)),
+                        np.ones((px, px), np.float32), np.ones((px, px), np.float32))
+    plain, pushed = run_episodes([EpisodeSpec(scene, start, goal, goal), EpisodeSpec(scene, start, goal, goal, [away])],
+                                 budget=200)
+    assert plain.success and pushed.success
+    assert footprint_distance(scene, pushed.trajectory)["spam"] > footprint_distance(scene, plain.trajectory)["spam"] + 0.01

@@ -31,6 +31,7 @@ from langcost.config import Algorithm1Config
 
 KIND_CONSTRAINT = "constraint"
 KIND_GOAL = "goal"
+MIN_CONSTRAINT_SLOPE = 0.25  # a constraint map spanning less than this is flat (a speed constraint)
 
 
 @dataclass(frozen=True)
@@ -107,6 +108,21 @@ def goal_region(position: np.ndarray, mask: np.ndarray, component_only: bool = T
         _, labels = cv2.connectedComponents(m, connectivity=8)
         m = (labels == labels[r, c]).astype(np.uint8)
     return m.astype(np.float32), (int(r), int(c))
+
+
+def constraint_cost(position: np.ndarray, length: float) -> np.ndarray:
+    """A constraint's position map as the planner reads it (see ``Algorithm1Config.stay_away_length``).
+
+    A map spanning under MIN_CONSTRAINT_SLOPE ("slower", "faster": flat, about 0.001 as predicted) stays as
+    it is at any length, so stretching never turns noise into a push.
+    """
+    if length <= 0:
+        return position
+    lo, hi = float(position.min()), float(position.max())
+    if hi - lo < MIN_CONSTRAINT_SLOPE:
+        return position
+    stretched = (position - lo) / (hi - lo)
+    return np.exp(-(1.0 - stretched) / length).astype(np.float32)
 
 
 def classify_mask(mask: np.ndarray, cfg: Algorithm1Config) -> str:
@@ -196,7 +212,7 @@ class CorrectionState:
             out[3] += fast
             out[4] += slow
         for c in self.constraints:
-            out[2] += c.position * (c.mask > 0.5)
+            out[2] += constraint_cost(c.position, self.cfg.stay_away_length) * (c.mask > 0.5)
             fast, slow = c.speed_weights()
             out[3] += fast
             out[4] += slow

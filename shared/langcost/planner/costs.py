@@ -104,7 +104,11 @@ class RunningCost:
             limit = wc.v_cruise
         cost += w.speed_limit * torch.relu(speed - limit)
         if used > CH["constraint"]:
-            cost += w.constraint * looked[:, CH["constraint"]]
+            push = w.constraint * looked[:, CH["constraint"]]
+            if w.constraint_fade_m > 0:  # "stay away" on the way: the task goal itself stays reachable
+                push = push * torch.where(s.task_on[:, None, None] > 0, (dist / w.constraint_fade_m).clamp(max=1.0),
+                                          torch.ones_like(dist))
+            cost += push
         if w.smooth > 0:
             cost += w.smooth * roll.actions.square().sum(0)
         return cost
