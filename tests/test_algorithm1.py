@@ -108,7 +108,7 @@ def test_clear_drops_corrections_and_keeps_the_task() -> None:
 
 
 def test_composed_maps_put_each_term_in_its_channel() -> None:
-    st = CorrectionState(task_goal=(0.1, 0.1))
+    st = CorrectionState(cfg=Algorithm1Config(goal_geodesic_off_factor=0.0), task_goal=(0.1, 0.1))  # C as predicted
     st.apply(lc("away", position=0.3))
     st.apply(lc("away2", position=0.2))
     st.apply(lc("slow", position=0.0, velocity=0.5))
@@ -144,7 +144,9 @@ def test_goal_mask_readings_keep_the_part_with_the_lowest_cost_and_draw_the_robo
 
 
 def test_controller_switches_the_task_cost_per_environment() -> None:
-    ctl = BatchedController(np.zeros((2, PX, PX), np.float32), world=WorldConfig())
+    # C as predicted, so a directive's cost at the robot is exactly what the test sets
+    ctl = BatchedController(np.zeros((2, PX, PX), np.float32), world=WorldConfig(),
+                            algo=Algorithm1Config(goal_geodesic_off_factor=0.0))
     ctl.set_goal(0, (0.4, 0.4))
     ctl.set_goal(1, (0.4, 0.4))
     ctl.apply(1, lc("g", mask=path_mask(), position=0.5))
@@ -234,3 +236,54 @@ def test_stay_away_keeps_a_passing_route_off_the_object_and_still_reaches_the_go
                                  budget=200)
     assert plain.success and pushed.success
     assert footprint_distance(scene, pushed.trajectory)["spam"] > footprint_distance(scene, plain.trajectory)["spam"] + 0.01
+
+
+def box_behind() -> tuple[Scene, tuple[float, float], tuple[float, float]]:
+    """A long box between a start pressed to its lower side and a goal just above it."""
+    w = WorldConfig()
+    box = PlacedObject("cheezit", 0.25, 0.25, 0)
+    _, hy = box.half_extents
+    return Scene(seed=0, objects=[box], starts=[], config=w), (0.25, 0.25 - hy - 0.012), (0.25, 0.25 + hy + 0.012)
+
+
+def euclidean_directive(goal: tuple[float, float], px: int, size_m: float) -> LanguageCost:
+    """A goal directive whose C falls straight toward the goal, through the box: a minimum pressed against it."""
+    cols, rows = np.meshgrid(np.arange(px) + 0.5, np.arange(px) + 0.5)
+    d = np.hypot(cols * size_m / px - goal[0], size_m - rows * size_m / px - goal[1])
+    mask = np.ones((px, px), np.float32)
+    mask[:, : px // 8] = 0  # not all ones: a goal directive
+    return LanguageCost("up", "go above the box", np.sqrt(d / (size_m * np.sqrt(2))).astype(np.float32),
+                        np.ones((px, px), np.float32), mask)
+
+
+def test_geodesic_reading_has_no_minimum_but_the_goal() -> None:
+    from langcost.planner.correction import geodesic_goal_cost
+    from langcost.world.render import PixelMap, collision_mask
+
+    scene, start, goal = box_behind()
+    w = scene.config
+    coll = collision_mask(scene)
+    directive = euclidean_directive(goal, w.image_px, w.size_m)
+    geo = geodesic_goal_cost(directive, coll, 5.0)
+    pm = PixelMap(w.size_m, w.image_px)
+    (sc, sr), (gc, gr) = (np.floor(pm.to_pixel(np.array(p))).astype(int) for p in (start, goal))
+    assert geo[gr, gc] < 0.08 and geo.min() == pytest.approx(geo[gr, gc], abs=0.06)  # the soft goal is within a pixel
+    # below the box C as predicted is lowest right under it; the rebuilt cost falls toward a corner instead
+    pred = directive.masked_cost(Algorithm1Config())
+    free = coll < 0.5
+    row_pred = np.where(free[sr], pred[sr], np.inf)
+    row_geo = np.where(free[sr], geo[sr], np.inf)
+    assert abs(int(np.argmin(row_pred)) - sc) <= 1
+    assert abs(int(np.argmin(row_geo)) - sc) > 10
+    assert geo[coll > 0.5].size and np.isfinite(geo).all() and geo.max() <= 1.0
+
+
+def test_geodesic_reading_takes_the_robot_round_the_box_where_c_as_predicted_stalls() -> None:
+    scene, start, goal = box_behind()
+    w = scene.config
+    directive = euclidean_directive(goal, w.image_px, w.size_m)
+    specs = [EpisodeSpec(scene, start, goal, None, [directive])]
+    stalled = run_episodes(specs, algo=Algorithm1Config(goal_geodesic_off_factor=0.0), budget=250)[0]
+    around = run_episodes(specs, algo=Algorithm1Config(goal_geodesic_off_factor=5.0), budget=250)[0]
+    assert not stalled.success and stalled.final_distance > 0.05
+    assert around.success

@@ -159,6 +159,12 @@ class Algorithm1Config:
     # passed within 2 cm of the object kept off it in 94 % (median +4.5 cm) against 62 % (+0.3 cm) with
     # the linear map at weight 0.25, and the goal was still reached in 94 % against 96 %.
     stay_away_length: float = 0.1
+    # > 0: a goal directive's C is rebuilt as its training target is made, sqrt(path length to go /
+    # diagonal), the path running through free cells to the lowest cost on the mask and a step off the
+    # mask costing this many times one on it (planner/correction.py, geodesic_goal_cost). A predicted C
+    # can hold a local minimum where its band hugs an object's corner; this one cannot. On 600 seeded
+    # validation episodes of goal-as-language: 81.2 % against 71.3 % with C as predicted (0).
+    goal_geodesic_off_factor: float = 5.0
     off_mask_slope: float = 0.0  # off-mask cost rises by this much from the goal point to the far corner
     goal_component_only: bool = False  # keep only the mask's connected part that holds its lowest cost
 
@@ -166,6 +172,8 @@ class Algorithm1Config:
         _check(0 < self.eps < 1, "eps", "must be in (0, 1)")
         _check(self.off_mask_slope >= 0, "off_mask_slope", "must be >= 0")
         _check(self.stay_away_length >= 0, "stay_away_length", "must be >= 0")
+        _check(self.goal_geodesic_off_factor == 0 or self.goal_geodesic_off_factor >= 1, "goal_geodesic_off_factor",
+               "must be 0 (off) or >= 1")
         _check(0 < self.mask_low <= self.mask_high < 1, "mask_low", "need 0 < mask_low <= mask_high < 1")
         _check(0.5 < self.constraint_mask_fraction <= 1, "constraint_mask_fraction", "must be in (0.5, 1]")
 

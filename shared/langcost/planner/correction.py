@@ -26,11 +26,15 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from langcost.config import Algorithm1Config
 
 KIND_CONSTRAINT = "constraint"
 KIND_GOAL = "goal"
+SOFT_GOAL_RADIUS_PX = 3  # the geodesic reading's goal: a soft minimum of C over this many pixels ...
+SOFT_GOAL_TEMPERATURE = 0.01  # ... weighting each by exp(-(C - C_min) / this)
 MIN_CONSTRAINT_SLOPE = 0.25  # a constraint map spanning less than this is flat (a speed constraint)
 
 
@@ -108,6 +112,59 @@ def goal_region(position: np.ndarray, mask: np.ndarray, component_only: bool = T
         _, labels = cv2.connectedComponents(m, connectivity=8)
         m = (labels == labels[r, c]).astype(np.uint8)
     return m.astype(np.float32), (int(r), int(c))
+
+
+def geodesic_goal_cost(directive: LanguageCost, collision: np.ndarray, off_factor: float,
+                       fallback: Algorithm1Config | None = None) -> np.ndarray:
+    """A goal directive's C rebuilt from its corridor and goal as its training target is made.
+
+    A training target is sqrt(r / diagonal) with r the path length still to go to the goal. A predicted
+    C only approximates that, and where its band hugs an object's corner it can hold a local minimum
+    short of the goal, where the planner stops. Here the goal is the lowest cost on the mask, r is the
+    shortest 8-connected distance to it through free cells, a step costing ``off_factor`` times more off
+    the mask than on it, and the result has no minimum but the goal. States with no way to it cost 1.
+    An empty mask or a table with no free cell falls back to the mask reading of ``fallback``.
+    """
+    fallback = fallback or Algorithm1Config()
+    cost, on = directive.position, directive.mask > 0.5
+    h, w = cost.shape
+    if not on.any():
+        return directive.masked_cost(fallback)
+    if collision.shape != cost.shape:
+        collision = cv2.resize(collision.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
+    goal = int(np.argmin(np.where(on, cost, np.inf)))
+    free = (collision < 0.5).ravel()
+    if not free.any():
+        return directive.masked_cost(fallback)
+    if not free[goal]:  # a goal drawn a pixel into an object: the nearest free cell, on the mask where it can
+        gr, gc = divmod(goal, w)
+        rr, cc = np.divmod(np.arange(h * w), w)
+        pool = free & on.ravel() if (free & on.ravel()).any() else free
+        goal = int(np.argmin(np.where(pool, np.hypot(rr - gr, cc - gc), np.inf)))
+    factor = np.where(on, 1.0, off_factor).ravel()
+    idx = np.arange(h * w).reshape(h, w)
+    rows, cols, lens = [], [], []
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        a = idx[0 : h - dr, max(0, -dc) : w - max(0, dc)].ravel()
+        b = idx[dr:h, max(0, dc) : w - max(0, -dc)].ravel()
+        ok = free[a] & free[b]
+        rows.append(a[ok])
+        cols.append(b[ok])
+        lens.append(np.hypot(dr, dc) * 0.5 * (factor[a[ok]] + factor[b[ok]]))
+    graph = coo_matrix((np.concatenate(lens), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w)).tocsr()
+    r = dijkstra(graph, directed=False, indices=goal).reshape(h, w)
+    # the goal between pixel centres: a soft minimum of C around the lowest cell, and r corrected by the
+    # straight-line difference to it, so the planner settles where C's smooth minimum is, not on a cell centre
+    gr, gc = divmod(goal, w)
+    rr, cc = np.mgrid[0:h, 0:w]
+    near = on & (np.hypot(rr - gr, cc - gc) <= SOFT_GOAL_RADIUS_PX)
+    if near.any():
+        wts = np.exp(-(cost[near] - cost[near].min()) / SOFT_GOAL_TEMPERATURE)
+        sub = np.array([np.sum(wts * rr[near]), np.sum(wts * cc[near])]) / wts.sum()
+        r = r - np.hypot(rr - gr, cc - gc) + np.hypot(rr - sub[0], cc - sub[1])
+    out = np.sqrt(np.clip(r / np.hypot(h, w), 0.0, 1.0))
+    out[~np.isfinite(r)] = 1.0
+    return out.astype(np.float32)
 
 
 def constraint_cost(position: np.ndarray, length: float) -> np.ndarray:
@@ -207,7 +264,12 @@ class CorrectionState:
         out = np.zeros((5, h, w), np.float32)
         out[0] = collision
         if self.directive is not None:
-            out[1] = self.directive.masked_cost(self.cfg)
+            if self.cfg.goal_geodesic_off_factor > 0:
+                out[1] = geodesic_goal_cost(self.directive, collision, self.cfg.goal_geodesic_off_factor, self.cfg)
+            else:
+                out[1] = self.directive.masked_cost(self.cfg)
+            if self.cfg.eps_from_floor:  # the map the planner gets is the one eps counts on
+                self.directive_floor = float(out[1].min())
             fast, slow = self.directive.speed_weights()
             out[3] += fast
             out[4] += slow
