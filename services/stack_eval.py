@@ -22,9 +22,10 @@ Per scene: the ack (ok, kind, latency), start / closest / final distance to
 the true goal, time to within --radius; success is closest < --radius.
 
 Stay-away (--stay-away-scenes, 0 to skip): scenes with --stay-away-object
-where a task goal (an edge goal of another object) has a straight route from
-the start within --max-clearance of the object's footprint (the goal whose
-route passes closest is taken). Each scene runs twice from the same start,
+where a task goal (an edge goal of another object, at least
+--min-goal-clearance from the object) has a straight route from the start
+within --max-clearance of the object's footprint (the goal whose route passes
+closest is taken). Each scene runs twice from the same start,
 on two envs at once where it can: a task goal alone, and the same goal with
 --stay-away-text said first. Per run: the hand's closest approach to the
 object's footprint (``route_closest`` leaves out the first and last 2 cm of
@@ -83,6 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stay-away-scenes", type=int, default=4, help="scenes for the stay-away check (default 4, 0 to skip)")
     p.add_argument("--max-clearance", type=float, default=0.05,
                    help="stay-away scenes: the straight route passes this close to the object, metres (default 0.05)")
+    p.add_argument("--min-goal-clearance", type=float, default=0.06,
+                   help="stay-away scenes: the task goal is at least this far from the object, metres (default 0.06)")
     p.add_argument("--min-success", type=int, default=8, help="exit 1 if fewer directive scenes succeed (default 8)")
     p.add_argument("--min-increased", type=int, default=0, help="exit 1 if fewer stay-away scenes increase the clearance (default 0)")
     p.add_argument("--say-timeout", type=float, default=30.0, help="seconds for a say to be acked and applied (default 30)")
@@ -270,7 +273,8 @@ def directive_line(r: dict, radius: float) -> str:
 
 def stay_away_rounds(stack: LocalStack, cl: Client, watcher: Watcher, a: argparse.Namespace, wcfg: WorldConfig,
                      rows: list[dict]) -> None:
-    tasks = A.choose_stay_away_scenes(a.stay_away_scenes, a.seed, a.stay_away_object, a.max_clearance, wcfg)
+    tasks = A.choose_stay_away_scenes(a.stay_away_scenes, a.seed, a.stay_away_object, a.max_clearance, wcfg,
+                                      min_goal_clearance=a.min_goal_clearance)
     print(f"stay-away {a.stay_away_text!r}: scenes {[t.scene_seed for t in tasks]}, "
           f"task goals whose straight route passes within {a.max_clearance * 100:g} cm of the {a.stay_away_object}", flush=True)
     jobs = [(t, variant) for t in tasks for variant in ("without", "with")]

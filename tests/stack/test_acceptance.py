@@ -75,9 +75,12 @@ def test_stay_away_goal_is_the_one_whose_route_passes_the_object() -> None:
     assert A.choose_stay_away_goal(_scene(), "bleach") is None  # not in the scene
     far = A.choose_stay_away_goal(_scene(), "mustard", min_length=1.0)
     assert far is None  # every goal nearer than 1 m
+    near = A.choose_stay_away_goal(_scene(), "mustard", min_goal_clearance=0.1)  # spam's right edge is 8 cm off
+    assert near is None or near.goal_type != "right_of"
     for t in A.choose_stay_away_scenes(3, 0, "mustard", max_clearance=0.03):
         sc = generate_scene(t.scene_seed)
         assert t.goal_object != "mustard" and t.straight_clearance <= 0.03
+        assert A.footprint_distances(sc.object("mustard"), np.array([t.goal]))[0] >= 0.06  # a goal away from it
         assert A.segment_clearance(sc.object("mustard"), t.start, t.goal) == pytest.approx(t.straight_clearance)
         assert t.start == sc.starts[0]
 

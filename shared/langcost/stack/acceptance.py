@@ -158,11 +158,13 @@ class StayAwayTask:
 
 
 def choose_stay_away_goal(scene: Scene, avoid: str, start: tuple[float, float] | None = None,
-                          min_length: float = 0.1) -> StayAwayTask | None:
+                          min_length: float = 0.1, min_goal_clearance: float = 0.06) -> StayAwayTask | None:
     """The edge goal (not one of ``avoid``'s own) whose straight route from the start passes closest to ``avoid``.
 
-    Routes through the footprint rank by how deep they go (signed clearance), ties by length. Goals nearer the start than ``min_length`` are left out (no route to
-    speak of); None if the scene has no ``avoid`` or no such goal.
+    Routes through the footprint rank by how deep they go (signed clearance), ties by length. Goals nearer the
+    start than ``min_length`` are left out (no route to speak of), and so are goals within ``min_goal_clearance``
+    of ``avoid``'s footprint: "stay away" is about the way there, and a goal beside the object cannot be reached
+    from far from it. None if the scene has no ``avoid`` or no such goal.
     """
     try:
         obj = scene.object(avoid)
@@ -175,6 +177,8 @@ def choose_stay_away_goal(scene: Scene, avoid: str, start: tuple[float, float] |
         length = float(np.hypot(g.x - start[0], g.y - start[1]))
         if g.object == avoid or length < min_length:
             continue
+        if float(footprint_distances(obj, np.array([[g.x, g.y]]))[0]) < min_goal_clearance:
+            continue
         c = segment_clearance(obj, start, (g.x, g.y), signed=True)  # through the object: the deeper the better
         key = (round(c, 4), length)  # ties (to 0.1 mm): the shorter route
         if key < best_key:
@@ -185,10 +189,10 @@ def choose_stay_away_goal(scene: Scene, avoid: str, start: tuple[float, float] |
 
 
 def choose_stay_away_scenes(n: int, seed: int, avoid: str, max_clearance: float = 0.05, config: WorldConfig | None = None,
-                            max_span: int = MAX_SEED_SPAN) -> list[StayAwayTask]:
+                            max_span: int = MAX_SEED_SPAN, min_goal_clearance: float = 0.06) -> list[StayAwayTask]:
     """The first ``n`` scenes >= ``seed`` with ``avoid`` and a goal whose straight route passes within ``max_clearance`` of it."""
     def pick(sc: Scene) -> StayAwayTask | None:
-        t = choose_stay_away_goal(sc, avoid)
+        t = choose_stay_away_goal(sc, avoid, min_goal_clearance=min_goal_clearance)
         return t if t is not None and t.straight_clearance <= max_clearance else None
 
     return _scan_seeds(n, seed, pick, f"have a route passing {avoid!r}", config, max_span)
