@@ -33,8 +33,11 @@ from langcost.config import Algorithm1Config
 
 KIND_CONSTRAINT = "constraint"
 KIND_GOAL = "goal"
-SOFT_GOAL_RADIUS_PX = 3  # the geodesic reading's goal: a soft minimum of C over this many pixels ...
-SOFT_GOAL_TEMPERATURE = 0.01  # ... weighting each by exp(-(C - C_min) / this)
+# the geodesic reading's goal: a soft minimum of C over this many pixels round its lowest cell, each weighted by
+# exp(-(C - C_min) / temperature); on 800 validation goal directives the estimate fell within the 4.9 mm success
+# radius of the true goal for 65 % of displacements and 28 % of object-relative goals (3 px, 0.01: 49 % and 14 %)
+SOFT_GOAL_RADIUS_PX = 5
+SOFT_GOAL_TEMPERATURE = 0.02
 MIN_CONSTRAINT_SLOPE = 0.25  # a constraint map spanning less than this is flat (a speed constraint)
 
 
