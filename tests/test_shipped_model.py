@@ -16,7 +16,7 @@ from langcost.model.checkpoint import default_checkpoint, load_checkpoint
 from langcost.model.inference import CostPredictor
 
 # measured on this evaluation with the shipped model, its calibrated mask reading and the goal's C rebuilt as
-# path length: 85.0 % (75.0 % with C as predicted, 62.5 % with the literal 0.5 cut; bfloat16 where native),
+# path length: 82.5 % (75.0 % with C as predicted, 62.5 % with the literal 0.5 cut; bfloat16 where native),
 # less a margin for the planner's sampling and for float32 machines; a retrained model must not fall below it
 MIN_SUCCESS = 0.65
 EPISODES = 40

@@ -163,7 +163,7 @@ class Algorithm1Config:
     # diagonal), the path running through free cells to the lowest cost on the mask and a step off the
     # mask costing this many times one on it (planner/correction.py, geodesic_goal_cost). A predicted C
     # can hold a local minimum where its band hugs an object's corner; this one cannot. On 600 seeded
-    # validation episodes of goal-as-language: 81.2 % against 71.3 % with C as predicted (0).
+    # validation episodes of goal-as-language: 81.6 % against 71.3 % with C as predicted (0).
     goal_geodesic_off_factor: float = 5.0
     off_mask_slope: float = 0.0  # off-mask cost rises by this much from the goal point to the far corner
     goal_component_only: bool = False  # keep only the mask's connected part that holds its lowest cost
