@@ -287,3 +287,20 @@ def test_geodesic_reading_takes_the_robot_round_the_box_where_c_as_predicted_sta
     around = run_episodes(specs, algo=Algorithm1Config(goal_geodesic_off_factor=5.0), budget=250)[0]
     assert not stalled.success and stalled.final_distance > 0.05
     assert around.success
+
+
+def test_grid_distances_go_round_walls_and_charge_off_mask_steps() -> None:
+    from langcost.planner.correction import grid_distances
+
+    free = np.ones((9, 9), bool)
+    free[0:8, 4] = False  # a wall with a gap at the bottom row
+    ones = np.ones((9, 9))
+    d = grid_distances(free, ones, (0, 0))
+    assert d[0, 0] == 0 and d[0, 3] == pytest.approx(3.0)
+    assert d[0, 8] > 16  # down to the gap and back up, not 8 across the wall
+    assert np.isinf(d[0, 4])  # a wall cell is never reached
+    d5 = grid_distances(free, np.where(np.arange(9)[None, :] < 4, 1.0, 5.0) * ones, (0, 0))
+    assert d5[0, 3] == pytest.approx(3.0) and d5[0, 8] > d[0, 8]  # steps on the costly side cost more
+    walled = free.copy()
+    walled[8, 4] = False
+    assert np.isinf(grid_distances(walled, ones, (0, 0))[0, 8])

@@ -123,51 +123,65 @@ def geodesic_goal_cost(directive: LanguageCost, collision: np.ndarray, off_facto
 
     A training target is sqrt(r / diagonal) with r the path length still to go to the goal. A predicted
     C only approximates that, and where its band hugs an object's corner it can hold a local minimum
-    short of the goal, where the planner stops. Here the goal is the lowest cost on the mask, r is the
-    shortest 8-connected distance to it through free cells, a step costing ``off_factor`` times more off
-    the mask than on it, and the result has no minimum but the goal. States with no way to it cost 1.
-    An empty mask or a table with no free cell falls back to the mask reading of ``fallback``.
+    short of the goal, where the planner stops. Here the goal is a soft minimum of C on the mask
+    (:func:`soft_minimum`), r the shortest 8-connected distance to it through free cells, a step costing
+    ``off_factor`` times more off the mask than on it (:func:`grid_distances`), and the result has no
+    minimum but the goal. States with no way to it cost 1. An empty mask or a table with no free cell
+    falls back to the mask reading of ``fallback``.
     """
     fallback = fallback or Algorithm1Config()
     cost, on = directive.position, directive.mask > 0.5
     h, w = cost.shape
-    if not on.any():
-        return directive.masked_cost(fallback)
     if collision.shape != cost.shape:
         collision = cv2.resize(collision.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
-    goal = int(np.argmin(np.where(on, cost, np.inf)))
-    free = (collision < 0.5).ravel()
-    if not free.any():
+    free = collision < 0.5
+    if not on.any() or not free.any():
         return directive.masked_cost(fallback)
+    goal = np.unravel_index(int(np.argmin(np.where(on, cost, np.inf))), cost.shape)
     if not free[goal]:  # a goal drawn a pixel into an object: the nearest free cell, on the mask where it can
-        gr, gc = divmod(goal, w)
-        rr, cc = np.divmod(np.arange(h * w), w)
-        pool = free & on.ravel() if (free & on.ravel()).any() else free
-        goal = int(np.argmin(np.where(pool, np.hypot(rr - gr, cc - gc), np.inf)))
-    factor = np.where(on, 1.0, off_factor).ravel()
-    idx = np.arange(h * w).reshape(h, w)
-    rows, cols, lens = [], [], []
-    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        a = idx[0 : h - dr, max(0, -dc) : w - max(0, dc)].ravel()
-        b = idx[dr:h, max(0, dc) : w - max(0, -dc)].ravel()
-        ok = free[a] & free[b]
-        rows.append(a[ok])
-        cols.append(b[ok])
-        lens.append(np.hypot(dr, dc) * 0.5 * (factor[a[ok]] + factor[b[ok]]))
-    graph = coo_matrix((np.concatenate(lens), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w)).tocsr()
-    r = dijkstra(graph, directed=False, indices=goal).reshape(h, w)
-    # the goal between pixel centres: a soft minimum of C around the lowest cell, and r corrected by the
-    # straight-line difference to it, so the planner settles where C's smooth minimum is, not on a cell centre
-    gr, gc = divmod(goal, w)
+        pool = free & on if (free & on).any() else free
+        rr, cc = np.mgrid[0:h, 0:w]
+        goal = np.unravel_index(int(np.argmin(np.where(pool, np.hypot(rr - goal[0], cc - goal[1]), np.inf))), cost.shape)
+    r = grid_distances(free, np.where(on, 1.0, off_factor), (int(goal[0]), int(goal[1])))
+    # the goal between pixel centres: r corrected by the straight-line difference from the cell to the soft
+    # minimum, so the planner settles where C's smooth minimum is, not on a cell centre
+    sub = soft_minimum(cost, on, (int(goal[0]), int(goal[1])))
     rr, cc = np.mgrid[0:h, 0:w]
-    near = on & (np.hypot(rr - gr, cc - gc) <= SOFT_GOAL_RADIUS_PX)
-    if near.any():
-        wts = np.exp(-(cost[near] - cost[near].min()) / SOFT_GOAL_TEMPERATURE)
-        sub = np.array([np.sum(wts * rr[near]), np.sum(wts * cc[near])]) / wts.sum()
-        r = r - np.hypot(rr - gr, cc - gc) + np.hypot(rr - sub[0], cc - sub[1])
+    r = r - np.hypot(rr - goal[0], cc - goal[1]) + np.hypot(rr - sub[0], cc - sub[1])
     out = np.sqrt(np.clip(r / np.hypot(h, w), 0.0, 1.0))
     out[~np.isfinite(r)] = 1.0
     return out.astype(np.float32)
+
+
+def grid_distances(free: np.ndarray, factor: np.ndarray, source: tuple[int, int]) -> np.ndarray:
+    """(H, W) shortest 8-connected distance in pixels from ``source`` through free cells (inf: unreachable).
+
+    A step between two cells costs its length times the mean of their ``factor``; scipy's Dijkstra.
+    """
+    h, w = free.shape
+    flat_free, flat_factor = free.ravel(), np.asarray(factor, np.float64).ravel()
+    idx = np.arange(h * w).reshape(h, w)
+    rows, cols, lens = [], [], []
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):  # each undirected neighbour pair once
+        a = idx[0 : h - dr, max(0, -dc) : w - max(0, dc)].ravel()
+        b = idx[dr:h, max(0, dc) : w - max(0, -dc)].ravel()
+        ok = flat_free[a] & flat_free[b]
+        rows.append(a[ok])
+        cols.append(b[ok])
+        lens.append(np.hypot(dr, dc) * 0.5 * (flat_factor[a[ok]] + flat_factor[b[ok]]))
+    graph = coo_matrix((np.concatenate(lens), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w, h * w))
+    return dijkstra(graph.tocsr(), directed=False, indices=source[0] * w + source[1]).reshape(h, w)
+
+
+def soft_minimum(cost: np.ndarray, on: np.ndarray, cell: tuple[int, int]) -> np.ndarray:
+    """(row, col) between pixel centres: the mean of the mask's cells near ``cell``, weighted toward low C."""
+    h, w = cost.shape
+    rr, cc = np.mgrid[0:h, 0:w]
+    near = on & (np.hypot(rr - cell[0], cc - cell[1]) <= SOFT_GOAL_RADIUS_PX)
+    if not near.any():  # the cell was moved off the mask onto the nearest free cell
+        return np.array(cell, np.float64)
+    wts = np.exp(-(cost[near] - cost[near].min()) / SOFT_GOAL_TEMPERATURE)
+    return np.array([np.sum(wts * rr[near]), np.sum(wts * cc[near])]) / wts.sum()
 
 
 def constraint_cost(position: np.ndarray, length: float) -> np.ndarray:
