@@ -84,8 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--stay-away-scenes", type=int, default=4, help="scenes for the stay-away check (default 4, 0 to skip)")
     p.add_argument("--max-clearance", type=float, default=0.05,
                    help="stay-away scenes: the straight route passes this close to the object, metres (default 0.05)")
-    p.add_argument("--min-goal-clearance", type=float, default=0.06,
-                   help="stay-away scenes: the task goal is at least this far from the object, metres (default 0.06)")
+    p.add_argument("--min-goal-clearance", type=float, default=A.MIN_GOAL_CLEARANCE_M,
+                   help="stay-away scenes: the task goal is at least this far from the object, metres (default %(default)s)")
     p.add_argument("--min-success", type=int, default=8, help="exit 1 if fewer directive scenes succeed (default 8)")
     p.add_argument("--min-increased", type=int, default=0, help="exit 1 if fewer stay-away scenes increase the clearance (default 0)")
     p.add_argument("--say-timeout", type=float, default=30.0, help="seconds for a say to be acked and applied (default 30)")

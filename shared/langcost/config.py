@@ -146,10 +146,6 @@ class Algorithm1Config:
     mask_low: float = 0.5
     mask_high: float = 0.5
     off_mask_cost: float = 1.0  # cost of states the mask rules out (normalised)
-    # Two readings of a goal mask, off by default: measured on 789 seeded test episodes of goal-as-language,
-    # the flat off-mask cost scored 68.1 %, the slope alone 65.6 %, the component alone 66.3 %, both 66.3 %;
-    # and the Franka stack check missed the same 4 of 10 scenes either way (the hand stalls on the collision
-    # cost where the predicted path cuts an object's corner, not on a flat plateau).
     # How a constraint's position map (stay-away: the paper's -|s - c| rescaled to [0, 1], 1 on the object)
     # is read. 0: as predicted, a linear slope over the whole table, whose pull is a third of the task
     # cost's and moves a route only a little wherever it passes. > 0: the map is stretched to [0, 1] and
@@ -160,11 +156,15 @@ class Algorithm1Config:
     # the linear map at weight 0.25, and the goal was still reached in 94 % against 96 %.
     stay_away_length: float = 0.1
     # > 0: a goal directive's C is rebuilt as its training target is made, sqrt(path length to go /
-    # diagonal), the path running through free cells to the lowest cost on the mask and a step off the
+    # diagonal), the path running through free cells to a soft minimum of C on the mask and a step off the
     # mask costing this many times one on it (planner/correction.py, geodesic_goal_cost). A predicted C
     # can hold a local minimum where its band hugs an object's corner; this one cannot. On 600 seeded
     # validation episodes of goal-as-language: 81.6 % against 71.3 % with C as predicted (0).
     goal_geodesic_off_factor: float = 5.0
+    # Two readings of a goal mask, off by default: measured on 789 seeded test episodes of goal-as-language,
+    # the flat off-mask cost scored 68.1 %, the slope alone 65.6 %, the component alone 66.3 %, both 66.3 %;
+    # and the Franka stack check missed the same 4 of 10 scenes either way (the hand stalls on the collision
+    # cost where the predicted path cuts an object's corner, not on a flat plateau).
     off_mask_slope: float = 0.0  # off-mask cost rises by this much from the goal point to the far corner
     goal_component_only: bool = False  # keep only the mask's connected part that holds its lowest cost
 

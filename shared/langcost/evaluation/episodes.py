@@ -108,9 +108,7 @@ def footprint_distance(scene: Scene, xy: np.ndarray) -> dict[str, float]:
 
 def segment_distance(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> float:
     """Distance from p to the segment a-b: a robot moving 1 cm a step can pass a 5 mm circle between samples."""
-    ab = b - a
-    t = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-18), 0.0, 1.0))
-    return float(np.linalg.norm(a + t * ab - p))
+    return float(path_segment_distances(np.stack([a, b]), p)[0])
 
 
 def path_segment_distances(path: np.ndarray, p: np.ndarray) -> np.ndarray:

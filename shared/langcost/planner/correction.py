@@ -137,16 +137,15 @@ def geodesic_goal_cost(directive: LanguageCost, collision: np.ndarray, off_facto
     free = collision < 0.5
     if not on.any() or not free.any():
         return directive.masked_cost(fallback)
+    rr, cc = np.mgrid[0:h, 0:w]
     goal = np.unravel_index(int(np.argmin(np.where(on, cost, np.inf))), cost.shape)
     if not free[goal]:  # a goal drawn a pixel into an object: the nearest free cell, on the mask where it can
         pool = free & on if (free & on).any() else free
-        rr, cc = np.mgrid[0:h, 0:w]
         goal = np.unravel_index(int(np.argmin(np.where(pool, np.hypot(rr - goal[0], cc - goal[1]), np.inf))), cost.shape)
     r = grid_distances(free, np.where(on, 1.0, off_factor), (int(goal[0]), int(goal[1])))
     # the goal between pixel centres: r corrected by the straight-line difference from the cell to the soft
     # minimum, so the planner settles where C's smooth minimum is, not on a cell centre
     sub = soft_minimum(cost, on, (int(goal[0]), int(goal[1])))
-    rr, cc = np.mgrid[0:h, 0:w]
     r = r - np.hypot(rr - goal[0], cc - goal[1]) + np.hypot(rr - sub[0], cc - sub[1])
     out = np.sqrt(np.clip(r / np.hypot(h, w), 0.0, 1.0))
     out[~np.isfinite(r)] = 1.0

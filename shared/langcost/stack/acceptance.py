@@ -29,6 +29,7 @@ from langcost.world.scene import PlacedObject, Scene, generate_scene
 
 T = TypeVar("T")
 MAX_SEED_SPAN = 100_000  # scene seeds searched past --seed before giving up
+MIN_GOAL_CLEARANCE_M = 0.06  # a stay-away task's goal keeps this far from the object ("on the way", not beside it)
 
 
 # ---- scenes and their goals ------------------------------------------------------
@@ -158,7 +159,7 @@ class StayAwayTask:
 
 
 def choose_stay_away_goal(scene: Scene, avoid: str, start: tuple[float, float] | None = None,
-                          min_length: float = 0.1, min_goal_clearance: float = 0.06) -> StayAwayTask | None:
+                          min_length: float = 0.1, min_goal_clearance: float = MIN_GOAL_CLEARANCE_M) -> StayAwayTask | None:
     """The edge goal (not one of ``avoid``'s own) whose straight route from the start passes closest to ``avoid``.
 
     Routes through the footprint rank by how deep they go (signed clearance), ties by length. Goals nearer the
@@ -189,7 +190,7 @@ def choose_stay_away_goal(scene: Scene, avoid: str, start: tuple[float, float] |
 
 
 def choose_stay_away_scenes(n: int, seed: int, avoid: str, max_clearance: float = 0.05, config: WorldConfig | None = None,
-                            max_span: int = MAX_SEED_SPAN, min_goal_clearance: float = 0.06) -> list[StayAwayTask]:
+                            max_span: int = MAX_SEED_SPAN, min_goal_clearance: float = MIN_GOAL_CLEARANCE_M) -> list[StayAwayTask]:
     """The first ``n`` scenes >= ``seed`` with ``avoid`` and a goal whose straight route passes within ``max_clearance`` of it."""
     def pick(sc: Scene) -> StayAwayTask | None:
         t = choose_stay_away_goal(sc, avoid, min_goal_clearance=min_goal_clearance)
