@@ -31,8 +31,9 @@ from typing import Any
 from langcost.stack.clientlib import Client, SayResult
 from langcost.stack.launch import LocalStack, workdir_or_temp
 
-TEXTS = ("go to the left of the bleach", "go slower", "stay away from the mug", "go to the right of the mustard",
-         "move faster", "go below the cracker box")
+# texts that apply in every scene (a text naming an object is refused where the object is not in view, and a
+# broadcast counts here only when every env applied it)
+TEXTS = ("go left", "go slower", "go up a little", "move to the right a bit", "move faster", "go down")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -15,9 +15,13 @@ Examples::
     lc-client alive control               # exit 0 if a control service is live
 
 ``say`` waits for inference's per-env acks and then for control to report the
-correction applied; it prints one line per env and exits non-zero if any env
-failed or timed out. Exit codes: 0 ok, 1 a command or some env failed,
-2 no router (or bad usage), 3 a service the command needs is not running.
+correction applied; it prints one line per env and the split ("6 applied,
+10 refused: no bleach bottle in view"). A correction that names an object is
+applied only in the envs whose camera shows it; a text that is not a
+correction is refused everywhere. ``say`` exits 0 when at least one env
+applied it and 1 when none did. Exit codes: 0 ok, 1 a command failed or no
+env applied the correction, 2 no router (or bad usage), 3 a service the
+command needs is not running.
 Connects to LC_ZENOH_CONNECT (default tcp/127.0.0.1:7447) or --connect.
 """
 
@@ -108,6 +112,8 @@ def print_say(res: SayResult, as_json: bool) -> None:
             print(f"env {a.env}: FAILED: {a.error}")
     if not res.acks:
         print(f"correction {res.id}: no environment to correct")
+    elif len(res.acks) > 1:
+        print(res.summary())
 
 
 def cmd_say(cl: Client, a: argparse.Namespace) -> int:
@@ -127,7 +133,7 @@ def cmd_say(cl: Client, a: argparse.Namespace) -> int:
         return 0
     res = cl.say(text, a.env, timeout=a.timeout, wait_applied=not a.no_wait)
     print_say(res, a.json)
-    return 0 if res.ok else 1
+    return 0 if res.applied else 1
 
 
 def cmd_watch(cl: Client, a: argparse.Namespace) -> int:

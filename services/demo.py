@@ -58,20 +58,21 @@ def main(argv: list[str] | None = None) -> int:
             client = Client(sess)
             if not a.no_task_goals:
                 set_task_goals(client)
-            failed = 0
+            none_applied = False
             said = []
             for text in [a.text] + ([a.then] if a.then else []):
                 res = client.say(text, timeout=a.timeout)
                 said.append(res.id)
                 for ack in res.acks:
-                    print(f"env {ack.env:3d}: {'ok' if ack.ok else 'FAILED'} {ack.kind or ''} {ack.error or ''}".rstrip(), flush=True)
-                    failed += not ack.ok
-                print(f"'{text}': {len(res.acks) - failed}/{len(res.acks)} environments applied it in {res.elapsed_ms:.0f} ms", flush=True)
+                    status = f"ok {ack.kind or ''}" if ack.ok else f"refused: {ack.error or ''}"
+                    print(f"env {ack.env:3d}: {status}".rstrip(), flush=True)
+                none_applied |= res.applied == 0
+                print(f"'{text}': {res.summary()} ({len(res.acks)} environments, {res.elapsed_ms:.0f} ms)", flush=True)
             end = time.monotonic() + a.watch
             while time.monotonic() < end:
                 time.sleep(min(5.0, max(0.0, end - time.monotonic())))
                 print(f"t+{a.watch - (end - time.monotonic()):4.0f} s: {summarise(client.statuses(), said[0])}", flush=True)
-            return 1 if failed else 0
+            return 1 if none_applied else 0
     except NoRouterError as e:
         print(f"demo: {e}", file=sys.stderr)
         return 2

@@ -4,6 +4,7 @@ Examples::
 
     langcost datagen --envs 100 --starts 10 --seed 0 --out data/default
     langcost train --data data/default --out runs/model.pt
+    langcost train-intent --out runs/intent.pt     # the text side: intent type and referent, refusals
     langcost eval --mode planner --envs 100 --starts 10 --seed 0 --json out/planner.json
     langcost eval --mode goal-as-language --suite solvable --split test --data data/default
     langcost calibrate --model runs/model.pt --data data/default --write   # how it reads its masks (val split)
@@ -78,10 +79,48 @@ def cmd_train(a: argparse.Namespace) -> int:
     return 0
 
 
-def _predictor(path: str | None, precision: str = "auto"):
+def cmd_train_intent(a: argparse.Namespace) -> int:
+    import torch
+
+    from langcost.language.intent import (
+        IntentThresholds,
+        accuracy,
+        phrasing_utterances,
+        save_intent,
+        train_intent,
+    )
+    from langcost.language.templates import load_phrasings
+    from langcost.model.encoders import make_encoder
+
+    torch.set_num_threads(a.threads)
+    enc = make_encoder("minilm")
+    # the train parts alone first: the dev figures and the refusal thresholds come from a reader that never saw dev
+    probe = train_intent(enc, n=a.sentences, seed=a.seed, epochs=a.epochs, parts="train", progress=not a.quiet)
+    reader = probe
+    if a.parts == "all":
+        reader = train_intent(enc, n=a.sentences, seed=a.seed, epochs=a.epochs, parts="all",
+                              thresholds=IntentThresholds(**probe.meta["thresholds"]), progress=not a.quiet)
+        reader.meta["dev_of_train_parts_reader"] = probe.meta["dev"]
+    reports = {}
+    for name in a.report:
+        reports[name] = accuracy(reader, phrasing_utterances(load_phrasings(name)))
+    reader.meta["reports"] = reports
+    save_intent(reader, a.out)
+    out = {"out": a.out, **{k: v for k, v in reader.meta.items() if k not in ("reports",)}, "reports": reports}
+    _write_json(out, a.json_out)
+    if a.json:
+        print(json.dumps(out, indent=2))
+    else:
+        print(f"wrote {a.out}: thresholds {reader.meta['thresholds']}, {reader.meta['minutes']:.1f} min")
+        for name, acc in [("dev (train-parts reader)", probe.meta["dev"]), *reports.items()]:
+            print(f"  {name}: type {acc['type']:.3f}, referent {acc['referent']:.3f}, applied right {acc['applied_right']:.3f}")
+    return 0
+
+
+def _predictor(path: str | None, precision: str = "auto", text_reading: str = "intent"):
     from langcost.model.inference import CostPredictor
 
-    return CostPredictor(path, precision=precision)
+    return CostPredictor(path, precision=precision, text_reading=text_reading)
 
 
 def cmd_eval(a: argparse.Namespace) -> int:
@@ -105,7 +144,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
         from langcost.language.templates import load_phrasings
 
         res = evaluate_goal_as_language(
-            _predictor(a.model, a.precision), a.data, a.split, a.suite, load_phrasings(a.phrasings), a.seed, a.max_episodes, progress=not a.quiet,
+            _predictor(a.model, a.precision, a.text_reading), a.data, a.split, a.suite, load_phrasings(a.phrasings), a.seed, a.max_episodes, progress=not a.quiet,
             world_kind=a.world,
         )
         if not a.rows:
@@ -114,6 +153,17 @@ def cmd_eval(a: argparse.Namespace) -> int:
         if not a.json:
             for t, v in res["by_type"].items():
                 print(f"{t:>14}: {v['success_rate']:.2f} of {v['episodes']}")
+    elif a.mode == "grounding":
+        from langcost.evaluation.grounding_eval import evaluate_grounding, load_out_of_scope
+        from langcost.language.templates import load_phrasings
+
+        res = evaluate_grounding(_predictor(a.model, a.precision), a.data, a.split, load_phrasings(a.phrasings),
+                                 load_out_of_scope(a.out_of_scope), a.seed, a.max_episodes, world_kind=a.world,
+                                 progress=not a.quiet)
+        if not a.rows:
+            res.pop("rows", None)
+        keys = ["episodes", "present_accepted", "present_read_right", "absent_refused", "no_object_accepted",
+                "out_of_scope_refused", "seconds"]
     else:
         mod = importlib.import_module("langcost.evaluation.corrections")
         res = mod.run_cli(a)
@@ -223,8 +273,23 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_train)
 
+    ti = sub.add_parser("train-intent", help="train the intent reader (type and referent of a text, and when to refuse)")
+    ti.add_argument("--out", required=True, help="reader path (.pt); the shipped one is shared/langcost/weights/intent.pt")
+    ti.add_argument("--sentences", type=int, default=30_000, help="grammar sentences to train on")
+    ti.add_argument("--epochs", type=int, default=20)
+    ti.add_argument("--seed", type=int, default=0)
+    ti.add_argument("--parts", default="all", choices=["train", "all"], help="train: the grammar's train parts only (dev "
+                    "held out); all: a final reader on every part, with the thresholds the train-parts reader chose on dev")
+    ti.add_argument("--report", nargs="*", default=["default"], help="phrasings files to report accuracy on (read only)")
+    ti.add_argument("--threads", type=int, default=2)
+    ti.add_argument("--json", dest="json", action="store_true", help="print the result as JSON")
+    ti.add_argument("--json-out", dest="json_out", default=None, metavar="OUT", help="write the result JSON here")
+    ti.add_argument("--quiet", action="store_true")
+    ti.set_defaults(func=cmd_train_intent)
+
     e = sub.add_parser("eval", help="evaluate the planner, goal-as-language, or corrections")
-    e.add_argument("--mode", required=True, choices=["planner", "goal-as-language", "single-correction", "two-corrections", "composition", "generalisation"])
+    e.add_argument("--mode", required=True, choices=["planner", "goal-as-language", "grounding", "single-correction", "two-corrections", "composition",
+                            "generalisation"])
     e.add_argument("--envs", type=int, default=100)
     e.add_argument("--starts", type=int, default=10)
     e.add_argument("--seed", type=int, default=0)
@@ -234,7 +299,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--split", default="test", choices=["train", "val", "test", "all"])
     e.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
     e.add_argument("--ablation", default=None, help="label only: the ablation the --model was trained with")
-    e.add_argument("--phrasings", default=None, help="phrasings JSON replacing the training templates")
+    e.add_argument("--phrasings", default=None, help="phrasings JSON replacing the training templates (or default, "
+                   "unseen, heldout: the shipped files)")
+    e.add_argument("--out-of-scope", default=None, metavar="FILE", help="grounding: a JSON list of texts that are not "
+                   "corrections (default: the shipped held-out list)")
+    e.add_argument("--text-reading", default="intent", choices=["intent", "raw"], help="goal-as-language: intent reads "
+                   "each text and refuses what it cannot ground (the service's way); raw hands the text to the network")
     e.add_argument("--world", default="2d", choices=["2d", "franka"],
                    help="franka: run the episodes in the pybullet Panda world, the model fed its camera (every mode but planner)")
     e.add_argument("--max-episodes", type=int, default=0, help="evaluate a seeded subset of this size (0: all)")

@@ -263,3 +263,12 @@ def test_closed_loop_reaches_a_free_goal(world: FrankaWorld) -> None:
         if reached.all():
             break
     assert reached.all(), f"distances {np.linalg.norm(world.states[:, 0:2] - goals_np, axis=1)}"
+
+
+def test_perception_recognises_the_objects_in_the_camera_frame(world: FrankaWorld) -> None:
+    """The same catalogue match that grounds 2-D corrections names the Panda world's objects from its RGB-D frame."""
+    from langcost.perception.objects import objects_in_view
+
+    for env, scene in enumerate(world.scenes):
+        frame = world.render(env)
+        assert objects_in_view(frame.rgb, frame.height, frame.pixel_map.size_m) == tuple(sorted(o.key for o in scene.objects))

@@ -55,7 +55,7 @@ def test_say_applies_the_directive_and_the_robots_respond(stack: LocalStack, cli
     assert client.envs() == ALL
     before_cmds = mean_accel(collect(stack, "cmd", P.Command, 1.0))
     before = states_now(stack)
-    rc, out = say_json(stack, "go to the left of the bleach")
+    rc, out = say_json(stack, "go left")
     assert rc == 0, out
     assert [a["env"] for a in out["acks"]] == ALL
     assert all(a["ok"] and a["kind"] in ("goal", "constraint") and a["error"] is None for a in out["acks"]), out
@@ -79,8 +79,37 @@ def test_say_applies_the_directive_and_the_robots_respond(stack: LocalStack, cli
     assert max(moved) > 2e-3, f"no robot moved: {moved}"
 
 
+def test_a_broadcast_about_an_object_applies_only_where_it_is_seen(stack: LocalStack, client: Client) -> None:
+    """Grounding is decided from each env's camera; the scene list (used here to check) never reaches inference."""
+    from langcost.language.grounding import OBJECT_NAMES
+
+    for seed in range(200, 260):
+        fresh_scenes(stack, client, seed=seed)
+        held = {e: {o.key for o in client.scene(e).objects} for e in ALL}
+        mixed = [k for k in OBJECT_NAMES if 0 < sum(k in h for h in held.values()) < N_ENVS]
+        if mixed:
+            break
+    assert mixed, "no seed gives envs that differ in an object"
+    obj = mixed[0]
+    rc, out = say_json(stack, f"go to the left of the {OBJECT_NAMES[obj].lower()}")
+    assert rc == 0, out
+    acks = {a["env"]: a for a in out["acks"]}
+    for e in ALL:
+        if obj in held[e]:
+            assert acks[e]["ok"] and acks[e]["reading"] == f"left_of {obj}", acks[e]
+        else:
+            assert not acks[e]["ok"] and acks[e]["error"] == f"env {e}: no {OBJECT_NAMES[obj]} in view", acks[e]
+    assert out["applied"] == sum(obj in h for h in held.values())
+    assert f"refused: no {OBJECT_NAMES[obj]} in view" in out["summary"]
+    for st in client.statuses():  # a refused env's plan is untouched: the correction never reaches it
+        assert (st.correction(out["id"]) is not None) == (obj in held[st.env]), st
+    r = run_client(stack, "say", "make me a coffee", "--timeout", "10")
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert r.stdout.count("not a correction this system understands") == N_ENVS, r.stdout
+
+
 def test_a_second_correction_stacks_in_order(stack: LocalStack, client: Client) -> None:
-    rc1, first = say_json(stack, "go to the left of the bleach")
+    rc1, first = say_json(stack, "go left")
     rc2, second = say_json(stack, "go slower")
     assert rc1 == 0 and rc2 == 0, (first, second)
     for st in client.statuses():
@@ -99,11 +128,14 @@ def test_a_second_correction_stacks_in_order(stack: LocalStack, client: Client) 
 
 
 def test_unknown_env_is_named(stack: LocalStack) -> None:
-    r = run_client(stack, "say", "go to the left of the bleach", "--env", "0", "--env", "99", "--timeout", "15")
-    assert r.returncode == 1, r.stdout + r.stderr
+    r = run_client(stack, "say", "go left", "--env", "0", "--env", "99", "--timeout", "15")
+    assert r.returncode == 0, r.stdout + r.stderr  # one env applied it
     lines = r.stdout.splitlines()
     assert any(line.startswith("env 0: ok") for line in lines), r.stdout
     assert any(line.startswith("env 99: FAILED") and "unknown env 99" in line for line in lines), r.stdout
+    assert "1 applied, 1 refused: unknown env 99" in r.stdout, r.stdout
+    r = run_client(stack, "say", "go left", "--env", "99", "--timeout", "15")
+    assert r.returncode == 1, r.stdout + r.stderr  # none did
 
 
 def test_client_commands(stack: LocalStack, client: Client, tmp_path: Path) -> None:
@@ -113,7 +145,7 @@ def test_client_commands(stack: LocalStack, client: Client, tmp_path: Path) -> N
     assert r.returncode == 0 and "goal (0.250, 0.400)" in r.stdout, r.stdout + r.stderr
     st = client.statuses([1])[0]
     assert st.goal == (0.25, 0.4) and st.distance_to_goal is not None
-    r = run_client(stack, "say", "--preview", str(tmp_path / "preview.png"), "stay away from the mug", "--env", "2")
+    r = run_client(stack, "say", "--preview", str(tmp_path / "preview.png"), "go up a little", "--env", "2")
     assert r.returncode == 0 and (tmp_path / "preview.png").stat().st_size > 1000, r.stdout + r.stderr
     r = run_client(stack, "snapshot", "--env", "1", "--out", str(tmp_path / "snap.png"))
     assert r.returncode == 0 and (tmp_path / "snap.png").stat().st_size > 1000, r.stdout + r.stderr
@@ -246,7 +278,7 @@ def test_malformed_input_on_every_key_is_rejected_counted_and_survived(stack: Lo
         time.sleep(0.5)
         stats = {s.entity: s for s in client.stats()}
     assert stats["control"].counter("bad_input:lcost") >= 100
-    rc, out = say_json(stack, "go to the left of the bleach")
+    rc, out = say_json(stack, "go left")
     assert rc == 0 and all(a["ok"] for a in out["acks"]), out
 
 
@@ -254,7 +286,7 @@ def test_malformed_input_on_every_key_is_rejected_counted_and_survived(stack: Lo
 
 
 def test_inference_killed_while_say_waits(stack: LocalStack, client: Client) -> None:
-    rc, applied = say_json(stack, "go to the left of the bleach")
+    rc, applied = say_json(stack, "go left")
     assert rc == 0, applied
     env = {k: v for k, v in os.environ.items() if not k.startswith("LC_")}
     env["LC_ZENOH_CONNECT"] = stack.endpoint
@@ -280,7 +312,7 @@ def test_inference_killed_while_say_waits(stack: LocalStack, client: Client) -> 
     assert r.returncode == 3 and "no inference service is live" in r.stderr
     stack.start("inference")
     stack.wait_alive(["inference"], timeout=90)
-    rc, again = say_json(stack, "go to the left of the bleach")
+    rc, again = say_json(stack, "go left")
     assert rc == 0 and all(a["ok"] for a in again["acks"]), again
 
 

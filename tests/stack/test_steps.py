@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
+from langcost.language.intent import Intent
 from langcost.model.inference import Prediction
 from langcost.stack import protocol as P
 from langcost.stack.configs import ControlConfig, InferenceConfig, PerceptionConfig, SimConfig, fmt_envs
@@ -133,7 +134,8 @@ def test_perception_uses_the_newest_robot_position() -> None:
 
 
 class FakePredictor:
-    """Counts calls; a constraint for texts with 'slow', a goal mask otherwise."""
+    """Counts calls; a constraint for texts with 'slow', a goal mask otherwise; texts naming the bleach are read
+    as about it, texts about coffee are refused, the rest carry no reading."""
 
     px = 16
 
@@ -141,7 +143,15 @@ class FakePredictor:
         self.calls: list[tuple[str, int]] = []
         self.fail = fail
 
-    def predict(self, text: str, images: np.ndarray, robot_xy: np.ndarray, size_m: float = 0.5) -> list[Prediction]:
+    def read(self, text: str) -> Intent | None:
+        if "coffee" in text:
+            return Intent(text, "none", "-", 0.9, 0.9, error="not a correction this system understands")
+        if "bleach" in text:
+            return Intent(text, "left_of", "bleach", 0.9, 0.9)
+        return None
+
+    def predict(self, text: str, images: np.ndarray, robot_xy: np.ndarray, size_m: float = 0.5,
+                intent: Intent | None = None) -> list[Prediction]:
         self.calls.append((text, len(images)))
         if self.fail:
             raise RuntimeError("out of memory")
@@ -154,9 +164,9 @@ class FakePredictor:
         return out
 
 
-def obs(env: int, tick: int = 1, px: int = 32) -> P.Observation:
+def obs(env: int, tick: int = 1, px: int = 32, objects: tuple[str, ...] = ()) -> P.Observation:
     return P.Observation(env=env, tick=tick, stamp=1.0, scene_seed=env, size_m=0.5, robot_xy=(0.1, 0.1),
-                         image=np.zeros((px, px, 3), np.uint8), collision=np.zeros((px, px), np.uint8))
+                         image=np.zeros((px, px, 3), np.uint8), collision=np.zeros((px, px), np.uint8), objects=objects)
 
 
 def inference(n: int = 3, fail: bool = False) -> tuple[InferenceCore, FakePredictor]:
@@ -207,6 +217,25 @@ def test_bad_text_and_model_failure_become_error_acks() -> None:
     assert [a.env for a in ans.reply.acks] == [0, 1]
     assert all("model failed: RuntimeError: out of memory" in a.error for a in ans.reply.acks)
     assert not ans.lcosts
+
+
+def test_a_correction_about_an_object_applies_only_where_perception_sees_it() -> None:
+    core, fp = inference(3)
+    core.on_observation(obs(1, tick=2, objects=("bleach", "spam")))
+    (ans,) = core.answer([req("a", "go to the left of the bleach", ())])
+    acks = {a.env: a for a in ans.reply.acks}
+    assert acks[1].ok and acks[1].reading == "left_of bleach"
+    for e in (0, 2):
+        assert not acks[e].ok and acks[e].error == f"env {e}: no bleach bottle in view"
+    assert [lc.env for lc in ans.lcosts] == [1] and fp.calls == [("go to the left of the bleach", 1)]
+
+
+def test_a_text_that_is_not_a_correction_is_refused_everywhere_without_a_model_call() -> None:
+    core, fp = inference(2)
+    (ans,) = core.answer([req("a", "make me a coffee", ())])
+    assert [a.ok for a in ans.reply.acks] == [False, False]
+    assert all(a.error.startswith("not a correction this system understands") for a in ans.reply.acks)
+    assert not ans.lcosts and not fp.calls
 
 
 def test_preview_returns_maps_and_publishes_nothing() -> None:

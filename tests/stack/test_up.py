@@ -60,7 +60,7 @@ def test_up_runs_the_stack_in_order_and_stops_it_cleanly(tmp_path: Path) -> None
         wait_live(port, ["router", "sim", "perception", "inference", "control"], proc, log)
         r = run_client(None, "envs", "--json", connect=f"tcp/127.0.0.1:{port}")
         assert r.stdout.strip() == "[0, 1]"
-        r = run_client(None, "say", "go to the left of the bleach", "--timeout", "20", connect=f"tcp/127.0.0.1:{port}")
+        r = run_client(None, "say", "go left", "--timeout", "20", connect=f"tcp/127.0.0.1:{port}")
         assert r.returncode == 0, r.stdout + r.stderr
         proc.send_signal(signal.SIGTERM)
         rc = proc.wait(30)
@@ -103,6 +103,8 @@ def test_demo_broadcasts_a_correction_and_stops_the_stack(tmp_path: Path) -> Non
     out = log.read_text()
     assert rc == 0, out[-3000:]
     assert "task goals set for 2 environments" in out
-    assert "'go to the left of the bleach': 2/2 environments applied it" in out
-    assert "'go slower': 2/2 environments applied it" in out
+    # scenes 0 (spam, mustard) and 1 (bleach, spam): the bleach is in view in env 1 only
+    assert "'go to the left of the bleach': 1 applied, 1 refused: no bleach bottle in view (2 environments" in out
+    assert "env   0: refused: env 0: no bleach bottle in view" in out
+    assert "'go slower': 2 applied (2 environments" in out
     assert "control stopped" in out and "sim stopped" in out

@@ -41,7 +41,9 @@ def calibrate_mask_reading(predictor: CostPredictor, data_dir: str | Path, split
         raise ValueError(f"{data_dir}: no goal-directive tasks in the {split} split")
     tasks = sample_tasks(tasks, episodes, load_phrasings(), np.random.default_rng(seed))
     camera = SceneCamera("2d", wcfg)
-    preds = predict_tasks(predictor, tasks, camera, wcfg, progress)
+    preds, _ = predict_tasks(predictor, tasks, camera, wcfg, progress)
+    kept = [(t, p) for t, p in zip(tasks, preds, strict=True) if p is not None]  # a refused text has no mask to read
+    tasks, preds = [t for t, _ in kept], [p for _, p in kept]
     rows = []
     for low, high in tqdm(candidates, desc="readings", unit="reading", disable=not progress):
         reading = dataclasses.replace(predictor.reading, low=low, high=high)

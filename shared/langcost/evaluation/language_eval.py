@@ -24,8 +24,10 @@ import numpy as np
 
 from langcost.config import FrankaConfig, PlannerConfig, WorldConfig
 from langcost.evaluation.episodes import EpisodeResult, EpisodeSpec, footprint_distance, run_episodes
+from langcost.language.grounding import ground
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor, Prediction
+from langcost.perception.objects import objects_in_view
 from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL
 from langcost.world.render import render_frame
 from langcost.world.scene import CONSTRAINT_TYPES, Scene
@@ -49,14 +51,14 @@ class SceneCamera:
 
     def __init__(self, world_kind: str, wcfg: WorldConfig, franka: FrankaConfig | None = None) -> None:
         self.kind, self.wcfg, self.franka = world_kind, wcfg, franka
-        self._cache: dict[int, np.ndarray] = {}
+        self._cache: dict[int, tuple[np.ndarray, tuple[str, ...]]] = {}
         self._franka = None
 
-    def rgb(self, scene: Scene) -> np.ndarray:
+    def _view(self, scene: Scene) -> tuple[np.ndarray, tuple[str, ...]]:
         key = id(scene)
         if key not in self._cache:
             if self.kind == "2d":
-                self._cache[key] = render_frame(scene, px=self.wcfg.image_px).rgb
+                frame = render_frame(scene, px=self.wcfg.image_px)
             else:
                 if self._franka is None:
                     from langcost.franka.env import FrankaWorld
@@ -64,8 +66,16 @@ class SceneCamera:
                     self._franka = FrankaWorld([scene], self.wcfg, self.franka)
                 else:
                     self._franka.set_scene(0, scene)
-                self._cache[key] = self._franka.render(0).rgb
+                frame = self._franka.render(0)
+            self._cache[key] = (frame.rgb, objects_in_view(frame.rgb, frame.height, frame.pixel_map.size_m))
         return self._cache[key]
+
+    def rgb(self, scene: Scene) -> np.ndarray:
+        return self._view(scene)[0]
+
+    def objects(self, scene: Scene) -> tuple[str, ...]:
+        """The known objects perception recognises in the scene's frame (not the scene's own list)."""
+        return self._view(scene)[1]
 
     def close(self) -> None:
         if self._franka is not None:
@@ -142,22 +152,37 @@ def sample_tasks(tasks: list[Task], max_episodes: int, phrasings: Phrasings, rng
 
 
 def predict_tasks(predictor: CostPredictor, tasks: list[Task], camera: SceneCamera, wcfg: WorldConfig,
-                  progress: bool = True) -> list[Prediction]:
-    """One forward pass per distinct text, over every task that uses it."""
+                  progress: bool = True) -> tuple[list[Prediction | None], list[str | None]]:
+    """One forward pass per distinct text, over every task that uses it and is grounded in its scene.
+
+    Returns the predictions (None where refused) and the refusal reasons (None where applied), as the
+    inference service would answer each env.
+    """
     from tqdm import tqdm
 
     by_text: dict[str, list[int]] = defaultdict(list)
     for i, t in enumerate(tasks):
         by_text[t.text].append(i)
-    preds: list[Prediction] = [None] * len(tasks)  # type: ignore[list-item]  # every slot is filled below
-    for text, idx in tqdm(by_text.items(), desc="inference", unit="text", disable=not progress):
+    preds: list[Prediction | None] = [None] * len(tasks)
+    refused: list[str | None] = [None] * len(tasks)
+    for text, all_idx in tqdm(by_text.items(), desc="inference", unit="text", disable=not progress):
+        intent = predictor.read(text)
+        idx = []
+        for i in all_idx:
+            why = ground(intent, camera.objects(tasks[i].scene)) if intent is not None else None
+            if why is None:
+                idx.append(i)
+            else:
+                refused[i] = why
+        if not idx:
+            continue
         ims = [camera.rgb(tasks[i].scene) for i in idx]
-        out = predictor.predict(text, np.stack(ims), np.array([tasks[i].start for i in idx]), wcfg.size_m)
+        out = predictor.predict(text, np.stack(ims), np.array([tasks[i].start for i in idx]), wcfg.size_m, intent=intent)
         for i, p in zip(idx, out, strict=True):
             if predictor.cfg.ablation == "no-mask":  # no mask to read the kind from: use the instruction's
                 p = dataclasses.replace(p, kind=KIND_CONSTRAINT if tasks[i].type in CONSTRAINT_TYPES else KIND_GOAL)
             preds[i] = p
-    return preds
+    return preds, refused
 
 
 def evaluate_goal_as_language(
@@ -185,19 +210,23 @@ def evaluate_goal_as_language(
     tasks = sample_tasks(tasks, max_episodes, phr, rng)
 
     camera = SceneCamera(world_kind, wcfg)
-    preds = predict_tasks(predictor, tasks, camera, wcfg, progress)
+    preds, refused = predict_tasks(predictor, tasks, camera, wcfg, progress)
 
     specs: list[EpisodeSpec] = []
+    refused_rows: dict[int, dict] = {}
     for i, (t, p) in enumerate(zip(tasks, preds, strict=True)):
-        lc = p.language_cost(f"eval-{i}", t.text, wcfg.image_px)
         if t.type in CONSTRAINT_TYPES:
             goal = _constraint_goal(t.scene, t.start, t.object if t.type == "stay_away" else None)
             if goal is None:
                 continue
-            meta = {"task": i, "with": True}
-            specs.append(EpisodeSpec(t.scene, t.start, goal, goal, [lc], meta))
+            if p is not None:  # a refused constraint still runs its baseline: the task counts only if it is solvable
+                lc = p.language_cost(f"eval-{i}", t.text, wcfg.image_px)
+                specs.append(EpisodeSpec(t.scene, t.start, goal, goal, [lc], {"task": i, "with": True}))
             specs.append(EpisodeSpec(t.scene, t.start, goal, goal, [], {"task": i, "with": False}))
+        elif p is None:
+            refused_rows[i] = {}
         else:
+            lc = p.language_cost(f"eval-{i}", t.text, wcfg.image_px)
             specs.append(EpisodeSpec(t.scene, t.start, t.goal, None, [lc], {"task": i, "with": True, "kind": p.kind}))
     bar = tqdm(total=len(specs), desc="goal-as-language", unit="ep", disable=not progress)
     results = run_episodes(specs, wcfg, planner, progress=bar.update, world_kind=world_kind)
@@ -207,14 +236,20 @@ def evaluate_goal_as_language(
     paired: dict[int, dict[bool, EpisodeResult]] = defaultdict(dict)
     for r in results:
         paired[r.spec.meta["task"]][r.spec.meta["with"]] = r
+    for i in refused_rows:
+        paired[i] = {}
     rows = []
     unsolvable_constraint_tasks = 0
     for i, pair in sorted(paired.items()):
         t = tasks[i]
-        r = pair[True]
         if t.type in CONSTRAINT_TYPES and not pair[False].success:
             unsolvable_constraint_tasks += 1  # the planner alone misses this goal: not a solvable task
             continue
+        if refused[i] is not None:  # a correction wrongly refused is a failed episode
+            rows.append({"scene_seed": t.scene.seed, "type": t.type, "object": t.object, "text": t.text,
+                         "length": t.length, "success": False, "refused": refused[i]})
+            continue
+        r = pair[True]
         if t.type in ("faster", "slower"):
             base = pair[False]
             ratio = r.mean_speed / max(base.mean_speed, 1e-9)
@@ -243,6 +278,8 @@ def evaluate_goal_as_language(
         "model_ablation": predictor.cfg.ablation,
         "model_path": str(getattr(predictor, "path", "")),
         **summarise(rows),
+        "text_reading": predictor.text_reading,
+        "refused": sum(1 for r in rows if r.get("refused")),
         "constraint_tasks_dropped_unsolvable": unsolvable_constraint_tasks,
         "seconds": time.time() - t0,
         "rows": rows,

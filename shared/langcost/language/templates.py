@@ -2,7 +2,9 @@
 
 A phrasings file is JSON ``{"templates": {TYPE: ["... {object} ...", ...]},
 "objects": {OBJECT: ["...", ...]}}``. The default set trains the model;
-``unseen.json`` holds phrasings and expressions never used in training.
+``unseen.json`` and ``heldout.json`` hold phrasings and expressions never used in training or in any choice
+(``heldout.json``: 156 phrasings over the 13 types and four new expressions per object, written before the
+intent reader was built).
 """
 
 from __future__ import annotations
@@ -74,7 +76,7 @@ def load_phrasings(path: str | Path | None = None) -> Phrasings:
     if path is None:
         text = resources.files("langcost").joinpath("phrasings/default.json").read_text()
         name = "default"
-    elif str(path) in ("default", "unseen"):
+    elif str(path) in ("default", "unseen", "heldout"):
         text = resources.files("langcost").joinpath(f"phrasings/{path}.json").read_text()
         name = str(path)
     else:

@@ -53,6 +53,11 @@ class MiniLMEncoder:
     def encode_image(self, images: np.ndarray) -> np.ndarray:
         return np.zeros((len(images), 0), np.float32)
 
+    def encode_tokens(self, texts: list[str]) -> list[np.ndarray]:
+        """Per text, its contextual token embeddings (T, 384), [CLS] and [SEP] included."""
+        out = self._model.encode(list(texts), output_value="token_embeddings", show_progress_bar=False, batch_size=128)
+        return [np.asarray(o.float().numpy(), np.float32) for o in out]
+
 
 class ClipEncoder:
     """An open_clip model; ``pretrained`` is a tag or a path to a local checkpoint."""
@@ -120,6 +125,12 @@ class CachedEncoder:
                     self._cache[_key("t", t.encode("utf-8"))] = e
         with self._lock:
             return np.stack([self._cache[k] for k in keys]) if keys else np.zeros((0, self.text_dim), np.float32)
+
+    def encode_tokens(self, texts: list[str]) -> list[np.ndarray]:
+        """The inner encoder's contextual token embeddings per text (MiniLM only; not cached, they are large)."""
+        if not hasattr(self.inner, "encode_tokens"):
+            raise ValueError(f"encoder {self.id} gives no token embeddings (use minilm)")
+        return self.inner.encode_tokens(list(texts))  # type: ignore[attr-defined]
 
     def encode_image(self, images: np.ndarray) -> np.ndarray:
         if self.image_dim == 0:

@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from langcost.config import Algorithm1Config
+from langcost.language.intent import Intent, IntentReader, load_intent
 from langcost.model.checkpoint import load_checkpoint
 from langcost.model.encoders import CachedEncoder, make_encoder
 from langcost.model.precision import autocast, resolve_precision
@@ -67,11 +68,24 @@ def validate_text(text: object) -> str:
     return t
 
 
+class RefusedText(ValueError):
+    """The text is not a correction this system understands, or names an object it does not know."""
+
+
+TEXT_READINGS = ("intent", "raw")
+
+
 class CostPredictor:
-    """The shipped (or any) checkpoint with its encoder, ready for batched calls."""
+    """The shipped (or any) checkpoint with its encoder and intent reader, ready for batched calls.
+
+    ``text_reading="intent"`` (the default) reads each text with the intent reader and conditions the cost
+    network on the intent's canonical phrasing; ``"raw"`` gives the network the text itself, as it was
+    trained, and refuses nothing (for comparisons).
+    """
 
     def __init__(self, checkpoint: str | Path | None = None, device: str = "cpu", encoder: CachedEncoder | None = None,
-                 algo: Algorithm1Config | None = None, precision: str = "auto") -> None:
+                 algo: Algorithm1Config | None = None, precision: str = "auto", text_reading: str = "intent",
+                 intent_path: str | Path | None = None) -> None:
         self.model, self.blob = load_checkpoint(checkpoint, device)
         self.cfg = self.model.cfg
         self.device = torch.device(device)
@@ -84,6 +98,13 @@ class CostPredictor:
         if want and want != self.encoder.id:
             raise ValueError(f"checkpoint was trained with encoder {want!r}, got {self.encoder.id!r}")
         self.reading = MaskReading.of(self.algo, self.blob["meta"].get("mask_reading"))
+        if text_reading not in TEXT_READINGS:
+            raise ValueError(f"text_reading: {text_reading!r} is not one of {TEXT_READINGS}")
+        self.text_reading = text_reading
+        self.intents: IntentReader | None = None
+        if text_reading == "intent":
+            text_encoder = self.encoder if self.encoder.id.startswith("minilm") else make_encoder("minilm")
+            self.intents = load_intent(intent_path, text_encoder)
         self._lock = threading.Lock()  # torch modules are not safe to call from several threads at once
 
     @property
@@ -99,10 +120,34 @@ class CostPredictor:
             im = cv2.resize(im, (self.px, self.px), interpolation=cv2.INTER_AREA)
         return im
 
-    @torch.no_grad()
-    def predict(self, text: str, images: np.ndarray | list[np.ndarray], robot_xy: np.ndarray, size_m: float = 0.5) -> list[Prediction]:
-        """text, images (N, H, W, 3) uint8, robot_xy (N, 2) metres -> N predictions, one forward pass."""
+    def read(self, text: str) -> Intent | None:
+        """The intent of a (validated) text; None when texts go to the network as they are."""
         text = validate_text(text)
+        if self.intents is None:
+            return None
+        with self._lock:
+            return self.intents.read(text)
+
+    def model_text(self, text: str, intent: Intent | None = None) -> str:
+        """What the cost network is conditioned on for ``text``; RefusedText when the intent is refused."""
+        text = validate_text(text)
+        if self.intents is None:
+            return text
+        intent = intent or self.read(text)
+        assert intent is not None
+        if not intent.ok:
+            raise RefusedText(f"{text!r}: {intent.error}")
+        return self.intents.canonical_text(intent)
+
+    @torch.no_grad()
+    def predict(self, text: str, images: np.ndarray | list[np.ndarray], robot_xy: np.ndarray, size_m: float = 0.5,
+                intent: Intent | None = None) -> list[Prediction]:
+        """text, images (N, H, W, 3) uint8, robot_xy (N, 2) metres -> N predictions, one forward pass.
+
+        Grounding per environment is the caller's (it knows what each camera sees); a text the intent reader
+        refuses raises RefusedText.
+        """
+        text = self.model_text(text, intent)
         ims = np.stack([self.prepare_image(im) for im in images])
         xy = np.asarray(robot_xy, np.float32).reshape(-1, 2)
         if len(xy) != len(ims):

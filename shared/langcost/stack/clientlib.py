@@ -32,9 +32,10 @@ class EnvResult:
     latency_ms: float = 0.0  # inference: request received -> map published
     applied_ms: float | None = None  # said -> control applied (control's clock)
     info: P.CorrectionInfo | None = None
+    reading: str = ""  # how inference read the text: "left_of bleach", "slower"
 
     def as_dict(self) -> dict[str, Any]:
-        return {"env": self.env, "kind": self.kind, "ok": self.ok, "error": self.error,
+        return {"env": self.env, "kind": self.kind, "ok": self.ok, "error": self.error, "reading": self.reading,
                 "latency_ms": round(self.latency_ms, 3), "applied_ms": None if self.applied_ms is None else round(self.applied_ms, 3)}
 
 
@@ -50,10 +51,32 @@ class SayResult:
 
     @property
     def ok(self) -> bool:
+        """Every targeted env applied it."""
         return bool(self.acks) and all(a.ok for a in self.acks)
 
+    @property
+    def applied(self) -> int:
+        return sum(a.ok for a in self.acks)
+
+    def refusals(self) -> dict[str, list[int]]:
+        """Reason -> envs, the env's own number taken out of the reason so that equal reasons group."""
+        out: dict[str, list[int]] = {}
+        for a in self.acks:
+            if not a.ok:
+                why = a.error or "no reason given"
+                prefix = f"env {a.env}: "
+                out.setdefault(why[len(prefix):] if why.startswith(prefix) else why, []).append(a.env)
+        return out
+
+    def summary(self) -> str:
+        """``6 applied, 10 refused: no bleach bottle in view``."""
+        parts = [f"{self.applied} applied"]
+        parts += [f"{len(envs)} refused: {why}" for why, envs in self.refusals().items()]
+        return ", ".join(parts)
+
     def as_dict(self) -> dict[str, Any]:
-        return {"id": self.id, "text": self.text, "ok": self.ok, "elapsed_ms": round(self.elapsed_ms, 3),
+        return {"id": self.id, "text": self.text, "ok": self.ok, "applied": self.applied,
+                "refused": len(self.acks) - self.applied, "summary": self.summary(), "elapsed_ms": round(self.elapsed_ms, 3),
                 "inference_ms": round(self.reply.inference_ms, 3) if self.reply else None,
                 "acks": [a.as_dict() for a in self.acks]}
 
@@ -138,7 +161,7 @@ class Client:
                 if a is None:
                     res.acks.append(EnvResult(e, False, error=f"inference sent no ack for env {e}"))
                 else:
-                    res.acks.append(EnvResult(e, a.ok, a.kind, a.error, a.latency_ms))
+                    res.acks.append(EnvResult(e, a.ok, a.kind, a.error, a.latency_ms, reading=a.reading))
             if not wait_applied or preview:
                 return res
             with lock:

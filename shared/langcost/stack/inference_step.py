@@ -3,8 +3,11 @@
 Requests that arrive together (within the service's batch window) and share a
 text share one ``CostPredictor.predict`` call over the union of their
 environments. Every targeted environment gets an ack: ok with the kind, or
-the error for that env (unknown id, no observation yet, bad text, model
-failure), so a correction is never dropped silently.
+the error for that env (unknown id, no observation yet, bad text, a text
+that is not a correction, an object that env does not see, model failure),
+so a correction is never dropped silently. Grounding is per env: a
+correction about the bleach applies where perception sees a bleach bottle
+and is refused, with the reason, in every other targeted env.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ from typing import Protocol
 
 import numpy as np
 
+from langcost.language.grounding import describe, ground
+from langcost.language.intent import Intent
 from langcost.model.inference import Prediction, validate_text
 from langcost.stack import protocol as P
 from langcost.stack.configs import InferenceConfig, fmt_envs
@@ -25,7 +30,10 @@ class PredictorLike(Protocol):
     @property
     def px(self) -> int: ...
 
-    def predict(self, text: str, images: np.ndarray, robot_xy: np.ndarray, size_m: float = 0.5) -> list[Prediction]: ...
+    def read(self, text: str) -> Intent | None: ...
+
+    def predict(self, text: str, images: np.ndarray, robot_xy: np.ndarray, size_m: float = 0.5,
+                intent: Intent | None = None) -> list[Prediction]: ...
 
 
 @dataclass
@@ -95,19 +103,38 @@ class InferenceCore:
         """One model call per distinct text over all envs the batch targets; an Answer per request."""
         acks: list[dict[int, P.Ack]] = [{} for _ in batch]
         texts: list[str | None] = []
+        intents: dict[str, Intent | None] = {}
         groups: dict[tuple[str, float], list[int]] = {}  # (text, size_m) -> envs, in first-seen order
         for i, p in enumerate(batch):
             try:
                 text = validate_text(p.request.text)
+                if text not in intents:
+                    intents[text] = self.predictor.read(text)
             except ValueError as exc:
                 texts.append(None)
                 for e in self.targets(p.request):
                     acks[i][e] = P.Ack(env=e, ok=False, error=str(exc))
                 continue
+            except Exception as exc:  # the reader must not take the service down either
+                texts.append(None)
+                for e in self.targets(p.request):
+                    acks[i][e] = P.Ack(env=e, ok=False, error=f"reading the text failed: {type(exc).__name__}: {exc}"[:1000])
+                continue
             texts.append(text)
+            intent = intents[text]
+            if intent is not None and not intent.ok:
+                texts[-1] = None
+                for e in self.targets(p.request):
+                    acks[i][e] = P.Ack(env=e, ok=False, error=f"{intent.error}: {text[:80]!r}", reading=describe(intent))
+                continue
             for e in self.targets(p.request):
                 if e not in self.observations:
                     acks[i][e] = P.Ack(env=e, ok=False, error=self.env_error(e))
+                    continue
+                why = ground(intent, self.observations[e].objects) if intent is not None else None
+                if why is not None:
+                    assert intent is not None
+                    acks[i][e] = P.Ack(env=e, ok=False, error=f"env {e}: {why}", reading=describe(intent))
                     continue
                 g = groups.setdefault((text, self.observations[e].size_m), [])
                 if e not in g:
@@ -120,7 +147,7 @@ class InferenceCore:
             try:
                 images = np.stack([self.observations[e].image for e in envs])
                 xy = np.array([self.robot_xy(e) for e in envs], np.float32)
-                out = self.predictor.predict(text, images, xy, size_m)
+                out = self.predictor.predict(text, images, xy, size_m, intent=intents.get(text))
                 if len(out) != len(envs):
                     raise RuntimeError(f"model returned {len(out)} predictions for {len(envs)} envs")
                 for e, pr in zip(envs, out, strict=True):
@@ -131,12 +158,14 @@ class InferenceCore:
             self.model_calls += 1
         answers = []
         for i, p in enumerate(batch):
-            answers.append(self._answer_one(p, texts[i], acks[i], preds, failures, model_ms, len(batch)))
+            answers.append(self._answer_one(p, texts[i], acks[i], preds, failures, model_ms, len(batch),
+                                            intents.get(texts[i]) if texts[i] is not None else None))
         return answers
 
     def _answer_one(self, p: Pending, text: str | None, acks: dict[int, P.Ack], preds: dict[tuple[str, float, int], Prediction],
-                    failures: dict[tuple[str, float], str], model_ms: float, batch: int) -> Answer:
+                    failures: dict[tuple[str, float], str], model_ms: float, batch: int, intent: Intent | None = None) -> Answer:
         req = p.request
+        reading = describe(intent) if intent is not None else ""
         lcosts: list[P.LanguageCostMsg] = []
         previews: list[P.Preview] = []
         px = self.cfg.cost_px
@@ -158,7 +187,7 @@ class InferenceCore:
                                                   position=pr.position.astype(np.float32), velocity=pr.velocity.astype(np.float32),
                                                   mask=np.clip(pr.mask, 0, 1).astype(np.float32),
                                                   mask_low=pr.reading.low, mask_high=pr.reading.high))
-                        acks[e] = P.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency)
+                        acks[e] = P.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency, reading=reading)
                     else:
                         acks[e] = P.Ack(env=e, ok=False, error=f"preview is limited to {self.cfg.max_preview_envs} envs")
                     continue
@@ -167,7 +196,7 @@ class InferenceCore:
                     env=e, id=req.id, text=text, kind=pr.kind, position=lc.position.astype(np.float32),
                     velocity=lc.velocity.astype(np.float32), mask=(lc.mask > 0.5).astype(np.uint8),
                     said_stamp=req.stamp, received_stamp=p.received, published_stamp=now, inference_ms=latency))
-                acks[e] = P.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency)
+                acks[e] = P.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency, reading=reading)
         ack_list = tuple(acks[e] for e in self.targets(req) if e in acks)
         published = self.clock()
         reply = P.CorrectReply(id=req.id, acks=ack_list, inference_ms=model_ms, received_stamp=p.received,

@@ -1,6 +1,6 @@
 """Perception without the network: a camera frame becomes an observation.
 
-The collision mask comes from the frame's height channel alone
+The collision mask and the objects in view come from the frame alone
 (:func:`mask_from_height`), never from the simulator's object list, so the
 planner only avoids what the camera can see. The robot position is the
 latest state perception heard (the 2-D render does not draw the robot), or
@@ -11,16 +11,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from langcost.perception.objects import objects_in_view
 from langcost.stack import protocol as P
 from langcost.stack.configs import PerceptionConfig
 from langcost.world.render import PixelMap, mask_from_height
 
 
 def observe(frame: P.CameraFrame, cfg: PerceptionConfig, robot_xy: tuple[float, float] | None = None) -> P.Observation:
-    """One frame -> the model's image, the collision mask and the pixel map (size_m, px)."""
-    mask = mask_from_height(np.asarray(frame.height), cfg.height_threshold_m).astype(np.uint8)
+    """One frame -> the model's image, the collision mask, the known objects in view and the pixel map (size_m, px)."""
+    height = np.asarray(frame.height)
+    mask = mask_from_height(height, cfg.height_threshold_m).astype(np.uint8)
     return P.Observation(env=frame.env, tick=frame.tick, stamp=frame.stamp, scene_seed=frame.scene_seed, size_m=frame.size_m,
-                         robot_xy=robot_xy if robot_xy is not None else frame.robot_xy, image=frame.rgb, collision=mask)
+                         robot_xy=robot_xy if robot_xy is not None else frame.robot_xy, image=frame.rgb, collision=mask,
+                         objects=objects_in_view(np.asarray(frame.rgb), height, frame.size_m))
 
 
 def pixel_map(obs: P.Observation) -> PixelMap:

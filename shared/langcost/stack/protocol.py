@@ -575,6 +575,8 @@ class Observation(Message):
     robot_xy: tuple[float, float] = fld(Vec(2), doc="robot xy (latest state perception heard)")
     image: np.ndarray = fld(RGB, doc="RGB given to the model")
     collision: np.ndarray = fld(MAP_U8, doc="1 where the height channel shows an object")
+    objects: tuple[str, ...] = fld(List(Str(64, 1), 16), default=(),
+                                   doc="known objects perception recognises in the frame (grounds corrections that name one)")
 
     def validate(self) -> None:
         if self.collision.size and int(self.collision.max()) > 1:
@@ -690,6 +692,7 @@ class Ack(Message):
     env: int = fld(ENV)
     ok: bool = fld(Bool())
     kind: str | None = fld(Opt(Str(choices=KINDS)), default=None)
+    reading: str = fld(Str(128), default="", doc="how the text was read: its type and the object it names")
     error: str | None = fld(Opt(Str(1024)), default=None)
     latency_ms: float = fld(Float(0.0), default=0.0, doc="request received -> map published")
 
