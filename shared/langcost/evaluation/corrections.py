@@ -82,6 +82,7 @@ from langcost.evaluation.episodes import (
     run_episodes,
 )
 from langcost.evaluation.language_eval import SPEED_MARGIN, SceneCamera
+from langcost.language.grounding import ground
 from langcost.language.templates import Instruction, Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor, Prediction
 from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL, CorrectionState, LanguageCost
@@ -143,10 +144,10 @@ def subset(items: list, n: int, seed: int) -> list:
 # ---- who turns words into costs -------------------------------------------------------------
 @dataclass
 class Spoken:
-    """A correction's language cost with what it came from (for figures)."""
+    """A correction's language cost with what it came from (for figures); ``cost`` is None when it was refused."""
 
-    cost: LanguageCost
-    kind: str
+    cost: LanguageCost | None
+    kind: str  # "constraint", "goal" or "refused"
     image: np.ndarray  # the render the model saw
     position: np.ndarray  # C at the model's resolution
     mask: np.ndarray  # M
@@ -179,7 +180,11 @@ class ModelSpeaker:
     def __call__(self, ins: Instruction, goal: tuple[float, float] | None, scene: Scene, robot: tuple[float, float],
                  cid: str) -> Spoken:
         image = self.render(scene)
-        p = self.predictor.predict(ins.text, image[None], np.array([robot]), self.world.size_m)[0]
+        intent = self.predictor.read(ins.text)
+        if intent is not None and ground(intent, self.camera.objects(scene)) is not None:  # refused, as inference would
+            blank = np.zeros((self.predictor.px, self.predictor.px), np.float32)
+            return Spoken(None, "refused", image, blank, blank)
+        p = self.predictor.predict(ins.text, image[None], np.array([robot]), self.world.size_m, intent=intent)[0]
         if self.predictor.cfg.ablation == "no-mask":  # no mask to read the kind from: use the instruction's
             p = dataclasses.replace(p, kind=KIND_CONSTRAINT if ins.type in CONSTRAINT_TYPES else KIND_GOAL)
         return Spoken(p.language_cost(cid, ins.text, self.world.image_px), p.kind, image, p.position, p.mask)
@@ -297,7 +302,8 @@ def run_corrections(
         if utt is None:
             return
         s = speaker(utt.instruction, utt.goal, spec.scene, utt.robot, f"corr-{k}-{len(users[k].said)}")
-        cs.apply(s.cost)
+        if s.cost is not None:
+            cs.apply(s.cost)
         spoken[k].append(s)
 
     bar = tqdm(total=len(specs), desc=desc, unit="ep", disable=not progress)
@@ -535,7 +541,7 @@ def evaluate_composition(
         for with_c in (True, False):
             # the same seed for both runs: the directives are said in the same words
             users[(t.index, with_c)] = RouteUser(t.directives, phr, np.random.default_rng([seed, t.index, 2]), ccfg)
-            specs.append(EpisodeSpec(t.scene, t.start, (t.goal.x, t.goal.y), (t.goal.x, t.goal.y), [c.cost] if with_c else [],
+            specs.append(EpisodeSpec(t.scene, t.start, (t.goal.x, t.goal.y), (t.goal.x, t.goal.y), [c.cost] if with_c and c.cost is not None else [],
                                      meta={"k": t.index, "with": with_c, "constraint_kind": c.kind}))
 
     def hook(slot: int, spec: EpisodeSpec, cs: CorrectionState, pos: np.ndarray, t: int) -> None:
@@ -543,7 +549,8 @@ def evaluate_composition(
         utt = users[key].observe(pos, t)
         if utt is not None:
             s = speaker(utt.instruction, utt.goal, spec.scene, utt.robot, f"dir-{key[0]}-{int(key[1])}-{len(users[key].said)}")
-            cs.apply(s.cost)
+            if s.cost is not None:
+                cs.apply(s.cost)
 
     bar = tqdm(total=len(specs), desc="composition", unit="ep", disable=not progress)
     results = run_episodes(specs, wcfg, planner, batch=64, budget=budget, progress=bar.update, on_step=hook,

@@ -184,7 +184,7 @@ def episode_panels(eps: list[C.CorrectedEpisode], n: int, world: WorldConfig) ->
     from langcost.world.render import PixelMap
 
     algo = Algorithm1Config()
-    chosen = [e for e in eps if e.spoken][:n]
+    chosen = [e for e in eps if e.spoken and e.spoken[0].cost is not None][:n]
     if not chosen:
         return None
     panels = []
@@ -193,6 +193,7 @@ def episode_panels(eps: list[C.CorrectedEpisode], n: int, world: WorldConfig) ->
         s, u = e.spoken[0], e.user.said[0]
         img = draw_point(upscale(s.image), u.robot, pm, (255, 255, 255))
         img = draw_point(img, u.goal, pm, (255, 200, 0), 4)
+        assert s.cost is not None
         cm = s.cost.masked_cost(algo) if s.kind == "goal" else s.cost.position
         traj = draw_path(upscale(s.image), e.result.trajectory, pm, (255, 255, 255))
         traj = draw_point(draw_point(traj, e.task.start, pm, (200, 200, 200), 4), e.task.goal, pm, (40, 220, 40))
