@@ -12,6 +12,7 @@ import pytest
 
 from langcost.data.datagen import generate_dataset
 from langcost.evaluation.language_eval import evaluate_goal_as_language
+from langcost.language.templates import load_phrasings
 from langcost.model.checkpoint import default_checkpoint, load_checkpoint
 from langcost.model.inference import CostPredictor
 
@@ -19,6 +20,9 @@ from langcost.model.inference import CostPredictor
 # path length: 82.5 % (75.0 % with C as predicted, 62.5 % with the literal 0.5 cut; bfloat16 where native),
 # less a margin for the planner's sampling and for float32 machines; a retrained model must not fall below it
 MIN_SUCCESS = 0.65
+# the same evaluation worded with phrasings/heldout.json (never trained or chosen on), read by the shipped intent
+# reader: 75.0 % measured (4 of 40 refused), less the same margin
+MIN_SUCCESS_HELDOUT = 0.6
 EPISODES = 40
 
 
@@ -44,3 +48,11 @@ def test_shipped_model_goal_as_language_success(fixed_eval_data: Path) -> None:
                                     max_episodes=EPISODES, progress=False)
     assert res["episodes"] == EPISODES
     assert res["success_rate"] >= MIN_SUCCESS, res["by_type"]
+
+
+@pytest.mark.slow
+def test_shipped_model_goal_as_language_success_with_heldout_wording(fixed_eval_data: Path) -> None:
+    res = evaluate_goal_as_language(CostPredictor(), fixed_eval_data, split="all", suite="solvable", seed=0,
+                                    max_episodes=EPISODES, phrasings=load_phrasings("heldout"), progress=False)
+    assert res["episodes"] == EPISODES
+    assert res["success_rate"] >= MIN_SUCCESS_HELDOUT, res["by_type"]
