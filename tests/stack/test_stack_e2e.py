@@ -105,7 +105,9 @@ def test_a_broadcast_about_an_object_applies_only_where_it_is_seen(stack: LocalS
         assert (st.correction(out["id"]) is not None) == (obj in held[st.env]), st
     r = run_client(stack, "say", "make me a coffee", "--timeout", "10")
     assert r.returncode == 1, r.stdout + r.stderr
-    assert r.stdout.count("not a correction this system understands") == N_ENVS, r.stdout
+    refused = [line for line in r.stdout.splitlines() if line.startswith("env ") and "FAILED: not a correction" in line]
+    assert len(refused) == N_ENVS, r.stdout
+    assert f"0 applied, {N_ENVS} refused: not a correction this system understands" in r.stdout, r.stdout
 
 
 def test_a_second_correction_stacks_in_order(stack: LocalStack, client: Client) -> None:
