@@ -96,6 +96,8 @@ def cmd_train_intent(a: argparse.Namespace) -> int:
     enc = make_encoder("minilm")
     # the train parts alone first: the dev figures and the refusal thresholds come from a reader that never saw dev
     probe = train_intent(enc, n=a.sentences, seed=a.seed, epochs=a.epochs, parts="train", progress=not a.quiet)
+    if a.probe_out:
+        save_intent(probe, a.probe_out)
     reader = probe
     if a.parts == "all":
         reader = train_intent(enc, n=a.sentences, seed=a.seed, epochs=a.epochs, parts="all",
@@ -280,6 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
     ti.add_argument("--seed", type=int, default=0)
     ti.add_argument("--parts", default="all", choices=["train", "all"], help="train: the grammar's train parts only (dev "
                     "held out); all: a final reader on every part, with the thresholds the train-parts reader chose on dev")
+    ti.add_argument("--probe-out", default=None, metavar="PATH", help="also keep the train-parts reader (for dev comparisons)")
     ti.add_argument("--report", nargs="*", default=["default"], help="phrasings files to report accuracy on (read only)")
     ti.add_argument("--threads", type=int, default=2)
     ti.add_argument("--json", dest="json", action="store_true", help="print the result as JSON")

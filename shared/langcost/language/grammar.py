@@ -152,6 +152,67 @@ EXPRESSIONS: dict[str, list[str]] = {
                 "squeezy bottle", "yellow bottle of sauce", "hot dog mustard", "the yellow one", "mustard pot",
                 "yellow dispenser", "yellow flask", "spicy sauce bottle"],
 }
+# composed expressions: [size] [colour] [material] HEAD [of ...], [name] HEAD: what each object looks like and is for
+COMPOSED: dict[str, dict[str, list[str]]] = {
+    "cheezit": {"colour": ["red", "orange-red", "red and yellow", "bright red", "scarlet", "crimson"],
+                "size": ["big", "large", "long", "tall", "flat", "wide", "rectangular"],
+                "material": ["cardboard", "paper", "paperboard"],
+                "head": ["box", "carton", "package", "packet", "pack", "container", "case", "crate"],
+                "of": ["of crackers", "of cheese crackers", "of snacks", "of biscuits", "of cheese snacks",
+                       "with crackers", "of cheez-its", "of savoury crackers"],
+                "name": ["cheez-it", "cheezits", "cheese-it", "cheez", "cracker", "snack", "cheddar snack", "sunshine"]},
+    "bleach": {"colour": ["white", "off-white", "cream", "pale", "milky white", "white and blue"],
+               "size": ["tall", "big", "large", "slim", "upright", "narrow"],
+               "material": ["plastic", "hdpe", "polyethylene"],
+               "head": ["bottle", "jug", "container", "flask", "canister", "jerrycan", "vessel", "carafe"],
+               "of": ["of bleach", "of cleaner", "of detergent", "of disinfectant", "for cleaning", "of chlorine",
+                      "of cleaning fluid", "of cleanser"],
+               "name": ["bleach", "clorox", "domestos", "soft scrub", "cleaner", "cleanser", "chlorine", "disinfectant"]},
+    "spam": {"colour": ["blue", "dark blue", "navy", "navy blue", "royal blue", "blue and yellow"],
+             "size": ["small", "little", "short", "squat", "low", "tiny"],
+             "material": ["metal", "tin", "aluminium", "steel"],
+             "head": ["can", "tin", "container", "box", "block", "canister", "package", "brick"],
+             "of": ["of spam", "of meat", "of pork", "of ham", "of luncheon meat", "of potted meat", "of lunch meat",
+                    "of canned meat"],
+             "name": ["spam", "hormel", "potted meat", "pork", "ham", "meat", "luncheon", "canned pork"]},
+    "mustard": {"colour": ["yellow", "bright yellow", "golden", "mustard-yellow", "lemon yellow", "yellow and red"],
+                "size": ["medium", "slim", "oval", "rounded", "upright", "curvy"],
+                "material": ["plastic", "squeezable", "soft plastic"],
+                "head": ["bottle", "squeezer", "dispenser", "container", "flask", "tube", "jar", "squirter"],
+                "of": ["of mustard", "of sauce", "of condiment", "of dressing", "for hot dogs", "of yellow sauce",
+                       "of dijon", "of relish"],
+                "name": ["mustard", "french's", "heinz mustard", "condiment", "yellow mustard", "sauce", "dijon",
+                         "hot dog sauce"]},
+}
+
+
+def composed_expressions(obj: str, split: str, rng: np.random.Generator, n: int = 60) -> list[str]:
+    """Up to ``n`` seeded referring expressions for ``obj`` from its split's colour, size, material, head and name parts."""
+    parts = {k: _split(v, split) for k, v in COMPOSED[obj].items()}
+
+    def pick(k: str) -> str:
+        return parts[k][int(rng.integers(len(parts[k])))]
+
+    out: set[str] = set()
+    for _ in range(20 * n):  # small dev shares have fewer combinations than n
+        if len(out) >= n:
+            break
+        r = rng.random()
+        if r < 0.25:
+            out.add(f"{pick('colour')} {pick('head')}")
+        elif r < 0.4:
+            out.add(f"{pick('size')} {pick('colour')} {pick('head')}")
+        elif r < 0.5:
+            out.add(f"{pick('colour')} {pick('material')} {pick('head')}")
+        elif r < 0.7:
+            out.add(f"{pick('head')} {pick('of')}")
+        elif r < 0.8:
+            out.add(f"{pick('colour')} {pick('head')} {pick('of')}")
+        else:
+            out.add(f"{pick('name')} {pick('head')}")
+    return sorted(out)
+
+
 # objects a person may name that the system does not know; "mug" and "banana" are kept out on purpose, so that
 # refusing them measures what the text side learned rather than what it was told
 UNKNOWN_OBJECTS = ["plate", "fork", "spoon", "knife", "bowl", "apple", "orange", "lemon", "pear", "glass",
@@ -223,7 +284,8 @@ class Grammar:
         self.directions = {t: {k: s(v) for k, v in d.items()} for t, d in DIRECTIONS.items()}
         self.degrees, self.stay_away = s(DEGREES), s(STAY_AWAY)
         self.velocity = {t: s(v) for t, v in VELOCITY.items()}
-        self.expressions = {o: s(v) for o, v in EXPRESSIONS.items()}
+        rng = np.random.default_rng({"train": 0, "dev": 1, "all": 2}[split])
+        self.expressions = {o: s(v) + composed_expressions(o, split, rng) for o, v in EXPRESSIONS.items()}
         self.unknown = s(UNKNOWN_OBJECTS)
         self.out_of_scope = s(_CHORES) + s(_QUESTIONS) + s(_CHATTER) + s(_GIBBERISH)
         self.skills = s(_SKILLS)
