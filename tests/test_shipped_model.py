@@ -21,8 +21,8 @@ from langcost.model.inference import CostPredictor
 # less a margin for the planner's sampling and for float32 machines; a retrained model must not fall below it
 MIN_SUCCESS = 0.65
 # the same evaluation worded with phrasings/heldout.json (never trained or chosen on), read by the shipped intent
-# reader: 75.0 % measured (4 of 40 refused), less the same margin
-MIN_SUCCESS_HELDOUT = 0.6
+# reader: 82.5 % measured (1 of 40 refused), less the same margin
+MIN_SUCCESS_HELDOUT = 0.65
 EPISODES = 40
 
 
