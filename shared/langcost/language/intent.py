@@ -111,9 +111,6 @@ class Intent:
         """The known object the correction is about, or None."""
         return self.referent if self.referent not in (NO_OBJECT, UNKNOWN_OBJECT) else None
 
-    def to_dict(self) -> dict[str, Any]:
-        return {"type": self.type, "object": self.object, "type_p": round(self.type_p, 4),
-                "referent_p": round(self.referent_p, 4), "error": self.error}
 
 
 @dataclass(frozen=True)
