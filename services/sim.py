@@ -29,7 +29,7 @@ from langcost.stack.runtime import (
     setup_logging,
     zenoh_from_args,
 )
-from langcost.stack.sim_step import SimCore, StepError, Ticker, make_world
+from langcost.stack.sim_step import SimCore, StepError, Ticker, sim_world
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -124,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         world_cfg = load(WorldConfig, "world")
         franka_cfg = load(FrankaConfig, "franka") if cfg.world == "franka" else None
         log_config(log, zenoh=zc, sim=cfg, world=world_cfg)
-        core = SimCore(make_world(cfg, world_cfg, franka_cfg), cfg, world_cfg)
+        core = SimCore(sim_world(cfg, world_cfg, franka_cfg), cfg, world_cfg)
         rate = cfg.rate_hz or 1.0 / world_cfg.dt
         with Service("sim", cfg.instance, zc, log) as svc:
             svc.subscribe("cmd", depth=1)

@@ -132,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
         cmd = gate_argv(deps, endpoint, a.gate_timeout, local_argv(s.command))
         m.add_process(s.name, "exec " + shlex.join(cmd), env=env)
     if a.demo:
-        demo = [sys.executable, "-m", "services.demo", "--text", a.demo, "--connect", endpoint, "--watch", str(a.demo_watch)]
+        demo = [sys.executable, "-m", "langcost.checks.demo", "--text", a.demo, "--connect", endpoint, "--watch", str(a.demo_watch)]
         demo += ["--then", a.demo_then] if a.demo_then else []
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "TQDM_DISABLE": "1"}
         m.add_process("demo", "exec " + shlex.join(gate_argv(sorted(names), endpoint, a.gate_timeout, demo)), env=env)

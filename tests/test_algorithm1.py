@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from langcost.config import Algorithm1Config, WorldConfig
-from langcost.evaluation.episodes import EpisodeSpec, run_episodes
 from langcost.planner.controller import BatchedController
 from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL, CorrectionState, LanguageCost, classify_mask
 from langcost.planner.costs import CH
+from langcost.rollout.episodes import EpisodeSpec, run_episodes
 from langcost.world.scene import PlacedObject, Scene
 
 PX = 16
@@ -124,22 +124,16 @@ def test_composed_maps_put_each_term_in_its_channel() -> None:
     assert maps[CH["goal"], 0, 3] == pytest.approx(ALGO.off_mask_cost)  # off the mask: the fixed high cost
 
 
-def test_goal_mask_readings_keep_the_part_with_the_lowest_cost_and_draw_the_robot_toward_it() -> None:
+def test_a_goal_directive_keeps_c_on_its_mask_and_the_fixed_high_cost_off_it() -> None:
+    """``C*M + c_off*(1-M)``: a masked-out state is never a zero-cost minimum."""
     mask = path_mask()
-    mask[2:4, 12:14] = 1  # a stray blob, higher cost than the path's end
+    mask[2:4, 12:14] = 1  # a stray blob keeps its own C: the mask, not a guess, says where the path is
     pos = np.full((PX, PX), 0.6, np.float32)
     pos[8, :] = np.linspace(0.5, 0.0, PX)  # the path ramps down to (8, 15)
-    shaped = Algorithm1Config(off_mask_slope=0.5, goal_component_only=True)
-    cost = lc("g", mask=mask, position=pos).masked_cost(shaped)
-    assert cost[7, 15] == pytest.approx(shaped.off_mask_cost + 0.5 / np.hypot(PX, PX))  # one cell from the goal point
+    cost = lc("g", mask=mask, position=pos).masked_cost(ALGO)
     assert cost[8, 15] == pytest.approx(0.0) and cost[8, 0] == pytest.approx(0.5)  # the path keeps C
-    assert cost[2, 12] > shaped.off_mask_cost  # the blob is ruled out, not a second goal
-    off = np.delete(cost, 8, axis=0)
-    assert off.min() > shaped.off_mask_cost  # off the path everything costs more than on it
-    assert cost[7, 15] < cost[7, 8] < cost[7, 0]  # and less the nearer the goal point
-    flat = ALGO  # the defaults: the literal C*M with a flat off-mask cost
-    cost_flat = lc("g", mask=mask, position=pos).masked_cost(flat)
-    assert cost_flat[2, 12] == pytest.approx(0.6) and cost_flat[0, 0] == pytest.approx(flat.off_mask_cost)
+    assert cost[2, 12] == pytest.approx(0.6) and cost[0, 0] == pytest.approx(ALGO.off_mask_cost)
+    assert np.delete(cost, [2, 3, 8], axis=0).min() == pytest.approx(ALGO.off_mask_cost)
     assert lc("e", mask=np.zeros((PX, PX), np.float32)).masked_cost(ALGO) == pytest.approx(np.full((PX, PX), ALGO.off_mask_cost))
 
 
@@ -221,7 +215,7 @@ def test_stay_away_map_is_read_as_a_push_near_the_object_and_speed_maps_stay_fla
 
 def test_stay_away_keeps_a_passing_route_off_the_object_and_still_reaches_the_goal() -> None:
     from langcost.data.targets import stay_away_cost
-    from langcost.evaluation.episodes import footprint_distance
+    from langcost.geometry import footprint_distance
     from langcost.world.render import PixelMap
 
     w = WorldConfig()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 from pathlib import Path
@@ -12,8 +11,12 @@ import pytest
 import torch
 
 from langcost.config import WorldConfig
-from langcost.evaluation import corrections as C
+from langcost.evaluation import correction_runs as runs
+from langcost.evaluation import generalisation, speakers
+from langcost.evaluation.corrections import run_corrections_mode
 from langcost.language.templates import load_phrasings
+from langcost.rollout.corrector import Corrector
+from langcost.rollout.episodes import EpisodeResult, EpisodeSpec
 from langcost.world.scene import PlacedObject, Scene
 
 
@@ -32,12 +35,12 @@ def hard_scene() -> Scene:
     return Scene(seed=7, objects=objs, starts=[(0.25, 0.205), (0.25, 0.295), (0.27, 0.205)], config=WorldConfig())
 
 
-def hard_tasks() -> list[C.Task]:
+def hard_tasks() -> list[runs.Task]:
     sc = hard_scene()
     goals = {g.type: g for g in sc.edge_goals() if g.object == "cheezit"}
     above, below = goals["above"], goals["below"]
     pairs = [(sc.starts[0], above), (sc.starts[1], below), (sc.starts[2], above)]
-    return [C.Task(i, sc, 0, st, (g.x, g.y), g.type, g.object, False, 200) for i, (st, g) in enumerate(pairs)]
+    return [runs.Task(i, sc, 0, st, (g.x, g.y), g.type, g.object, False, 200) for i, (st, g) in enumerate(pairs)]
 
 
 def write_dataset(root: Path) -> Path:
@@ -53,18 +56,24 @@ def write_dataset(root: Path) -> Path:
     return root
 
 
-def cli_args(data: Path, mode: str, model: str | None = None, **kw: object) -> argparse.Namespace:
-    base = dict(mode=mode, suite="hard", split="test", data=str(data), seed=0, model=model, phrasings=None, world="2d",
-                max_episodes=0, threads=1, quiet=True, json_out=None, rows=True)
-    return argparse.Namespace(**{**base, **kw})
+def run_mode(data: Path, mode: str, model: str | None = None, **kw: object) -> dict:
+    """One experiment as ``langcost eval --mode MODE`` runs it."""
+    args = {"split": "test", "suite": "hard", "model": model, "seed": 0, "rows": True, "progress": False, **kw}
+    return run_corrections_mode(mode, str(data), **args)  # type: ignore[arg-type]
+
+
+def test_the_correction_tables_refuse_a_solvable_suite_instead_of_changing_it(tmp_path: Path) -> None:
+    data = write_dataset(tmp_path / "d")
+    with pytest.raises(ValueError, match="--suite solvable"):
+        run_mode(data, "single-correction", model="oracle", suite="solvable")
 
 
 def test_oracle_corrections_get_the_robot_round_the_box() -> None:
     """The planner alone stalls behind the box; the corrector with ground-truth maps gets it home."""
     tasks = hard_tasks()
-    speaker = C.OracleSpeaker(WorldConfig())
-    alone = C.run_corrections(tasks, speaker, load_phrasings(), 0, progress=False)
-    helped = C.run_corrections(tasks, speaker, load_phrasings(), 2, progress=False)
+    speaker = speakers.OracleSpeaker(WorldConfig())
+    alone = runs.run_corrections(tasks, speaker, load_phrasings(), 0, progress=False)
+    helped = runs.run_corrections(tasks, speaker, load_phrasings(), 2, progress=False)
     r = WorldConfig().success_radius_m
     assert not any(e.success_with(0, r) for e in alone)
     assert all(e.user.said for e in helped)
@@ -76,7 +85,7 @@ def test_oracle_corrections_get_the_robot_round_the_box() -> None:
 
 def test_two_corrections_cli_with_the_shipped_model(tmp_path: Path) -> None:
     data = write_dataset(tmp_path / "d")
-    res = C.run_cli(cli_args(data, "two-corrections", max_episodes=2))
+    res = run_mode(data, "two-corrections", max_episodes=2)
     for key in ("episodes", "success_rate", "table1", "budget", "seed", "model", "model_path", "corrector", "rows", "seconds"):
         assert key in res
     assert res["episodes"] == 2 and res["seed"] == 0
@@ -96,7 +105,7 @@ def test_two_corrections_cli_with_the_shipped_model(tmp_path: Path) -> None:
 
 def test_single_correction_cli_drops_rows_unless_asked(tmp_path: Path) -> None:
     data = write_dataset(tmp_path / "d")
-    res = C.run_cli(cli_args(data, "single-correction", model="oracle", rows=False, phrasings="unseen"))
+    res = run_mode(data, "single-correction", model="oracle", rows=False, phrasings="unseen")
     assert "rows" not in res and res["phrasings"] == "unseen" and res["model"] == "oracle"
     assert "two_corrections" not in res["table1"] and "single_correction" in res["table1"]
     assert res["corrections_said"] and set(res["corrections_said"]) <= {"0", "1"}
@@ -104,7 +113,7 @@ def test_single_correction_cli_drops_rows_unless_asked(tmp_path: Path) -> None:
 
 def test_composition_cli(tmp_path: Path) -> None:
     data = write_dataset(tmp_path / "d")
-    res = C.run_cli(cli_args(data, "composition", model="oracle", max_episodes=2))
+    res = run_mode(data, "composition", model="oracle", max_episodes=2)
     assert res["episodes"] == 2
     for key in ("success_rate", "sequence_success_rate", "constraint_effect_rate", "by_constraint", "definition", "budget"):
         assert key in res
@@ -114,7 +123,7 @@ def test_composition_cli(tmp_path: Path) -> None:
 
 
 def test_background_object_stays_off_the_route() -> None:
-    tasks, skipped = C.cluttered_tasks(hard_tasks(), seed=0)
+    tasks, skipped = generalisation.cluttered_tasks(hard_tasks(), seed=0)
     assert len(tasks) + skipped == 3 and tasks
     for t in tasks:
         assert len(t.scene.objects) == 3
@@ -122,10 +131,11 @@ def test_background_object_stays_off_the_route() -> None:
         assert not t.scene.objects[2].contains(*t.goal, 0.02).item()
 
 
+@pytest.mark.franka
 def test_single_correction_in_the_franka_world(tmp_path: Path) -> None:
     """The same protocol with the pybullet Panda: the JSON says so and counts hands that went through an object."""
     data = write_dataset(tmp_path / "d")
-    res = C.run_cli(cli_args(data, "single-correction", model="oracle", world="franka", max_episodes=1))
+    res = run_mode(data, "single-correction", model="oracle", world_kind="franka", max_episodes=1)
     assert res["world"] == "franka" and res["episodes"] == 1
     assert set(res["table1"]) >= {"planner", "planner_rerun", "single_correction"}
     assert 0.0 <= res["entered_object_rate"] <= 1.0
@@ -139,10 +149,10 @@ def test_franka_variants_drop_tasks_that_clutter_or_a_turned_object_covers() -> 
     from langcost.franka.assets import CLUTTER_ITEMS, clutter_positions, object_poses
 
     tasks = hard_tasks()
-    same, skipped = C.franka_variant_tasks(tasks, FrankaConfig())
+    same, skipped = generalisation.franka_variant_tasks(tasks, FrankaConfig())
     assert skipped == 0 and [t.start for t in same] == [t.start for t in tasks]  # nothing added, nothing dropped
     for fcfg in (FrankaConfig(unseen_poses=True), FrankaConfig(clutter=True, clutter_count=8)):
-        kept, skipped = C.franka_variant_tasks(tasks, fcfg)
+        kept, skipped = generalisation.franka_variant_tasks(tasks, fcfg)
         assert len(kept) + skipped == len(tasks) and [t.index for t in kept] == list(range(len(kept)))
         for t in kept:
             poses = object_poses(t.scene, fcfg)
@@ -150,7 +160,7 @@ def test_franka_variants_drop_tasks_that_clutter_or_a_turned_object_covers() -> 
                 assert not any(p.contains(pt) for p, o in zip(poses, t.scene.objects, strict=True) if p.yaw_deg != o.yaw_deg)
                 assert all(math.dist(pt, (x, y)) >= CLUTTER_ITEMS[i].radius_m for i, x, y in clutter_positions(t.scene, fcfg, poses))
     # the box's long sides are 4.5 mm from these starts: any turn of the box covers them
-    kept, skipped = C.franka_variant_tasks(tasks, FrankaConfig(unseen_poses=True))
+    kept, skipped = generalisation.franka_variant_tasks(tasks, FrankaConfig(unseen_poses=True))
     assert skipped == len(tasks)
 
 
@@ -162,14 +172,14 @@ def test_a_goal_a_turned_object_covers_moves_to_the_same_side() -> None:
     fcfg = FrankaConfig(unseen_poses=True)
     box = object_poses(sc, fcfg)[0]
     for g in (g for g in sc.edge_goals() if g.object == "cheezit"):
-        new = C.turned_goal((g.x, g.y), fcfg, sc, clearance_m=0.005)
+        new = generalisation.turned_goal((g.x, g.y), fcfg, sc, clearance_m=0.005)
         assert new is not None
         assert not box.contains(np.array(new))
         # moved outward along the line from the box's centre: the same side of the box
         out_old = np.array([g.x - box.x, g.y - box.y])
         out_new = np.array([new[0] - box.x, new[1] - box.y])
         assert np.dot(out_old, out_new) > 0 and np.linalg.norm(out_new) >= np.linalg.norm(out_old) - 1e-9
-    assert C.turned_goal((0.45, 0.45), fcfg, sc, 0.005) == (0.45, 0.45)  # nothing near: unchanged
+    assert generalisation.turned_goal((0.45, 0.45), fcfg, sc, 0.005) == (0.45, 0.45)  # nothing near: unchanged
 
 
 @pytest.mark.slow
@@ -196,11 +206,11 @@ def test_success_counts_a_step_that_crosses_the_goal_between_two_positions() -> 
     gx, gy = task.goal
     r = WorldConfig().success_radius_m
     traj = np.array([[gx - 0.05, gy], [gx - 0.008, gy], [gx + 0.008, gy]])  # both positions 8 mm off, the step through it
-    spec = C.EpisodeSpec(task.scene, task.start, task.goal, task.goal)
-    res = C.EpisodeResult(spec, True, 2, traj, 0.0, {}, 0.008)
-    user = C.Corrector(task.scene, task.goal, load_phrasings(), np.random.default_rng(0), base_steps=200)
-    ep = C.CorrectedEpisode(task, res, user)
+    spec = EpisodeSpec(task.scene, task.start, task.goal, task.goal)
+    res = EpisodeResult(spec, True, 2, traj, 0.0, {}, 0.008)
+    user = Corrector(task.scene, task.goal, load_phrasings(), np.random.default_rng(0), base_steps=200)
+    ep = runs.CorrectedEpisode(task, res, user)
     assert ep.first_reach(r) == 2
     assert ep.success_with(0, r) and ep.success_with(1, r)
-    beside = C.EpisodeResult(spec, False, 2, traj + [0.0, 0.008], 0.0, {}, 0.008)  # the same step 8 mm to the side
-    assert C.CorrectedEpisode(task, beside, user).first_reach(r) is None
+    beside = EpisodeResult(spec, False, 2, traj + [0.0, 0.008], 0.0, {}, 0.008)  # the same step 8 mm to the side
+    assert runs.CorrectedEpisode(task, beside, user).first_reach(r) is None

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from langcost.config import WorldConfig
-from langcost.evaluation import corrector as corrector_mod
-from langcost.evaluation.corrector import (
+from langcost.language.templates import load_phrasings
+from langcost.rollout import corrector as corrector_mod
+from langcost.rollout.corrector import (
     Corrector,
     CorrectorConfig,
     Grid,
@@ -25,7 +26,6 @@ from langcost.evaluation.corrector import (
     goal_basin,
     path_to_world,
 )
-from langcost.language.templates import load_phrasings
 from langcost.world.scene import GOAL_TYPES, PlacedObject, Scene
 
 BOX = PlacedObject("cheezit", 0.25, 0.25, 0)  # 15.8 cm along x, 6 cm along y
@@ -198,7 +198,7 @@ def test_stuck_demos_start_at_the_stalled_robot_and_route_around_objects() -> No
 def test_scene_split_is_stable_as_scenes_are_added() -> None:
     from collections import Counter
 
-    from langcost.evaluation.planner_eval import split_of_scenes
+    from langcost.rollout.planner_sweep import split_of_scenes
 
     small, large = split_of_scenes(200, 0), split_of_scenes(400, 0)
     assert all(large[k] == v for k, v in small.items())

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from langcost.encoders import make_encoder
 from langcost.language.grammar import (
     EXPRESSIONS,
     INTENT_TYPES,
@@ -29,7 +30,6 @@ from langcost.language.intent import (
     train_intent,
 )
 from langcost.language.templates import load_phrasings
-from langcost.model.encoders import make_encoder
 from langcost.world.scene import INSTRUCTION_TYPES
 
 

@@ -7,9 +7,9 @@ import pytest
 import torch
 
 from langcost.config import PlannerConfig, WorldConfig
-from langcost.evaluation.episodes import EpisodeSpec, run_episodes
 from langcost.planner.costs import CostState, RunningCost, bounds_cost, sample_maps, sample_maps_at
 from langcost.planner.mppi import BatchedMPPI, smooth_sample_banks
+from langcost.rollout.episodes import EpisodeSpec, run_episodes
 from langcost.world.scene import PlacedObject, Scene, generate_scene
 
 W = WorldConfig()

@@ -16,12 +16,10 @@ from langcost.language.templates import load_phrasings
 from langcost.model.checkpoint import default_checkpoint, load_checkpoint
 from langcost.model.inference import CostPredictor
 
-# measured on this evaluation with the shipped model, its calibrated mask reading and the goal's C rebuilt as
-# path length: 82.5 % (75.0 % with C as predicted, 62.5 % with the literal 0.5 cut; bfloat16 where native),
-# less a margin for the planner's sampling and for float32 machines; a retrained model must not fall below it
+# floors below what the shipped model scores here (the test prints it), leaving room for the planner's sampling
+# and for float32 machines; a retrained model must not fall below them
 MIN_SUCCESS = 0.65
-# the same evaluation worded with phrasings/heldout.json (never trained or chosen on), read by the shipped intent
-# reader: 82.5 % measured (1 of 40 refused), less the same margin
+# the same evaluation worded with phrasings/heldout.json (never trained or chosen on), read by the intent reader
 MIN_SUCCESS_HELDOUT = 0.65
 EPISODES = 40
 
@@ -47,6 +45,7 @@ def test_shipped_model_goal_as_language_success(fixed_eval_data: Path) -> None:
     res = evaluate_goal_as_language(CostPredictor(), fixed_eval_data, split="all", suite="solvable", seed=0,
                                     max_episodes=EPISODES, progress=False)
     assert res["episodes"] == EPISODES
+    print(f"shipped model, training phrasings: {res['success_rate']:.1%} of {EPISODES}")
     assert res["success_rate"] >= MIN_SUCCESS, res["by_type"]
 
 
@@ -55,4 +54,5 @@ def test_shipped_model_goal_as_language_success_with_heldout_wording(fixed_eval_
     res = evaluate_goal_as_language(CostPredictor(), fixed_eval_data, split="all", suite="solvable", seed=0,
                                     max_episodes=EPISODES, phrasings=load_phrasings("heldout"), progress=False)
     assert res["episodes"] == EPISODES
+    print(f"shipped model, held-out phrasings: {res['success_rate']:.1%} of {EPISODES}")
     assert res["success_rate"] >= MIN_SUCCESS_HELDOUT, res["by_type"]

@@ -20,21 +20,43 @@ Every command exits non-zero on failure and prints what went wrong.
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import sys
 from pathlib import Path
 
+from langcost.bench import TARGETS
+
 # service sub-commands live in the services package; each module has main(argv) -> int
 SERVICE_COMMANDS = {
-    "router": ("services.router", "run the zenoh router"),
-    "sim": ("services.sim", "run the simulator (2-D world or pybullet Franka)"),
-    "perception": ("services.perception", "turn camera frames into observations"),
-    "inference": ("services.inference", "answer corrections with batched language-cost inference"),
-    "control": ("services.control", "batched MPPI control with Algorithm 1"),
-    "up": ("services.up", "run the compose.yaml services as local processes"),
-    "stack-eval": ("services.stack_eval", "the acceptance check (directive within 2 cm, stay-away) through a real stack"),
+    "router": "run the zenoh router",
+    "sim": "run the simulator (2-D world or pybullet Franka)",
+    "perception": "turn camera frames into observations",
+    "inference": "answer corrections with batched language-cost inference",
+    "control": "batched MPPI control with Algorithm 1",
+    "up": "run the compose.yaml services as local processes",
+    "stack-eval": "the acceptance check (directive within 2 cm, stay-away) through a real stack",
 }
+
+
+def run_service(name: str, argv: list[str]) -> int:
+    """The processes and the stack checks parse their own flags (``langcost sim --help``)."""
+    if name == "router":
+        from services import router as mod
+    elif name == "sim":
+        from services import sim as mod
+    elif name == "perception":
+        from services import perception as mod
+    elif name == "inference":
+        from services import inference as mod
+    elif name == "control":
+        from services import control as mod
+    elif name == "up":
+        from services import up as mod
+    elif name == "stack-eval":
+        from langcost.checks import stack_eval as mod
+    else:
+        raise KeyError(name)
+    return int(mod.main(argv) or 0)
 
 
 def _write_json(obj: dict, path: str | None) -> None:
@@ -82,6 +104,7 @@ def cmd_train(a: argparse.Namespace) -> int:
 def cmd_train_intent(a: argparse.Namespace) -> int:
     import torch
 
+    from langcost.encoders import make_encoder
     from langcost.language.intent import (
         IntentThresholds,
         accuracy,
@@ -90,7 +113,6 @@ def cmd_train_intent(a: argparse.Namespace) -> int:
         train_intent,
     )
     from langcost.language.templates import load_phrasings
-    from langcost.model.encoders import make_encoder
 
     torch.set_num_threads(a.threads)
     enc = make_encoder("minilm")
@@ -134,7 +156,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
               "the planner rerun row of --mode single-correction --world franka", file=sys.stderr)
         return 2
     if a.mode == "planner":
-        from langcost.evaluation.planner_eval import evaluate_planner, save_trajectories
+        from langcost.rollout.planner_sweep import evaluate_planner, save_trajectories
 
         ev = evaluate_planner(a.envs, a.starts, a.seed, min_hard=a.min_hard, progress=not a.quiet)
         res = ev.summary(a.seed)
@@ -146,7 +168,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
         from langcost.language.templates import load_phrasings
 
         res = evaluate_goal_as_language(
-            _predictor(a.model, a.precision, a.text_reading), a.data, a.split, a.suite, load_phrasings(a.phrasings), a.seed, a.max_episodes, progress=not a.quiet,
+            _predictor(a.model, a.precision, a.text_reading), a.data, a.split, a.suite or "solvable", load_phrasings(a.phrasings), a.seed, a.max_episodes, progress=not a.quiet,
             world_kind=a.world,
         )
         if not a.rows:
@@ -167,8 +189,10 @@ def cmd_eval(a: argparse.Namespace) -> int:
         keys = ["episodes", "present_accepted", "present_read_right", "absent_refused", "no_object_accepted",
                 "out_of_scope_refused", "seconds"]
     else:
-        mod = importlib.import_module("langcost.evaluation.corrections")
-        res = mod.run_cli(a)
+        from langcost.evaluation.corrections import run_corrections_mode
+
+        res = run_corrections_mode(a.mode, a.data, a.split, a.suite, a.model, a.phrasings, a.seed, a.max_episodes, a.world,
+                                   a.precision, a.rows, progress=not a.quiet)
         keys = ["episodes", "success_rate", "seconds"]
     _write_json(res, a.json_out)
     _print_result(res, a.json, keys)
@@ -298,7 +322,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--min-hard", type=int, default=50, help="planner mode: add scenes until this many hard cases exist")
     e.add_argument("--data", default="data/default", help="dataset directory (goal-as-language, corrections)")
-    e.add_argument("--suite", default="solvable", choices=["solvable", "hard", "all"])
+    e.add_argument("--suite", default=None, choices=["solvable", "hard", "all"],
+                   help="goal-as-language: solvable (default), hard or all; single- and two-corrections: hard (default) or all")
     e.add_argument("--split", default="test", choices=["train", "val", "test", "all"])
     e.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
     e.add_argument("--ablation", default=None, help="label only: the ablation the --model was trained with")
@@ -335,7 +360,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_calibrate)
 
     b = sub.add_parser("bench", help="benchmarks: planner, inference, franka, train; `bench stack --help` for the stack")
-    b.add_argument("target", choices=["planner", "inference", "franka", "train", "stack"])
+    b.add_argument("target", choices=list(TARGETS))
     b.add_argument("--json", dest="json_out", default=None, metavar="OUT")
     b.add_argument("--repeats", type=int, default=20)
     b.add_argument("--model", default=None)
@@ -363,7 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="run the whole evaluation suite and write REPORT.md", add_help=False)
     rep.add_argument("rest", nargs=argparse.REMAINDER)
 
-    for name, (_, help_text) in SERVICE_COMMANDS.items():
+    for name, help_text in SERVICE_COMMANDS.items():
         s = sub.add_parser(name, help=help_text, add_help=False)
         s.add_argument("rest", nargs=argparse.REMAINDER)
     return p
@@ -372,11 +397,15 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in SERVICE_COMMANDS:
-        return int(importlib.import_module(SERVICE_COMMANDS[argv[0]][0]).main(argv[1:]) or 0)
+        return run_service(argv[0], argv[1:])
     if argv[:2] == ["bench", "stack"]:  # the stack benchmark has flags of its own
-        return int(importlib.import_module("services.bench_stack").main(argv[2:]) or 0)
+        from langcost.bench import stack as bench_stack
+
+        return int(bench_stack.main(argv[2:]) or 0)
     if argv and argv[0] == "report":
-        return int(importlib.import_module("langcost.evaluation.report").main(argv[1:]) or 0)
+        from langcost.evaluation import report
+
+        return int(report.main(argv[1:]) or 0)
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

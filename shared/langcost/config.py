@@ -150,27 +150,17 @@ class Algorithm1Config:
     # is read. 0: as predicted, a linear slope over the whole table, whose pull is a third of the task
     # cost's and moves a route only a little wherever it passes. > 0: the map is stretched to [0, 1] and
     # read as exp(-(1 - C) / stay_away_length), a push that is strong near the object and fades within
-    # about this fraction of the map's span from it (0.1 of a 0.5-0.7 m span: 5-7 cm). With
-    # CostWeights.constraint 1.0 and constraint_fade_m 0.1, on 300 validation stay-away tasks: routes that
-    # passed within 2 cm of the object kept off it in 94 % (median +4.5 cm) against 62 % (+0.3 cm) with
-    # the linear map at weight 0.25, and the goal was still reached in 94 % against 96 %.
+    # about this fraction of the map's span from it (0.1 of a 0.5-0.7 m span: 5-7 cm). The linear slope
+    # moves a route that grazes the object hardly at all; a stronger slope pulls the robot off its goal.
     stay_away_length: float = 0.1
     # > 0: a goal directive's C is rebuilt as its training target is made, sqrt(path length to go /
     # diagonal), the path running through free cells to a soft minimum of C on the mask and a step off the
     # mask costing this many times one on it (planner/correction.py, geodesic_goal_cost). A predicted C
-    # can hold a local minimum where its band hugs an object's corner; this one cannot. On 600 seeded
-    # validation episodes of goal-as-language: 81.6 % against 71.3 % with C as predicted (0).
+    # can hold a local minimum where its band hugs an object's corner; this one cannot. 0: C as predicted.
     goal_geodesic_off_factor: float = 5.0
-    # Two readings of a goal mask, off by default: measured on 789 seeded test episodes of goal-as-language,
-    # the flat off-mask cost scored 68.1 %, the slope alone 65.6 %, the component alone 66.3 %, both 66.3 %;
-    # and the Franka stack check missed the same 4 of 10 scenes either way (the hand stalls on the collision
-    # cost where the predicted path cuts an object's corner, not on a flat plateau).
-    off_mask_slope: float = 0.0  # off-mask cost rises by this much from the goal point to the far corner
-    goal_component_only: bool = False  # keep only the mask's connected part that holds its lowest cost
 
     def __post_init__(self) -> None:
         _check(0 < self.eps < 1, "eps", "must be in (0, 1)")
-        _check(self.off_mask_slope >= 0, "off_mask_slope", "must be >= 0")
         _check(self.stay_away_length >= 0, "stay_away_length", "must be >= 0")
         _check(self.goal_geodesic_off_factor == 0 or self.goal_geodesic_off_factor >= 1, "goal_geodesic_off_factor",
                "must be 0 (off) or >= 1")

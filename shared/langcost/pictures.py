@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from langcost.config import Algorithm1Config, WorldConfig
-from langcost.evaluation.episodes import EpisodeSpec, run_episodes
+from langcost.rollout.episodes import EpisodeSpec, run_episodes
 from langcost.viz import PANEL_PX, caption, colorize, draw_path, draw_point, grid, save_png, upscale
 from langcost.world.render import PixelMap, collision_mask, render_frame
 from langcost.world.scene import generate_scene
@@ -104,7 +104,7 @@ def franka_strip_png(predictor, seed: int, start_index: int, text: str, out: str
     world = FrankaWorld([scene], cfg)
     try:
         world.set_positions(np.array([start]))
-        frame = world.render(0)
+        frame = world.frame(0)
         pred = predictor.predict(text, frame.rgb[None], np.array([start]), cfg.size_m)[0]
         lc = pred.language_cost("strip", text, cfg.image_px)
         ctl = BatchedController(mask_from_height(frame.height)[None], world=cfg)

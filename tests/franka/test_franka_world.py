@@ -175,7 +175,7 @@ def test_height_image_shows_the_objects(world: FrankaWorld) -> None:
     for env, scene in enumerate(world.scenes):
         obj = scene.objects[0]
         world.set_positions(np.array([[obj.x, obj.y]]), np.array([env]))
-        frame = world.render(env)
+        frame = world.frame(env)
         assert frame.rgb.shape == (WCFG.image_px, WCFG.image_px, 3) and frame.rgb.dtype == np.uint8
         assert frame.pixel_map == PixelMap(WCFG.size_m, WCFG.image_px)
         mask = mask_from_height(frame.height)
@@ -217,7 +217,7 @@ def test_unseen_poses_and_clutter_are_seeded_and_clear() -> None:
     # the rendered height image sees the turned objects where their poses say
     w = FrankaWorld([scene], WCFG, FrankaConfig(unseen_poses=True))
     try:
-        mask = mask_from_height(w.render(0).height)
+        mask = mask_from_height(w.frame(0).height)
         pm = PixelMap(WCFG.size_m, WCFG.image_px)
         cols, rows = np.meshgrid(np.arange(pm.px) + 0.5, np.arange(pm.px) + 0.5)
         xy = pm.to_world(np.stack([cols, rows], axis=-1))
@@ -233,7 +233,7 @@ def test_unseen_poses_and_clutter_are_seeded_and_clear() -> None:
         for pz in w.bodies[0].poses:
             truth |= pz.contains(xy)
         assert [pz.key for pz in w.bodies[0].poses] == [o.key for o in other.objects]
-        assert _iou(mask_from_height(w.render(0).height), truth) > 0.7
+        assert _iou(mask_from_height(w.frame(0).height), truth) > 0.7
     finally:
         w.close()
 
@@ -252,7 +252,7 @@ def test_closed_loop_reaches_a_free_goal(world: FrankaWorld) -> None:
     world.set_positions(np.array(starts))
     goals_np = np.array(goals)
     assert (np.linalg.norm(goals_np - world.states[:, 0:2], axis=1) > 0.05).all()
-    maps = np.stack([mask_from_height(world.render(i).height) for i in range(world.n)])
+    maps = np.stack([mask_from_height(world.frame(i).height) for i in range(world.n)])
     ctl = BatchedController(maps, PlannerConfig(), WCFG)
     for i, goal in enumerate(goals):
         ctl.set_goal(i, goal)
@@ -270,5 +270,5 @@ def test_perception_recognises_the_objects_in_the_camera_frame(world: FrankaWorl
     from langcost.perception.objects import objects_in_view
 
     for env, scene in enumerate(world.scenes):
-        frame = world.render(env)
+        frame = world.frame(env)
         assert objects_in_view(frame.rgb, frame.height, frame.pixel_map.size_m) == tuple(sorted(o.key for o in scene.objects))

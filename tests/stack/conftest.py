@@ -30,7 +30,7 @@ def running_stack(workdir: Path, envs: int, world: str = "2d") -> Iterator[Local
     st = LocalStack(workdir, envs=envs, world=world, env=env)
     try:
         st.up(timeout=150)
-        wait_observed(Client(st.session()), envs, 60)
+        Client(st.session()).wait_observed(envs, 60)
         yield st
     finally:
         codes = st.stop_all()
@@ -62,28 +62,13 @@ def stack(stack_module: LocalStack) -> LocalStack:
     if dead:
         stack_module.wait_alive(dead, timeout=120)
         if "control" in dead or "perception" in dead:
-            wait_observed(Client(stack_module.session()), N_ENVS, 60)
+            Client(stack_module.session()).wait_observed(N_ENVS, 60)
     return stack_module
 
 
 @pytest.fixture
 def client(stack: LocalStack) -> Client:
     return Client(stack.session())
-
-
-def wait_observed(cl: Client, n: int, timeout: float) -> None:
-    """Until control has a collision mask from perception for all n envs."""
-    deadline = time.monotonic() + timeout
-    last: Any = None
-    while time.monotonic() < deadline:
-        try:
-            last = cl.statuses()
-            if len(last) == n and all(s.observed for s in last):
-                return
-        except Exception as e:  # control may still be starting
-            last = e
-        time.sleep(0.3)
-    raise TimeoutError(f"control not observing all {n} envs: {last}")
 
 
 def run_client(stack: LocalStack | None, *args: str, timeout: float = 60, connect: str | None = None) -> subprocess.CompletedProcess:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from langcost.stack import acceptance as A
+from langcost.checks import acceptance as A
+from langcost.geometry import footprint_distances, segment_clearance
 from langcost.world.scene import PlacedObject, Scene, generate_scene
 
 
@@ -54,12 +55,12 @@ def test_scenes_go_on_envs_whose_reset_seed_is_not_negative() -> None:
 def test_footprint_and_segment_clearance() -> None:
     m = PlacedObject("mustard", 0.25, 0.25, 0)  # 0.095 x 0.058
     hx, hy = m.half_extents
-    d = A.footprint_distances(m, np.array([[0.25, 0.25], [0.25 + hx + 0.01, 0.25], [0.25 + hx + 0.03, 0.25 + hy + 0.04]]))
+    d = footprint_distances(m, np.array([[0.25, 0.25], [0.25 + hx + 0.01, 0.25], [0.25 + hx + 0.03, 0.25 + hy + 0.04]]))
     np.testing.assert_allclose(d, [0.0, 0.01, 0.05], atol=1e-9)
-    assert A.segment_clearance(m, (0.0, 0.25), (0.5, 0.25)) == 0.0
-    assert A.segment_clearance(m, (0.0, 0.25 + hy + 0.02), (0.5, 0.25 + hy + 0.02)) == pytest.approx(0.02)
-    assert A.segment_clearance(m, (0.0, 0.25), (0.5, 0.25), signed=True) == pytest.approx(-hy, abs=1e-9)  # through the middle
-    assert A.segment_clearance(m, (0.0, 0.25 + hy - 0.01), (0.5, 0.25 + hy - 0.01), signed=True) == pytest.approx(-0.01)
+    assert segment_clearance(m, (0.0, 0.25), (0.5, 0.25)) == 0.0
+    assert segment_clearance(m, (0.0, 0.25 + hy + 0.02), (0.5, 0.25 + hy + 0.02)) == pytest.approx(0.02)
+    assert segment_clearance(m, (0.0, 0.25), (0.5, 0.25), signed=True) == pytest.approx(-hy, abs=1e-9)  # through the middle
+    assert segment_clearance(m, (0.0, 0.25 + hy - 0.01), (0.5, 0.25 + hy - 0.01), signed=True) == pytest.approx(-0.01)
 
 
 def _scene() -> Scene:
@@ -80,8 +81,8 @@ def test_stay_away_goal_is_the_one_whose_route_passes_the_object() -> None:
     for t in A.choose_stay_away_scenes(3, 0, "mustard", max_clearance=0.03):
         sc = generate_scene(t.scene_seed)
         assert t.goal_object != "mustard" and t.straight_clearance <= 0.03
-        assert A.footprint_distances(sc.object("mustard"), np.array([t.goal]))[0] >= 0.06  # a goal away from it
-        assert A.segment_clearance(sc.object("mustard"), t.start, t.goal) == pytest.approx(t.straight_clearance)
+        assert footprint_distances(sc.object("mustard"), np.array([t.goal]))[0] >= 0.06  # a goal away from it
+        assert segment_clearance(sc.object("mustard"), t.start, t.goal) == pytest.approx(t.straight_clearance)
         assert t.start == sc.starts[0]
 
 

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from conftest import states_now
 
+from langcost.checks.acceptance import true_goal
 from langcost.stack import protocol as P
-from langcost.stack.acceptance import true_goal
 from langcost.stack.clientlib import Client
 from langcost.stack.launch import LocalStack
 from langcost.stack.session import query

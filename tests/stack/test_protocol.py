@@ -286,12 +286,12 @@ def test_every_key_has_its_messages() -> None:
 
 
 def test_no_key_literals_outside_the_protocol_module() -> None:
-    """Key expressions are built only in protocol.py: no 'lc/...' string literal anywhere else in the code."""
+    """Key expressions are built only in protocol/keys.py: no 'lc/...' string literal anywhere else in the code."""
     offenders = []
     lit = re.compile(r"""["'](lc/[A-Za-z{*])""")
     for base in (ROOT / "shared" / "langcost", ROOT / "services"):
         for path in base.rglob("*.py"):
-            if path.name == "protocol.py" and path.parent.name == "stack":
+            if path.name == "keys.py" and path.parent.name == "protocol":
                 continue
             for i, line in enumerate(path.read_text().splitlines(), 1):
                 stripped = line.strip()
@@ -299,4 +299,4 @@ def test_no_key_literals_outside_the_protocol_module() -> None:
                     continue
                 if lit.search(line):
                     offenders.append(f"{path.relative_to(ROOT)}:{i}: {stripped}")
-    assert not offenders, "key literals outside protocol.py:\n" + "\n".join(offenders)
+    assert not offenders, "key literals outside protocol/keys.py:\n" + "\n".join(offenders)

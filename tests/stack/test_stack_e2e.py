@@ -16,7 +16,7 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
-from conftest import N_ENVS, collect, run_client, say_json, states_now, wait_observed
+from conftest import N_ENVS, collect, run_client, say_json, states_now
 
 from langcost.stack import protocol as P
 from langcost.stack.clientlib import Client
@@ -33,7 +33,7 @@ def fresh_scenes(stack: LocalStack, client: Client, seed: int) -> None:
     """New scenes, robots at their starts, no corrections; wait until control sees the new masks."""
     client.reset(seed, None)
     time.sleep(0.5)
-    wait_observed(client, N_ENVS, 30)
+    client.wait_observed(N_ENVS, 30)
 
 
 def mean_accel(cmds: list[P.Command]) -> dict[int, np.ndarray]:

@@ -13,7 +13,7 @@ from langcost.stack.configs import ControlConfig, InferenceConfig, PerceptionCon
 from langcost.stack.control_step import ControlCore
 from langcost.stack.inference_step import InferenceCore, Pending
 from langcost.stack.perception_step import PerceptionCore, observe, pixel_map
-from langcost.stack.sim_step import SimCore, StepError, Ticker, make_world
+from langcost.stack.sim_step import SimCore, StepError, Ticker, sim_world
 from langcost.world.render import collision_mask
 
 WORLD = WorldConfig()
@@ -21,7 +21,7 @@ WORLD = WorldConfig()
 
 def sim(n: int = 2, watchdog: int = 3) -> SimCore:
     cfg = SimConfig(envs=n, watchdog_ticks=watchdog, camera_every=4)
-    return SimCore(make_world(cfg, WORLD), cfg, WORLD)
+    return SimCore(sim_world(cfg, WORLD), cfg, WORLD)
 
 
 def cmd(env: int, ax: float, ay: float = 0.0, tick: int = 0) -> P.Command:

@@ -41,10 +41,10 @@ from langcost.data.targets import (
     path_targets,
     stay_away_cost,
 )
-from langcost.evaluation.corrector import CorrectorConfig, Grid, candidate_goals, choose_instruction, route
-from langcost.evaluation.episodes import EpisodeSpec, run_episodes
-from langcost.evaluation.planner_eval import evaluate_planner, length_class, save_trajectories
 from langcost.language.templates import Phrasings, load_phrasings
+from langcost.rollout.corrector import CorrectorConfig, Grid, candidate_goals, choose_instruction, route
+from langcost.rollout.episodes import EpisodeSpec, run_episodes
+from langcost.rollout.planner_sweep import evaluate_planner, length_class, save_trajectories
 from langcost.world.render import PixelMap, render_frame
 from langcost.world.scene import Goal, Scene
 

@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from langcost.config import WorldConfig
-from langcost.evaluation.episodes import EpisodeSpec, run_episodes
 from langcost.evaluation.language_eval import SceneCamera, load_tasks, predict_tasks, sample_tasks
 from langcost.language.templates import load_phrasings
 from langcost.model.checkpoint import update_meta
 from langcost.model.inference import CostPredictor
+from langcost.rollout.episodes import EpisodeSpec, run_episodes
 from langcost.world.scene import CONSTRAINT_TYPES
 
 # (low, high): the literal cut, tighter cuts, and blends from a wide band to a confident core

@@ -23,13 +23,14 @@ from pathlib import Path
 import numpy as np
 
 from langcost.config import FrankaConfig, PlannerConfig, WorldConfig
-from langcost.evaluation.episodes import EpisodeResult, EpisodeSpec, footprint_distance, run_episodes
+from langcost.geometry import footprint_distance
 from langcost.language.grounding import ground
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor, Prediction
 from langcost.perception.objects import objects_in_view
 from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL
-from langcost.world.render import render_frame
+from langcost.rollout.episodes import EpisodeResult, EpisodeSpec, run_episodes
+from langcost.world.interface import World, check_world, make_world
 from langcost.world.scene import CONSTRAINT_TYPES, Scene
 
 SPEED_MARGIN = 0.2
@@ -47,26 +48,21 @@ class Task:
 
 
 class SceneCamera:
-    """The overhead camera image of a scene, in the 2-D world or the Franka world (cached per scene)."""
+    """The overhead camera image of a scene in either world, and what perception sees in it (cached per scene)."""
 
     def __init__(self, world_kind: str, wcfg: WorldConfig, franka: FrankaConfig | None = None) -> None:
-        self.kind, self.wcfg, self.franka = world_kind, wcfg, franka
+        self.kind, self.wcfg, self.franka = check_world(world_kind), wcfg, franka
         self._cache: dict[int, tuple[np.ndarray, tuple[str, ...]]] = {}
-        self._franka = None
+        self._world: World | None = None
 
     def _view(self, scene: Scene) -> tuple[np.ndarray, tuple[str, ...]]:
         key = id(scene)
         if key not in self._cache:
-            if self.kind == "2d":
-                frame = render_frame(scene, px=self.wcfg.image_px)
+            if self._world is None:
+                self._world = make_world(self.kind, [scene], self.wcfg, self.franka, image_px=self.wcfg.image_px)
             else:
-                if self._franka is None:
-                    from langcost.franka.env import FrankaWorld
-
-                    self._franka = FrankaWorld([scene], self.wcfg, self.franka)
-                else:
-                    self._franka.set_scene(0, scene)
-                frame = self._franka.render(0)
+                self._world.set_scene(0, scene)
+            frame = self._world.frame(0)
             self._cache[key] = (frame.rgb, objects_in_view(frame.rgb, frame.height, frame.pixel_map.size_m))
         return self._cache[key]
 
@@ -78,8 +74,8 @@ class SceneCamera:
         return self._view(scene)[1]
 
     def close(self) -> None:
-        if self._franka is not None:
-            self._franka.close()
+        if self._world is not None:
+            self._world.close()
 
 
 def load_tasks(data_dir: Path, split: str, suite: str) -> tuple[list[Task], list[Scene]]:

@@ -28,8 +28,9 @@ import cv2
 import numpy as np
 
 from langcost.config import Algorithm1Config, WorldConfig
-from langcost.evaluation import corrections as C
-from langcost.evaluation.planner_eval import SPLITS
+from langcost.evaluation import composition, generalisation, speakers, table1
+from langcost.evaluation import correction_runs as runs
+from langcost.rollout.planner_sweep import SPLITS
 
 # The paper's numbers (Sharma et al., RSS 2022)
 PAPER_TABLE1 = {
@@ -178,7 +179,7 @@ def success_curve(distances: list[float], radii: np.ndarray) -> np.ndarray:
     return np.array([(d <= r).mean() if len(d) else 0.0 for r in radii])
 
 
-def episode_panels(eps: list[C.CorrectedEpisode], n: int, world: WorldConfig) -> np.ndarray | None:
+def episode_panels(eps: list[runs.CorrectedEpisode], n: int, world: WorldConfig) -> np.ndarray | None:
     """Per corrected episode: image, C, M, C*M (of its first correction) and the trajectory."""
     from langcost.viz import caption, colorize, draw_path, draw_point, grid, upscale
     from langcost.world.render import PixelMap
@@ -216,7 +217,7 @@ class Report:
         self.sections: list[Section] = []
         self.figures: list[tuple[str, str]] = []
         self.json: dict[str, dict] = {}
-        self.kept: list[C.CorrectedEpisode] = []
+        self.kept: list[runs.CorrectedEpisode] = []
         self.curves: dict[str, list[float]] = {}
 
     @property
@@ -272,14 +273,14 @@ class Report:
         hard = evaluate_goal_as_language(predictor, self.data, suite="hard", **args)  # type: ignore[arg-type]
         self.save_json("goal-as-language-solvable", solv)
         self.save_json("goal-as-language-hard", hard)
-        self.gal_row = C.goal_as_language_row(hard, solv, self.data, self.cfg.split)
+        self.gal_row = table1.goal_as_language_row(hard, solv, self.data, self.cfg.split)
         rows = solv["rows"]
         table = []
         for label, types in TABLE3_TYPES.items():
             rs = [r for r in rows if r["type"] in types]
-            cells = [C._rate([r["success"] for r in rs])]
+            cells = [runs.rate([r["success"] for r in rs])]
             for length in ("short", "medium", "long"):
-                cells.append(C._rate([r["success"] for r in rs if r["length"] == length]))
+                cells.append(runs.rate([r["success"] for r in rs if r["length"] == length]))
             paper = PAPER_TABLE3[label]
             table.append([label, str(len(rs))] + [f"{pct(o)} ({pct(p)})" for o, p in zip(cells, paper, strict=True)])
         body = (f"Solvable set, {solv['episodes']} episodes, overall {pct(solv['success_rate'])} (paper 69%); the paper's "
@@ -287,7 +288,7 @@ class Report:
         self.curves["goal-as-language (solvable)"] = [r["final_distance"] for r in rows if r["type"] not in ("faster", "slower", "stay_away")]
         lengths = ["short", "medium", "long"]
         self.figure("success_by_length.png", bar_plot(lengths, {
-            "ours": [C._rate([r["success"] for r in rows if r["length"] == L]) for L in lengths],
+            "ours": [runs.rate([r["success"] for r in rows if r["length"] == L]) for L in lengths],
         }, "goal-as-language success by path length (solvable)"), "Goal-as-language success by path length (short < 40 steps, medium 40-60, long > 60).")
         flags = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
         if n:
@@ -301,8 +302,8 @@ class Report:
         runs = {}
         cmds = []
         for suite, n in (("hard", self.cfg.hard_episodes), ("all", self.cfg.all_episodes)):
-            keep: list[C.CorrectedEpisode] = []
-            res = C.evaluate_corrections(speaker, self.data, 2, self.cfg.split, suite, seed=self.cfg.seed,  # type: ignore[arg-type]
+            keep: list[runs.CorrectedEpisode] = []
+            res = table1.evaluate_corrections(speaker, self.data, 2, self.cfg.split, suite, seed=self.cfg.seed,  # type: ignore[arg-type]
                                          max_episodes=n, keep=keep)
             runs[suite] = res
             self.kept += keep
@@ -341,7 +342,7 @@ class Report:
     def composition(self, speaker: object) -> Section:
         t0 = time.time()
         n = self.cfg.composition_episodes
-        res = C.evaluate_composition(speaker, self.data, self.cfg.split, seed=self.cfg.seed, max_episodes=n)  # type: ignore[arg-type]
+        res = composition.evaluate_composition(speaker, self.data, self.cfg.split, seed=self.cfg.seed, max_episodes=n)  # type: ignore[arg-type]
         self.save_json("composition", res)
         rows = [["all", str(res["episodes"]), pct(res["success_rate"]), pct(res["sequence_success_rate"]),
                  pct(res["constraint_effect_rate"]), pct(res["sequence_success_rate_without_constraint"])]]
@@ -359,7 +360,7 @@ class Report:
 
     def generalisation(self, speaker: object) -> Section:
         t0 = time.time()
-        res = C.evaluate_generalisation(speaker, self.data, self.cfg.split, self.cfg.seed,  # type: ignore[arg-type]
+        res = generalisation.evaluate_generalisation(speaker, self.data, self.cfg.split, self.cfg.seed,  # type: ignore[arg-type]
                                         self.cfg.generalisation_episodes)
         self.save_json("generalisation", res)
         rows = []
@@ -392,7 +393,7 @@ class Report:
             parts.append(f"Goal-as-language on the Franka camera, {gal['episodes']} seeded solvable episodes: "
                          f"**{pct(gal['success_rate'])}** (2-D, this report: {pct(two_d['success_rate']) if two_d else '–'}).")
             cmds.append(_cmd("eval", "--mode", "goal-as-language", "--suite", "solvable", *base, "--max-episodes", n or 60))
-        t1 = C.evaluate_corrections(speaker, self.data, 2, self.cfg.split, "hard", seed=self.cfg.seed,  # type: ignore[arg-type]
+        t1 = table1.evaluate_corrections(speaker, self.data, 2, self.cfg.split, "hard", seed=self.cfg.seed,  # type: ignore[arg-type]
                                     max_episodes=n, world_kind="franka")
         self.save_json("franka-table1-hard", t1)
         cmds.append(_cmd("eval", "--mode", "two-corrections", "--suite", "hard", *flags))
@@ -404,7 +405,7 @@ class Report:
                      "planner's own rate on them); episodes in which the hand passed through an object's footprint (the arm is "
                      f"checked against the table only): {pct(t1['entered_object_rate'])}.\n\n"
                      + md_table(["", "Hard (Franka)", "paper Hard"], rows))
-        gen = C.evaluate_generalisation(speaker, self.data, self.cfg.split, self.cfg.seed, n, world_kind="franka")  # type: ignore[arg-type]
+        gen = generalisation.evaluate_generalisation(speaker, self.data, self.cfg.split, self.cfg.seed, n, world_kind="franka")  # type: ignore[arg-type]
         self.save_json("franka-generalisation", gen)
         cmds.append(_cmd("eval", "--mode", "generalisation", *flags))
         grows = []
@@ -484,8 +485,8 @@ def main(argv: list[str] | None = None) -> int:
         generate_dataset(data, envs=4, starts=4, seed=cfg.seed, px=32, min_hard=2)
         cfg = ReportConfig(**{**cfg.__dict__, "data": data, "split": "all"})
     rep = Report(cfg)
-    speaker = C.make_speaker(cfg.model, rep.world)
-    predictor = speaker.predictor if isinstance(speaker, C.ModelSpeaker) else None
+    speaker = speakers.make_speaker(cfg.model, rep.world)
+    predictor = speaker.predictor if isinstance(speaker, speakers.ModelSpeaker) else None
     steps = [("planner", lambda: rep.planner())]
     if predictor is not None and "goal-as-language" not in a.skip:
         steps.append(("goal-as-language", lambda: rep.goal_as_language(predictor)))

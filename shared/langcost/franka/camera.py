@@ -4,7 +4,7 @@ Orthographic projection makes pixel <-> table xy linear, so a frame from here
 uses the same :class:`~langcost.world.render.PixelMap` as the 2-D renders and
 the planner's cost maps line up with the image without any calibration step.
 
-Three pybullet facts this module depends on (measured with pybullet 3.2.7):
+Three pybullet facts this module depends on (pybullet 3.2.7; tests/franka checks them):
 
 * TinyRenderer reads near/far out of the projection matrix as if it were a
   perspective one (``N = m[14] / (m[10] - 1)``, ``F = m[14] / (m[10] + 1)``),
@@ -14,12 +14,12 @@ Three pybullet facts this module depends on (measured with pybullet 3.2.7):
   heights come out exact to a micron.
 * TinyRenderer samples each pixel at a grid corner, half a pixel left of and
   below its centre; the view window is shifted by that half pixel so edges
-  land where PixelMap puts them (measured edge offsets go from [0, 1) px to
-  [-0.5, 0.5) px, the ideal for point sampling).
+  land where PixelMap puts them (edge offsets in [-0.5, 0.5) px, the ideal for
+  point sampling).
 * The arm is kept out of the planning image by setting its visual shapes'
   alpha to 0 for the capture: TinyRenderer skips them, so whatever is under
   the arm (an object it is passing over) stays visible with its true height,
-  and the render is about 8x faster (about 2.5 ms against 21 ms at 128 px).
+  and the render skips the arm's many triangles (``langcost bench franka`` times it).
   Masking the arm's pixels via the segmentation buffer instead would leave
   holes where the objects under it are, and a hole in the height image is a
   hole in the collision map.

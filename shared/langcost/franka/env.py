@@ -27,7 +27,7 @@ from langcost.config import FrankaConfig, WorldConfig
 from langcost.franka.assets import SceneBodies, SceneBuilder
 from langcost.franka.camera import TopDownCamera
 from langcost.franka.kinematics import DOWN, PandaKinematics
-from langcost.world.render import Frame
+from langcost.world.render import Frame, mask_from_height
 from langcost.world.scene import Scene
 
 GRAVITY = -9.81
@@ -35,7 +35,13 @@ FINGER_OPENING_M = 0.02  # each finger's travel, held fixed: the hand only moves
 
 
 class FrankaWorld:
-    """N Panda arms, each over its own scene; ``step`` advances all of them by dt."""
+    """N Panda arms, each over its own scene; ``step`` advances all of them by dt.
+
+    Its camera is the orthographic top-down RGB-D camera with the arm hidden, and its collision
+    mask comes from the height channel, as perception would make it.
+    """
+
+    kind = "franka"
 
     def __init__(
         self,
@@ -223,6 +229,10 @@ class FrankaWorld:
         """(2,) continuous (col, row) of the hand in this world's camera image."""
         return self.camera.to_pixel(self.hand_xy(env))
 
-    def render(self, env: int) -> Frame:
+    def frame(self, env: int) -> Frame:
         """The top-down planning frame of one environment, arm left out."""
         return self.camera.capture(self.clients[env], hide=[self.bodies[env].robot])
+
+    def collision(self, env: int) -> np.ndarray:
+        """Anything standing above the table in the camera's height channel."""
+        return mask_from_height(self.frame(env).height)

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from langcost.encoders import CachedEncoder
 from langcost.language.grammar import (
     INTENT_TYPES,
     NO_OBJECT,
@@ -40,7 +41,6 @@ from langcost.language.grammar import (
     Grammar,
 )
 from langcost.language.templates import Phrasings, load_phrasings
-from langcost.model.encoders import CachedEncoder
 
 FORMAT = "langcost-intent/1"
 OBJECT_TYPES = ("above", "below", "left_of", "right_of", "behind", "in_front_of", "stay_away")

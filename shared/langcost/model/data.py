@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from langcost.model.encoders import CachedEncoder
+from langcost.encoders import CachedEncoder
 from langcost.world.render import PixelMap, robot_state_map
 
 

@@ -16,9 +16,9 @@ import numpy as np
 import torch
 
 from langcost.config import Algorithm1Config
+from langcost.encoders import CachedEncoder, make_encoder
 from langcost.language.intent import Intent, IntentReader, load_intent
 from langcost.model.checkpoint import load_checkpoint
-from langcost.model.encoders import CachedEncoder, make_encoder
 from langcost.model.precision import autocast, resolve_precision
 from langcost.planner.correction import LanguageCost, MaskReading, classify_mask
 from langcost.world.render import PixelMap, robot_state_map

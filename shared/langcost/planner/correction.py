@@ -13,11 +13,7 @@
 The masked language cost used by the planner is ``C*M + c_off*(1-M)``: where
 the mask rules a state out it takes the fixed high cost of the training
 targets. With ``c_off = 0`` this is the literal ``C*M``, which would make every
-masked-out state a zero-cost minimum. Two optional readings of a predicted
-goal mask (:func:`goal_region`, off by default: they measured worse, see
-``Algorithm1Config``): keep only the connected part of M holding C's lowest
-value (a training mask is one path ending at the goal), and let the off-mask
-cost rise with the distance to that lowest point.
+masked-out state a zero-cost minimum.
 """
 
 from __future__ import annotations
@@ -34,8 +30,7 @@ from langcost.config import Algorithm1Config
 KIND_CONSTRAINT = "constraint"
 KIND_GOAL = "goal"
 # the geodesic reading's goal: a soft minimum of C over this many pixels round its lowest cell, each weighted by
-# exp(-(C - C_min) / temperature); on 800 validation goal directives the estimate fell within the 4.9 mm success
-# radius of the true goal for 65 % of displacements and 28 % of object-relative goals (3 px, 0.01: 49 % and 14 %)
+# exp(-(C - C_min) / temperature); a wider, warmer window places the goal in the open rather than on one noisy cell
 SOFT_GOAL_RADIUS_PX = 5
 SOFT_GOAL_TEMPERATURE = 0.02
 MIN_CONSTRAINT_SLOPE = 0.25  # a constraint map spanning less than this is flat (a speed constraint)
@@ -61,14 +56,9 @@ class LanguageCost:
         return self.assigned_kind or classify_mask(self.mask, cfg)
 
     def masked_cost(self, cfg: Algorithm1Config) -> np.ndarray:
-        """C*M with masked-out states at the off-mask cost (rising toward the goal point's far side)."""
-        m, goal = goal_region(self.position, self.mask, cfg.goal_component_only)
-        off: np.ndarray | float = cfg.off_mask_cost
-        if goal is not None and cfg.off_mask_slope > 0:
-            h, w = m.shape
-            rows, cols = np.mgrid[0:h, 0:w]
-            off = cfg.off_mask_cost + cfg.off_mask_slope * np.hypot(rows - goal[0], cols - goal[1]) / np.hypot(h, w)
-        return (self.position * m + off * (1 - m)).astype(np.float32)
+        """C where the mask holds (M > 0.5), the fixed off-mask cost where it rules a state out."""
+        m = (np.asarray(self.mask) > 0.5).astype(np.float32)
+        return (self.position * m + cfg.off_mask_cost * (1 - m)).astype(np.float32)
 
     def speed_weights(self) -> tuple[np.ndarray, np.ndarray]:
         """Per-position (fast, slow) weights decoded from the velocity map (1 where the map says so)."""
@@ -102,19 +92,6 @@ class MaskReading:
         """The position cost C as the planner reads it: C where the mask is sure, the off-mask cost where it rules a state out."""
         w = self.weight(prob)
         return (position * w + self.off_cost * (1 - w)).astype(np.float32)
-
-
-def goal_region(position: np.ndarray, mask: np.ndarray, component_only: bool = True) -> tuple[np.ndarray, tuple[int, int] | None]:
-    """(kept mask as float32 0/1, (row, col) of the lowest cost on it, or None for an empty mask)."""
-    m = (np.asarray(mask) > 0.5).astype(np.uint8)
-    if not m.any():
-        return m.astype(np.float32), None
-    on = np.where(m > 0, position, np.inf)
-    r, c = np.unravel_index(int(np.argmin(on)), on.shape)
-    if component_only:
-        _, labels = cv2.connectedComponents(m, connectivity=8)
-        m = (labels == labels[r, c]).astype(np.uint8)
-    return m.astype(np.float32), (int(r), int(c))
 
 
 def geodesic_goal_cost(directive: LanguageCost, collision: np.ndarray, off_factor: float,

@@ -220,6 +220,24 @@ class Client:
             out.extend(query(self.s, s, None, P.Status, timeout))
         return sorted(out, key=lambda st: st.env)
 
+    def wait_observed(self, n: int, timeout: float = 60.0) -> list[P.Status]:
+        """Block until control reports n envs, each with a collision mask from perception.
+
+        A correction said before an env is observed is refused there; tools and tests wait on this
+        after starting a stack.
+        """
+        deadline = time.monotonic() + timeout
+        last: Any = None
+        while time.monotonic() < deadline:
+            try:
+                last = self.statuses()
+                if len(last) == n and all(s.observed for s in last):
+                    return last
+            except Exception as e:  # control may still be starting
+                last = e
+            time.sleep(0.3)
+        raise TimeoutError(f"control not observing all {n} envs after {timeout:.0f} s: {last}")
+
     def set_goal(self, env: int, goal: tuple[float, float] | None, timeout: float = 2.0) -> P.Status:
         self.require("control", "start it with `langcost control`")
         got = query(self.s, P.key("goal", env=env), P.GoalRequest(goal=goal), P.Status, timeout)

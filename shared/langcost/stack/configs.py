@@ -124,7 +124,7 @@ class InferenceConfig:
     checkpoint: str = ""  # model checkpoint (empty: the shipped langcost/weights/default.pt)
     device: str = "cpu"
     precision: str = "auto"  # "bf16" where the hardware has native bfloat16, else "fp32" (langcost.model.precision)
-    threads: int = 1  # torch threads: with 2 the model call was 2x slower beside control and sim on 2 cores (oversubscribed OpenMP)
+    threads: int = 1  # torch threads: more than the cores left beside control and sim oversubscribes OpenMP
     cost_px: int = 128  # side of the published maps (the planner's map size)
     batch_window_ms: float = 3.0  # wait this long for more requests to share a model call
     max_batch_requests: int = 64

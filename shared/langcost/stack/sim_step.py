@@ -10,47 +10,32 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from langcost.config import FrankaConfig, WorldConfig
 from langcost.stack import protocol as P
 from langcost.stack.configs import SimConfig
-from langcost.world.render import Frame, render_frame
-from langcost.world.scene import Scene, generate_scene
+from langcost.world.interface import World, make_world
+from langcost.world.render import Frame
+from langcost.world.scene import generate_scene
 
 
 class StepError(ValueError):
     """Input that is well-formed on the wire but makes no sense here (unknown env...)."""
 
 
-class WorldLike(Protocol):
-    states: np.ndarray
-    scenes: list[Scene]
-
-    def step(self, accel: np.ndarray) -> np.ndarray: ...
-    def set_positions(self, xy: np.ndarray, env_ids: np.ndarray | None = None) -> None: ...
-    def set_scene(self, env: int, scene: Scene) -> None: ...
-    def brake(self, env_ids: np.ndarray) -> None: ...
-
-
-def make_world(cfg: SimConfig, world_cfg: WorldConfig, franka_cfg: FrankaConfig | None = None) -> WorldLike:
-    """The 2-D world or the pybullet Franka world over scenes ``seed + i``."""
+def sim_world(cfg: SimConfig, world_cfg: WorldConfig, franka_cfg: FrankaConfig | None = None) -> World:
+    """The simulator's world (``cfg.world``) over scenes ``seed + i``."""
     scenes = [generate_scene(cfg.seed + i, world_cfg) for i in range(cfg.envs)]
-    if cfg.world == "franka":
-        from langcost.franka.env import FrankaWorld
-
-        return FrankaWorld(scenes, world_cfg, franka_cfg or FrankaConfig())
-    from langcost.world.sim2d import World2D
-
-    return World2D(scenes, world_cfg)
+    return make_world(cfg.world, scenes, world_cfg, franka_cfg, image_px=cfg.image_px or world_cfg.image_px)
 
 
 class SimCore:
     """N environments stepped together; commands held until replaced or stale."""
 
-    def __init__(self, world: WorldLike, cfg: SimConfig, world_cfg: WorldConfig) -> None:
+    def __init__(self, world: World, cfg: SimConfig, world_cfg: WorldConfig) -> None:
         self.world, self.cfg, self.world_cfg = world, cfg, world_cfg
         self.n = len(world.scenes)
         self.tick = 0
@@ -61,16 +46,11 @@ class SimCore:
         self.blocked = np.zeros(self.n, bool)
         self.starts = np.array([s.starts[0] for s in world.scenes], np.float64)
         self.trajectories: list[deque[tuple[float, float]]] = [deque(maxlen=cfg.trajectory_max) for _ in range(self.n)]
-        self._frames: dict[int, Frame] = {}
         self.world.set_positions(self.starts)
         for i in range(self.n):
             self.trajectories[i].append(tuple(self.starts[i]))
         self.commands_taken = 0
         self.newly_braked: list[int] = []
-
-    @property
-    def is_2d(self) -> bool:
-        return not hasattr(self.world, "render")
 
     def check_env(self, env: int) -> None:
         if not 0 <= env < self.n:
@@ -118,14 +98,8 @@ class SimCore:
         return int(self.world.scenes[env].seed)
 
     def frame(self, env: int) -> Frame:
-        """The camera's view; 2-D renders are cached per scene (the robot is not drawn)."""
-        if self.is_2d:
-            f = self._frames.get(env)
-            if f is None:
-                px = self.cfg.image_px or self.world_cfg.image_px
-                f = self._frames[env] = render_frame(self.world.scenes[env], px)
-            return f
-        return self.world.render(env)  # type: ignore[attr-defined]
+        """The camera's view of one environment."""
+        return self.world.frame(env)
 
     def camera(self, env: int, now: float | None = None) -> P.CameraFrame:
         self.check_env(env)
@@ -153,7 +127,6 @@ class SimCore:
             scene = generate_scene(self.seed + e, self.world_cfg)
             self.world.set_scene(e, scene)
             self.starts[e] = scene.starts[0]
-            self._frames.pop(e, None)
             self.trajectories[e].clear()
             seeds.append(scene.seed)
         idx = np.asarray(envs)

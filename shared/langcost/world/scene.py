@@ -48,6 +48,12 @@ class PlacedObject:
             return spec.width_m / 2, spec.depth_m / 2
         return spec.depth_m / 2, spec.width_m / 2
 
+    def overlaps(self, other: PlacedObject, gap_m: float = 0.0) -> bool:
+        """True where the two footprints come closer than ``gap_m`` along both axes."""
+        ax, ay = self.half_extents
+        bx, by = other.half_extents
+        return abs(self.x - other.x) < ax + bx + gap_m and abs(self.y - other.y) < ay + by + gap_m
+
     def contains(self, x: np.ndarray | float, y: np.ndarray | float, margin: float = 0.0) -> np.ndarray:
         hx, hy = self.half_extents
         return (np.abs(np.asarray(x) - self.x) <= hx + margin) & (np.abs(np.asarray(y) - self.y) <= hy + margin)
@@ -189,7 +195,7 @@ def generate_scene(seed: int, config: WorldConfig | None = None, max_tries: int 
             x = float(rng.uniform(hx, cfg.size_m - hx))
             y = float(rng.uniform(hy, cfg.size_m - hy))
             cand = PlacedObject(str(key), x, y, yaw)
-            if all(not _overlap(cand, o) for o in objects):
+            if all(not cand.overlaps(o) for o in objects):
                 objects.append(cand)
                 break
         else:
@@ -202,9 +208,3 @@ def generate_scene(seed: int, config: WorldConfig | None = None, max_tries: int 
         if not scene.in_collision(x, y, margin=2 * pixel).item():
             scene.starts.append((float(x), float(y)))
     return scene
-
-
-def _overlap(a: PlacedObject, b: PlacedObject) -> bool:
-    ax, ay = a.half_extents
-    bx, by = b.half_extents
-    return abs(a.x - b.x) < ax + bx and abs(a.y - b.y) < ay + by

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from langcost.config import WorldConfig
+from langcost.world.render import Frame, collision_mask, render_frame
 from langcost.world.scene import Scene
 
 
@@ -34,15 +35,23 @@ def points_in_boxes(xy: np.ndarray, boxes: np.ndarray) -> np.ndarray:
 
 
 class World2D:
-    """N point robots, each in its own scene; ``step`` advances all of them by dt."""
+    """N point robots, each in its own scene; ``step`` advances all of them by dt.
 
-    def __init__(self, scenes: list[Scene], config: WorldConfig | None = None) -> None:
+    Its camera is the scene's top-down render (the robot not drawn, so one render per scene
+    serves every step) and its collision mask the exact footprint mask.
+    """
+
+    kind = "2d"
+
+    def __init__(self, scenes: list[Scene], config: WorldConfig | None = None, image_px: int | None = None) -> None:
         if not scenes:
             raise ValueError("scenes: need at least one scene")
         self.config = config or scenes[0].config
+        self.image_px = image_px
         self.scenes = list(scenes)
         self.boxes = boxes_of(self.scenes)
         self.states = np.zeros((len(scenes), 4), np.float64)
+        self._frames: dict[int, Frame] = {}
 
     @property
     def n(self) -> int:
@@ -51,9 +60,13 @@ class World2D:
     def set_scene(self, env: int, scene: Scene) -> None:
         """Replace one environment's scene (its robot is left where it is)."""
         self.scenes[env] = scene
+        self._frames.pop(env, None)
         row = boxes_of([scene])[0]
-        if len(row) > self.boxes.shape[1]:
-            raise ValueError(f"scene {scene.seed}: {len(row)} objects, this world holds {self.boxes.shape[1]}")
+        if len(row) > self.boxes.shape[1]:  # a scene with more objects: widen every env's padding
+            grown = np.zeros((self.n, len(row), 4), np.float64)
+            grown[:, :, 0] = -10.0
+            grown[:, : self.boxes.shape[1]] = self.boxes
+            self.boxes = grown
         self.boxes[env] = 0.0
         self.boxes[env, :, 0] = -10.0
         self.boxes[env, : len(row)] = row
@@ -81,3 +94,17 @@ class World2D:
     def brake(self, env_ids: np.ndarray) -> None:
         """Stop the listed robots at once (the watchdog's action)."""
         self.states[np.asarray(env_ids), 2:4] = 0.0
+
+    def frame(self, env: int) -> Frame:
+        """The overhead camera's view of one environment (rendered once per scene)."""
+        f = self._frames.get(env)
+        if f is None:
+            f = self._frames[env] = render_frame(self.scenes[env], self.image_px)
+        return f
+
+    def collision(self, env: int) -> np.ndarray:
+        """The exact footprint mask at the scene's planning resolution."""
+        return collision_mask(self.scenes[env])
+
+    def close(self) -> None:
+        """Nothing to release: the 2-D world holds only arrays."""

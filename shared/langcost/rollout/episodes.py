@@ -13,47 +13,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from langcost.config import Algorithm1Config, FrankaConfig, PlannerConfig, WorldConfig
+from langcost.geometry import footprint_distance, segment_distance
 from langcost.planner.controller import BatchedController
 from langcost.planner.correction import CorrectionState, LanguageCost
-from langcost.world.render import Frame, collision_mask, mask_from_height, render_frame
-from langcost.world.scene import PlacedObject, Scene
-from langcost.world.sim2d import World2D
-
-WORLDS = ("2d", "franka")
-
-
-class WorldAdapter:
-    """What the runner needs of a world: physics plus the camera's view of one environment.
-
-    In 2-D the collision mask is the scene's exact footprint mask; in the
-    Franka world it comes from the overhead camera's height channel, as
-    perception would make it.
-    """
-
-    def __init__(self, kind: str, scenes: list[Scene], wcfg: WorldConfig, fcfg: FrankaConfig | None = None) -> None:
-        if kind not in WORLDS:
-            raise ValueError(f"world: {kind!r} is not one of {WORLDS}")
-        self.kind = kind
-        if kind == "2d":
-            self.sim = World2D(scenes, wcfg)
-        else:
-            from langcost.franka.env import FrankaWorld
-
-            self.sim = FrankaWorld(scenes, wcfg, fcfg or FrankaConfig())
-
-    def frame(self, slot: int) -> Frame:
-        if self.kind == "2d":
-            return render_frame(self.sim.scenes[slot])
-        return self.sim.render(slot)
-
-    def collision(self, slot: int) -> np.ndarray:
-        if self.kind == "2d":
-            return collision_mask(self.sim.scenes[slot])
-        return mask_from_height(self.frame(slot).height)
-
-    def close(self) -> None:
-        if hasattr(self.sim, "close"):
-            self.sim.close()
+from langcost.world.interface import make_world
+from langcost.world.render import collision_mask
+from langcost.world.scene import Scene
 
 
 @dataclass
@@ -92,33 +57,6 @@ class EpisodeResult:
         }
 
 
-def footprint_distances(obj: PlacedObject, xy: np.ndarray) -> np.ndarray:
-    """Distance of each point (M, 2) to one object's footprint, metres (0 inside)."""
-    xy = np.asarray(xy, np.float64).reshape(-1, 2)
-    hx, hy = obj.half_extents
-    dx = np.maximum(np.abs(xy[:, 0] - obj.x) - hx, 0.0)
-    dy = np.maximum(np.abs(xy[:, 1] - obj.y) - hy, 0.0)
-    return np.hypot(dx, dy)
-
-
-def footprint_distance(scene: Scene, xy: np.ndarray) -> dict[str, float]:
-    """Closest approach of a path (M, 2) to each object's footprint, metres."""
-    return {obj.key: float(footprint_distances(obj, xy).min()) for obj in scene.objects}
-
-
-def segment_distance(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> float:
-    """Distance from p to the segment a-b: a robot moving 1 cm a step can pass a 5 mm circle between samples."""
-    return float(path_segment_distances(np.stack([a, b]), p)[0])
-
-
-def path_segment_distances(path: np.ndarray, p: np.ndarray) -> np.ndarray:
-    """(M - 1,) distance from p to each step of a path (M, 2): step k runs from point k to point k + 1."""
-    a, b = np.asarray(path[:-1], np.float64), np.asarray(path[1:], np.float64)
-    ab = b - a
-    t = np.clip(np.einsum("ij,ij->i", np.asarray(p) - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0.0, 1.0)
-    return np.linalg.norm(a + t[:, None] * ab - np.asarray(p), axis=1)
-
-
 StepHook = Callable[[int, EpisodeSpec, CorrectionState, np.ndarray, int], "bool | None"]
 
 
@@ -149,8 +87,7 @@ def run_episodes(
     budget = budget or wcfg.step_budget
     n = min(batch, len(specs))
     radius = wcfg.success_radius_m
-    adapter = WorldAdapter(world_kind, [specs[i].scene for i in range(n)], wcfg, franka)
-    sim = adapter.sim
+    sim = make_world(world_kind, [specs[i].scene for i in range(n)], wcfg, franka)
     coll = np.stack([collision_mask(specs[i].scene) for i in range(n)])
     ctl = BatchedController(coll, pcfg, wcfg, algo)
     slot_spec: list[int | None] = [None] * n
@@ -171,7 +108,7 @@ def run_episodes(
         slot_spec[slot] = i
         sim.set_scene(slot, sp.scene)
         sim.set_positions(np.array([sp.start]), np.array([slot]))
-        ctl.set_collision(slot, adapter.collision(slot))
+        ctl.set_collision(slot, sim.collision(slot))
         ctl.corrections[slot] = CorrectionState(cfg=ctl.algo, task_goal=sp.task_goal)
         for lc in sp.corrections:
             ctl.apply(slot, lc)
@@ -222,5 +159,5 @@ def run_episodes(
                 finish(slot, True)
             elif t_in[slot] >= (sp.budget or budget) or stop:
                 finish(slot, bool(reached))
-    adapter.close()
+    sim.close()
     return [r for r in results if r is not None]

@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from langcost.config import PlannerConfig, WorldConfig
-from langcost.evaluation.episodes import EpisodeResult, EpisodeSpec, footprint_distance, run_episodes
+from langcost.geometry import footprint_distance
+from langcost.rollout.episodes import EpisodeResult, EpisodeSpec, run_episodes
 from langcost.world.scene import Scene, generate_scene
 
 SPLITS = ("train", "val", "test")

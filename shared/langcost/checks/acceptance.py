@@ -23,9 +23,9 @@ from typing import TypeVar
 import numpy as np
 
 from langcost.config import WorldConfig
-from langcost.evaluation.episodes import footprint_distances
+from langcost.geometry import footprint_distances, segment_clearance
 from langcost.world.render import PixelMap
-from langcost.world.scene import PlacedObject, Scene, generate_scene
+from langcost.world.scene import Scene, generate_scene
 
 T = TypeVar("T")
 MAX_SEED_SPAN = 100_000  # scene seeds searched past --seed before giving up
@@ -102,30 +102,6 @@ def assign_rounds(scene_seeds: Sequence[int], n_envs: int) -> list[list[tuple[in
             raise ValueError(f"scene seeds must be >= 0, got {[scene_seeds[j] for j in todo]}")
         rounds.append(placed)
     return rounds
-
-
-# ---- geometry --------------------------------------------------------------------
-
-
-def signed_footprint_distances(obj: PlacedObject, xy: np.ndarray) -> np.ndarray:
-    """As :func:`footprint_distances` outside the footprint, minus the depth to its nearest edge inside."""
-    xy = np.asarray(xy, np.float64).reshape(-1, 2)
-    hx, hy = obj.half_extents
-    ex, ey = np.abs(xy[:, 0] - obj.x) - hx, np.abs(xy[:, 1] - obj.y) - hy
-    outside = np.hypot(np.maximum(ex, 0.0), np.maximum(ey, 0.0))
-    return np.where((ex < 0) & (ey < 0), np.maximum(ex, ey), outside)
-
-
-def segment_clearance(obj: PlacedObject, a: Sequence[float], b: Sequence[float], samples: int = 200,
-                      signed: bool = False) -> float:
-    """Closest approach of the straight segment a-b to the object's footprint, metres.
-
-    0 for a segment through the footprint; with ``signed``, minus how deep it goes in instead.
-    """
-    ts = np.linspace(0.0, 1.0, samples)[:, None]
-    pts = np.asarray(a, np.float64) + ts * (np.asarray(b, np.float64) - np.asarray(a, np.float64))
-    d = signed_footprint_distances(obj, pts) if signed else footprint_distances(obj, pts)
-    return float(d.min())
 
 
 def route_points(xy: np.ndarray, start: Sequence[float], goal: Sequence[float], margin_m: float) -> np.ndarray:

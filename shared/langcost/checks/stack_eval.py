@@ -56,15 +56,14 @@ from typing import Any
 
 import numpy as np
 
+from langcost.checks import acceptance as A
 from langcost.config import WorldConfig
-from langcost.stack import acceptance as A
 from langcost.stack import protocol as P
 from langcost.stack.clientlib import Client, SayResult, StackError
 from langcost.stack.launch import LocalStack, workdir_or_temp
 from langcost.stack.session import QueryFailed
 from langcost.world.objects import OBJECT_KEYS
 from langcost.world.scene import GOAL_TYPES, generate_scene
-from services.bench_stack import wait_observed
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -382,7 +381,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"stack-eval: starting a {a.world} stack with {a.envs} envs (logs in {workdir}) ...", flush=True)
             stack.up(timeout=a.startup_timeout)
             cl = Client(stack.session())
-            wait_observed(cl, a.envs, 120.0)
+            cl.wait_observed(a.envs, 120.0)
             out["startup_s"] = round(time.monotonic() - t_start, 1)
             print(f"stack-eval: stack up and observing in {out['startup_s']:.0f} s", flush=True)
             watcher = Watcher(stack.session())

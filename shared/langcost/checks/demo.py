@@ -7,7 +7,7 @@ it (task cost restored) or reached their task goal.
 
 Example::
 
-    python -m services.demo --text "go to the left of the bleach" --watch 30
+    python -m langcost.checks.demo --text "go to the left of the bleach" --watch 30
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ def set_task_goals(client: Client) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="services.demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="langcost.checks.demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--text", required=True, help="the correction to broadcast")
     p.add_argument("--then", default=None, help="a second correction, given once the first is applied (e.g. 'go slower')")
     p.add_argument("--connect", default=None, help="router endpoint (LC_ZENOH_CONNECT)")

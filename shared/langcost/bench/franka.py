@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from langcost.bench import median_ms
+from langcost.bench.timing import median_ms
 from langcost.config import FrankaConfig, WorldConfig
 from langcost.franka.env import FrankaWorld
 from langcost.franka.kinematics import DOWN
@@ -34,7 +34,7 @@ def bench_franka(
     try:
         centre = np.full(2, wcfg.size_m / 2)
         world.set_positions(np.tile(centre, (envs, 1)))
-        camera_ms = median_ms(lambda: world.render(0), repeats, warmup=WARMUP)
+        camera_ms = median_ms(lambda: world.frame(0), repeats, warmup=WARMUP)
 
         kin = world.kin
         q = world.q_ref[0].copy()

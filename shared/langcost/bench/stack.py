@@ -67,19 +67,6 @@ def breakdown(res: SayResult) -> dict[str, float] | None:
     }
 
 
-def wait_observed(cl: Client, n: int, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            sts = cl.statuses()
-            if len(sts) == n and all(s.observed for s in sts):
-                return
-        except Exception:
-            pass
-        time.sleep(0.3)
-    raise TimeoutError(f"control had no collision mask for all {n} envs after {timeout:.0f} s")
-
-
 def bench_size(n: int, repeats: int, timeout: float, workdir: Path, checkpoint: str | None = None) -> dict[str, Any]:
     env = {"LC_INFERENCE_CHECKPOINT": checkpoint} if checkpoint else {}
     with LocalStack(workdir / f"envs-{n}", envs=n, env=env) as stack:
@@ -87,7 +74,7 @@ def bench_size(n: int, repeats: int, timeout: float, workdir: Path, checkpoint: 
         stack.up()
         startup_s = time.monotonic() - t0
         cl = Client(stack.session())
-        wait_observed(cl, n, 60.0)
+        cl.wait_observed(n, 60.0)
         for text in TEXTS[:2]:  # warm-up: text encoder cache, first model call
             stack.check_running()
             cl.say(text, timeout=timeout)

@@ -1,0 +1,179 @@
+"""Composition in time (the paper's Fig. 7): two directives in order while a constraint holds.
+
+On test scenes the user guides the robot around one object with two directives said one after another
+(the next once the robot is within 2 cm of the current one's goal) while a constraint (``slower`` or
+``stay_away`` from the other object) is active from the start; the task goal is a third edge of that
+object. Success: both directives reached in order, the task goal reached within the budget, and the
+constraint's effect measured against the same episode without it (speed at least 20 % lower; closest
+approach to the object larger).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from langcost.config import PlannerConfig, WorldConfig
+from langcost.evaluation.correction_runs import model_info, rate, subset
+from langcost.evaluation.language_eval import SPEED_MARGIN
+from langcost.evaluation.speakers import ModelSpeaker, OracleSpeaker
+from langcost.language.templates import Phrasings, load_phrasings
+from langcost.planner.correction import CorrectionState
+from langcost.rollout.corrector import CorrectorConfig, RouteUser
+from langcost.rollout.episodes import EpisodeResult, EpisodeSpec, run_episodes
+from langcost.world.scene import Goal, Scene
+
+
+@dataclass
+class RouteTask:
+    index: int
+    scene: Scene
+    scene_index: int
+    start: tuple[float, float]
+    directives: list[Goal]
+    goal: Goal  # the task goal (xy reaches the planner)
+    constraint: str  # "slower" or "stay_away"
+    avoid: str | None  # the object to stay away from
+
+
+def route_tasks(data_dir: str | Path, split: str = "test", seed: int = 0, max_episodes: int = 0) -> list[RouteTask]:
+    """Around-an-object routes on the split's scenes: two directives then the task goal, all edges of one object."""
+    data_dir = Path(data_dir)
+    scenes = [Scene.from_dict(d) for d in json.loads((data_dir / "planner" / "scenes.json").read_text())]
+    split_of = {int(k): v for k, v in json.loads((data_dir / "planner" / "split.json").read_text()).items()}
+    rng = np.random.default_rng(seed + 11)
+    out: list[RouteTask] = []
+    for k, sc in enumerate(scenes):
+        if split != "all" and split_of.get(k) != split:
+            continue
+        for st in sc.starts:
+            obj = sc.objects[int(rng.integers(len(sc.objects)))]
+            edges = [g for g in sc.edge_goals() if g.object == obj.key]
+            if len(edges) < 3:
+                continue
+            goal = edges[int(rng.integers(len(edges)))]
+            rest = [g for g in edges if g is not goal]
+            pair = [rest[i] for i in rng.choice(len(rest), 2, replace=False)]
+
+            def length(a: Goal, b: Goal, goal: Goal = goal, st: tuple[float, float] = st) -> float:
+                return math.dist(st, (a.x, a.y)) + math.dist((a.x, a.y), (b.x, b.y)) + math.dist((b.x, b.y), (goal.x, goal.y))
+
+            a, b = pair if length(pair[0], pair[1]) <= length(pair[1], pair[0]) else pair[::-1]
+            others = [o.key for o in sc.objects if o.key != obj.key]
+            constraint = "stay_away" if (len(out) % 2 and others) else "slower"
+            out.append(RouteTask(len(out), sc, k, st, [a, b], goal, constraint, others[0] if constraint == "stay_away" else None))
+    out = subset(out, max_episodes, seed)
+    for i, t in enumerate(out):
+        t.index = i
+    return out
+
+
+def evaluate_composition(
+    speaker: ModelSpeaker | OracleSpeaker,
+    data_dir: str | Path,
+    split: str = "test",
+    phrasings: Phrasings | None = None,
+    seed: int = 0,
+    max_episodes: int = 0,
+    world: WorldConfig | None = None,
+    planner: PlannerConfig | None = None,
+    corrector: CorrectorConfig | None = None,
+    progress: bool = True,
+    keep: list | None = None,
+    world_kind: str = "2d",
+) -> dict:
+    """Two directives in sequence with a constraint active throughout, paired with the same run without it."""
+    from tqdm import tqdm
+
+    t0 = time.time()
+    wcfg = world or WorldConfig()
+    ccfg = corrector or CorrectorConfig()
+    phr = phrasings or load_phrasings()
+    tasks = route_tasks(data_dir, split, seed, max_episodes)
+    budget = wcfg.step_budget + ccfg.extra_steps * 2
+    speaker.use_world(world_kind)
+    specs: list[EpisodeSpec] = []
+    users: dict[tuple[int, bool], RouteUser] = {}
+    constraint_text: dict[int, str] = {}
+    for t in tasks:
+        rng = np.random.default_rng([seed, t.index, 1])
+        ins = phr.make(t.constraint, t.avoid, rng)
+        constraint_text[t.index] = ins.text
+        c = speaker(ins, None, t.scene, t.start, f"constraint-{t.index}")
+        for with_c in (True, False):
+            # the same seed for both runs: the directives are said in the same words
+            users[(t.index, with_c)] = RouteUser(t.directives, phr, np.random.default_rng([seed, t.index, 2]), ccfg)
+            specs.append(EpisodeSpec(t.scene, t.start, (t.goal.x, t.goal.y), (t.goal.x, t.goal.y), [c.cost] if with_c and c.cost is not None else [],
+                                     meta={"k": t.index, "with": with_c, "constraint_kind": c.kind}))
+
+    def hook(slot: int, spec: EpisodeSpec, cs: CorrectionState, pos: np.ndarray, t: int) -> None:
+        key = (spec.meta["k"], spec.meta["with"])
+        utt = users[key].observe(pos, t)
+        if utt is not None:
+            s = speaker(utt.instruction, utt.goal, spec.scene, utt.robot, f"dir-{key[0]}-{int(key[1])}-{len(users[key].said)}")
+            if s.cost is not None:
+                cs.apply(s.cost)
+
+    bar = tqdm(total=len(specs), desc="composition", unit="ep", disable=not progress)
+    results = run_episodes(specs, wcfg, planner, batch=64, budget=budget, progress=bar.update, on_step=hook,
+                           world_kind=world_kind)
+    bar.close()
+    by: dict[int, dict[bool, EpisodeResult]] = {}
+    for r in results:
+        by.setdefault(r.spec.meta["k"], {})[r.spec.meta["with"]] = r
+    rows = []
+    for t in tasks:
+        r, base = by[t.index][True], by[t.index][False]
+        user = users[(t.index, True)]
+        sequence = user.in_order and r.success and all(x is not None and x < r.steps for x in user.reached)
+        base_user = users[(t.index, False)]
+        base_sequence = base_user.in_order and base.success and all(x is not None and x < base.steps for x in base_user.reached)
+        if t.constraint == "slower":
+            ratio = r.mean_speed / max(base.mean_speed, 1e-9)
+            effect, measure = ratio <= 1 - SPEED_MARGIN, {"speed_ratio": ratio}
+        else:
+            assert t.avoid is not None
+            grow = r.min_object_distance[t.avoid] - base.min_object_distance[t.avoid]
+            effect, measure = grow > 0, {"approach_growth_m": grow}
+        if keep is not None:
+            keep.append((t, r, user))
+        rows.append({
+            "task": t.index, "scene_index": t.scene_index, "start": list(t.start),
+            "directives": [{"type": g.type, "object": g.object, "goal": [g.x, g.y]} for g in t.directives],
+            "said": [u.to_dict() for u in user.said], "reached": user.reached,
+            "goal": {"type": t.goal.type, "object": t.goal.object, "xy": [t.goal.x, t.goal.y]},
+            "constraint": t.constraint, "constraint_text": constraint_text[t.index], "avoid": t.avoid,
+            "constraint_predicted_kind": r.spec.meta["constraint_kind"],
+            "goal_reached": bool(r.success), "sequence_success": bool(sequence), "constraint_effect": bool(effect),
+            "success": bool(sequence and effect), "steps": r.steps, **measure,
+            "sequence_success_without_constraint": bool(base_sequence),
+        })
+    n_dir = max((len(t.directives) for t in tasks), default=0)
+    return {
+        "mode": "composition", "world": world_kind, "split": split, "seed": seed, "data": str(data_dir), "phrasings": phr.name,
+        **model_info(speaker),
+        "budget": {"steps": budget, "rule": "base + extra_steps per directive"},
+        "definition": "success = every directive reached (within waypoint_radius_m) in order, then the task goal within "
+                      "the success radius in the budget, and the constraint measurably on (slower: mean speed <= "
+                      f"{1 - SPEED_MARGIN:.1f} x the run without it; stay_away: closest approach to the object grows)",
+        "waypoint_radius_m": ccfg.waypoint_radius_m,
+        "episodes": len(rows),
+        "success_rate": rate([r["success"] for r in rows]) or 0.0,
+        "sequence_success_rate": rate([r["sequence_success"] for r in rows]),
+        "constraint_effect_rate": rate([r["constraint_effect"] for r in rows]),
+        "sequence_success_rate_without_constraint": rate([r["sequence_success_without_constraint"] for r in rows]),
+        "goal_reached_rate": rate([r["goal_reached"] for r in rows]),
+        "directive_reached_rate": [rate([r["reached"][i] is not None for r in rows]) for i in range(n_dir)],
+        "by_constraint": {c: {"episodes": sum(r["constraint"] == c for r in rows),
+                              "success_rate": rate([r["success"] for r in rows if r["constraint"] == c]),
+                              "sequence_success_rate": rate([r["sequence_success"] for r in rows if r["constraint"] == c]),
+                              "constraint_effect_rate": rate([r["constraint_effect"] for r in rows if r["constraint"] == c])}
+                          for c in ("slower", "stay_away")},
+        "seconds": time.time() - t0,
+        "rows": rows,
+    }

@@ -1,0 +1,215 @@
+"""Generalisation (the paper's Table IV): one correction on the hard episodes under new conditions.
+
+In the 2-D world: (a) templates never used in training, (b) object expressions never used in
+training, (c) scenes with a third object added in the background (off the start, the goal and the
+shortest path; the 2-D world has only the four objects, so the "clutter" is one of them). Unseen poses
+are not run there: the Scene type holds yaws that are multiples of 90 degrees only (see
+``UNSEEN_POSES_NOTE``). In the Franka world: real clutter from pybullet_data and unseen object poses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from langcost.config import FrankaConfig, PlannerConfig, WorldConfig
+from langcost.evaluation.correction_runs import Task, load_planner_tasks, model_info, rate, run_corrections, subset
+from langcost.evaluation.speakers import ModelSpeaker, OracleSpeaker
+from langcost.geometry import footprint_distance
+from langcost.language.templates import Phrasings, load_phrasings
+from langcost.rollout.corrector import CorrectorConfig, Grid, astar, path_to_world
+from langcost.world.objects import OBJECT_KEYS, ORIENTATIONS_DEG
+from langcost.world.scene import PlacedObject, Scene
+
+UNSEEN_POSES_NOTE = (
+    "not run in the 2-D world: PlacedObject.yaw_deg is an int whose half_extents, contains() and the renderer "
+    "(_draw_object's accent lookup, axis-aligned rectangles) assume multiples of 90 degrees; unseen poses need a "
+    "rotated footprint in contains()/in_collision, rotated polygons in render_frame and collision_mask, edge goals "
+    "along the rotated edge normals, and oriented boxes in World2D (the Franka world has FrankaConfig.unseen_poses)"
+)
+
+
+def mixed_phrasings(templates: Phrasings, objects: Phrasings, name: str) -> Phrasings:
+    """One file's templates with another's object expressions."""
+    return Phrasings(templates=templates.templates, objects=objects.objects, name=name)
+
+
+def add_background_object(scene: Scene, keep_clear: list[np.ndarray], rng: np.random.Generator, clear_m: float = 0.03,
+                          tries: int = 400) -> Scene | None:
+    """The scene with one more (unused) object placed off ``keep_clear`` points by ``clear_m``, or None."""
+    spare = [k for k in OBJECT_KEYS if k not in {o.key for o in scene.objects}]
+    if not spare:
+        return None
+    pts = np.concatenate([np.atleast_2d(p) for p in keep_clear])
+    size = scene.config.size_m
+    for _ in range(tries):
+        probe = PlacedObject(str(rng.choice(spare)), 0.0, 0.0, int(rng.choice(ORIENTATIONS_DEG)))
+        hx, hy = probe.half_extents
+        cand = PlacedObject(probe.key, float(rng.uniform(hx, size - hx)), float(rng.uniform(hy, size - hy)), probe.yaw_deg)
+        grown = Scene(scene.seed, [cand], [], scene.config)
+        if any(cand.overlaps(o, gap_m=0.01) for o in scene.objects):
+            continue
+        if min(footprint_distance(grown, pts).values()) < clear_m:
+            continue
+        return Scene(scene.seed, [*scene.objects, cand], list(scene.starts), scene.config)
+    return None
+
+
+def cluttered_tasks(tasks: list[Task], seed: int, cfg: CorrectorConfig | None = None) -> tuple[list[Task], int]:
+    """The tasks in scenes with a background object added (off start, goal and the A* path); skipped count."""
+    cfg = cfg or CorrectorConfig()
+    rng = np.random.default_rng(seed + 23)
+    out, skipped = [], 0
+    for t in tasks:
+        grid = Grid.of(t.scene, cfg.grid_px)
+        cells = astar(grid, grid.cell(t.start), grid.cell(t.goal))
+        path = path_to_world(grid, cells) if cells else np.array([t.start, t.goal])
+        sc = add_background_object(t.scene, [np.array(t.start), np.array(t.goal), path], rng)
+        if sc is None:
+            skipped += 1
+            continue
+        out.append(dataclasses.replace(t, scene=sc, index=len(out)))
+    return out, skipped
+
+
+def _ring(radius_m: float, n: int = 16) -> np.ndarray:
+    """(n, 2) offsets on a circle: a point and its ring probe "within radius of" against a footprint test."""
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    return radius_m * np.stack([np.cos(a), np.sin(a)], axis=1)
+
+
+def _clear_of(points: list[tuple[float, float]], fcfg: FrankaConfig, scene: Scene, margin_m: float) -> bool:
+    """No point within ``margin_m`` of what the Franka scene adds: a turned object's footprint or a clutter item's disc.
+
+    Objects standing as in the 2-D scene are not checked: the task was valid there.
+    """
+    from langcost.franka.assets import CLUTTER_ITEMS, clutter_positions, object_poses
+
+    poses = object_poses(scene, fcfg)
+    turned = [pose for pose, obj in zip(poses, scene.objects, strict=True) if pose.yaw_deg != obj.yaw_deg]
+    ring = _ring(margin_m)
+    for pt in points:
+        probe = np.vstack([pt, np.asarray(pt) + ring])
+        if any(pose.contains(probe).any() for pose in turned):
+            return False
+        if any(math.dist(pt, (x, y)) < CLUTTER_ITEMS[i].radius_m + margin_m for i, x, y in clutter_positions(scene, fcfg, poses)):
+            return False
+    return True
+
+
+def turned_goal(goal: tuple[float, float], fcfg: FrankaConfig, scene: Scene, clearance_m: float) -> tuple[float, float] | None:
+    """The task goal kept beside its object when an unseen pose turns that object over it.
+
+    An edge goal sits 4.9 mm off its object; turned, the object may cover it. The goal then moves away from
+    the object's centre, along the line through the old goal, until it is ``clearance_m`` clear of the turned
+    footprint: the same side of the same object. None if that leaves the workspace or hits another object.
+    """
+    from langcost.franka.assets import object_poses
+
+    poses = object_poses(scene, fcfg)
+    ring = _ring(clearance_m)
+
+    def covered(pt: np.ndarray) -> list:
+        probe = np.vstack([pt, pt + ring])
+        return [pose for pose in poses if pose.contains(probe).any()]
+
+    g = np.asarray(goal, np.float64)
+    hit = covered(g)
+    if not hit:
+        return goal
+    centre = np.array([hit[0].x, hit[0].y])
+    d = (g - centre) / max(float(np.linalg.norm(g - centre)), 1e-9)
+    size = scene.config.size_m
+    for step in np.arange(1, 121) * 1e-3:
+        pt = g + step * d
+        if not (0 <= pt[0] <= size and 0 <= pt[1] <= size):
+            return None
+        if not covered(pt):
+            return (float(pt[0]), float(pt[1]))
+    return None
+
+
+def franka_variant_tasks(tasks: list[Task], fcfg: FrankaConfig, margin_m: float = 0.01) -> tuple[list[Task], int]:
+    """The tasks as the Franka scene places clutter and turned objects, with the skipped count.
+
+    Clutter goes into free space away from the objects only, and an unseen pose turns an object about its
+    centre, so either may cover a start or a goal that was free in the 2-D scene. A covered start, or a goal
+    under clutter, makes the task unsolvable and it is left out; a goal a turned object covers moves to the
+    same side of the turned object (:func:`turned_goal`).
+    """
+    out: list[Task] = []
+    for t in tasks:
+        if not _clear_of([t.start], fcfg, t.scene, margin_m):
+            continue
+        goal = turned_goal(t.goal, fcfg, t.scene, clearance_m=0.005) if fcfg.unseen_poses else t.goal
+        if goal is None or not _clear_of([goal], fcfg, t.scene, 0.004):
+            continue
+        out.append(dataclasses.replace(t, goal=goal, index=len(out)))
+    return out, len(tasks) - len(out)
+
+
+def evaluate_generalisation(
+    speaker: ModelSpeaker | OracleSpeaker,
+    data_dir: str | Path,
+    split: str = "test",
+    seed: int = 0,
+    max_episodes: int = 0,
+    world: WorldConfig | None = None,
+    planner: PlannerConfig | None = None,
+    corrector: CorrectorConfig | None = None,
+    progress: bool = True,
+    world_kind: str = "2d",
+) -> dict:
+    """Table IV's rows, each the single-correction protocol on the split's hard episodes.
+
+    In 2-D: training language, new templates, new object expressions and a fourth-object background. In the
+    Franka world the same language rows, and clutter from pybullet_data (mug, blocks, tray, ...) and unseen
+    object poses (yaws off the four of training), which the Franka scene builder draws from the scene seed.
+    """
+    t0 = time.time()
+    wcfg = world or WorldConfig()
+    default, unseen = load_phrasings("default"), load_phrasings("unseen")
+    tasks, counts = load_planner_tasks(data_dir, split, "hard")
+    tasks = subset(tasks, max_episodes, seed)
+    for i, t in enumerate(tasks):
+        t.index = i
+    variants = {
+        "reference": (tasks, default, "training templates and expressions"),
+        "new_language": (tasks, mixed_phrasings(unseen, default, "unseen-templates"), "templates never used in training"),
+        "unseen_references": (tasks, mixed_phrasings(default, unseen, "unseen-expressions"),
+                              "object expressions never used in training"),
+    }
+    franka_of: dict[str, FrankaConfig | None] = {name: None for name in variants}
+    if world_kind == "2d":
+        clutter, skipped = cluttered_tasks(tasks, seed, corrector)
+        variants["clutter"] = (clutter, default, f"a third object in the background ({skipped} episodes skipped: no room)")
+    else:
+        for name, fcfg, what in (("clutter", FrankaConfig(clutter=True), "pybullet_data clutter (mug, blocks, tray, ...) on the table"),
+                                 ("unseen_poses", FrankaConfig(unseen_poses=True), "object yaws off the four training ones")):
+            ts, skipped = franka_variant_tasks(tasks, fcfg)
+            variants[name] = (ts, default, f"{what} ({skipped} episodes skipped: start or goal covered)")
+            franka_of[name] = fcfg
+    out: dict[str, dict] = {}
+    for name, (ts, phr, what) in variants.items():
+        t1 = time.time()
+        speaker.use_world(world_kind, franka_of.get(name))
+        eps = run_corrections(ts, speaker, phr, 1, seed, wcfg, planner, corrector=corrector, progress=progress, desc=f"gen: {name}",
+                              world_kind=world_kind, franka=franka_of.get(name))
+        ok = [e.success_with(1, wcfg.success_radius_m) for e in eps]
+        out[name] = {"what": what, "phrasings": phr.name, "episodes": len(ok), "successes": int(sum(ok)),
+                     "success_rate": rate(ok), "seconds": time.time() - t1}
+    if world_kind == "2d":
+        out["unseen_poses"] = {"what": "object yaws off the four training ones", "episodes": 0, "successes": None,
+                               "success_rate": None, "note": UNSEEN_POSES_NOTE}
+    return {
+        "mode": "generalisation", "world": world_kind, "split": split, "seed": seed, "data": str(data_dir), **model_info(speaker),
+        "protocol": "single-correction on the split's hard episodes", "split_counts": counts,
+        "episodes": sum(v["episodes"] for v in out.values()),
+        "success_rate": out["reference"]["success_rate"] or 0.0,
+        "table4": out,
+        "seconds": time.time() - t0,
+    }

@@ -1,0 +1,122 @@
+"""Who turns a said instruction into costs: the learned model, or ground truth.
+
+``--model oracle`` replaces the model with ground truth: a goal directive's C and M are the training
+targets of the A* path from the robot to the instruction's true goal. It measures the corrector and
+Algorithm 1 alone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from langcost.config import FrankaConfig, WorldConfig
+from langcost.data.targets import (
+    VELOCITY_FASTER,
+    VELOCITY_NONE,
+    VELOCITY_SLOWER,
+    constant_map,
+    path_targets,
+    stay_away_cost,
+)
+from langcost.evaluation.language_eval import SceneCamera
+from langcost.language.grounding import ground
+from langcost.language.templates import Instruction
+from langcost.model.inference import CostPredictor, Prediction
+from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL, LanguageCost
+from langcost.rollout.corrector import CorrectorConfig, Grid, route
+from langcost.world.render import PixelMap, render_frame
+from langcost.world.scene import CONSTRAINT_TYPES, Scene
+
+ORACLE = "oracle"
+
+
+@dataclass
+class Spoken:
+    """A correction's language cost with what it came from (for figures); ``cost`` is None when it was refused."""
+
+    cost: LanguageCost | None
+    kind: str  # "constraint", "goal" or "refused"
+    image: np.ndarray  # the render the model saw
+    position: np.ndarray  # C at the model's resolution
+    mask: np.ndarray  # M
+
+
+# (instruction, its true goal or None, scene, robot xy, correction id) -> Spoken
+Speaker = Callable[..., Spoken]
+
+
+class ModelSpeaker:
+    """The learned model: text, the current render and the robot position -> C, M (it never sees the true goal).
+
+    The render is the 2-D world's or the Franka world's overhead camera (``use_world``), the same camera the
+    episodes run under, so the model sees what perception would hand it.
+    """
+
+    def __init__(self, predictor: CostPredictor, world: WorldConfig) -> None:
+        self.predictor = predictor
+        self.world = world
+        self.camera = SceneCamera("2d", world)
+        self.name = str(getattr(predictor, "path", "") or "shipped")
+
+    def use_world(self, kind: str, franka: FrankaConfig | None = None) -> None:
+        self.camera.close()
+        self.camera = SceneCamera(kind, self.world, franka)
+
+    def render(self, scene: Scene) -> np.ndarray:
+        return self.camera.rgb(scene)
+
+    def __call__(self, ins: Instruction, goal: tuple[float, float] | None, scene: Scene, robot: tuple[float, float],
+                 cid: str) -> Spoken:
+        image = self.render(scene)
+        intent = self.predictor.read(ins.text)
+        if intent is not None and ground(intent, self.camera.objects(scene)) is not None:  # refused, as inference would
+            blank = np.zeros((self.predictor.px, self.predictor.px), np.float32)
+            return Spoken(None, "refused", image, blank, blank)
+        p = self.predictor.predict(ins.text, image[None], np.array([robot]), self.world.size_m, intent=intent)[0]
+        if self.predictor.cfg.ablation == "no-mask":  # no mask to read the kind from: use the instruction's
+            p = dataclasses.replace(p, kind=KIND_CONSTRAINT if ins.type in CONSTRAINT_TYPES else KIND_GOAL)
+        return Spoken(p.language_cost(cid, ins.text, self.world.image_px), p.kind, image, p.position, p.mask)
+
+
+class OracleSpeaker:
+    """Ground-truth maps: the training target of the A* path to the instruction's true goal (an upper bound)."""
+
+    name = ORACLE
+
+    def __init__(self, world: WorldConfig, px: int = 64, cfg: CorrectorConfig | None = None) -> None:
+        self.world = world
+        self.px = px
+        self.cfg = cfg or CorrectorConfig()
+        self._grids: dict[int, Grid] = {}
+
+    def use_world(self, kind: str, franka: FrankaConfig | None = None) -> None:
+        """Ground truth does not depend on the camera."""
+
+    def __call__(self, ins: Instruction, goal: tuple[float, float] | None, scene: Scene, robot: tuple[float, float],
+                 cid: str) -> Spoken:
+        pm = PixelMap(self.world.size_m, self.px)
+        ones = constant_map(1.0, self.px)
+        if ins.type in CONSTRAINT_TYPES:
+            vel = {"faster": VELOCITY_FASTER, "slower": VELOCITY_SLOWER}.get(ins.type, VELOCITY_NONE)
+            c = stay_away_cost((scene.object(ins.object).x, scene.object(ins.object).y), pm) if ins.type == "stay_away" \
+                and ins.object else constant_map(0.0, self.px)
+            p = Prediction(position=c, velocity=constant_map(vel, self.px), mask=ones, kind=KIND_CONSTRAINT)
+        else:
+            if goal is None:
+                raise ValueError("the oracle needs the instruction's true goal")
+            grid = self._grids.setdefault(id(scene), Grid.of(scene, self.cfg.grid_px))
+            c, m = path_targets(route(grid, robot, goal, self.cfg), pm)
+            p = Prediction(position=c, velocity=ones, mask=m, kind=KIND_GOAL)
+        image = render_frame(scene, px=self.world.image_px).rgb
+        return Spoken(p.language_cost(cid, ins.text, self.world.image_px), p.kind, image, p.position, p.mask)
+
+
+def make_speaker(model: str | None, world: WorldConfig, precision: str = "auto") -> ModelSpeaker | OracleSpeaker:
+    """``oracle`` -> ground-truth maps; anything else -> the checkpoint at that path (None: the shipped one)."""
+    if model == ORACLE:
+        return OracleSpeaker(world)
+    return ModelSpeaker(CostPredictor(model, precision=precision), world)
