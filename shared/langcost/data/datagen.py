@@ -34,13 +34,13 @@ import numpy as np
 
 from langcost.config import PlannerConfig, WorldConfig
 from langcost.data.targets import (
-    VELOCITY_FASTER,
     VELOCITY_NONE,
-    VELOCITY_SLOWER,
     constant_map,
     path_targets,
     stay_away_cost,
+    velocity_code,
 )
+from langcost.instructions import VELOCITY_TYPES, of_family
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.rollout.corrector import CorrectorConfig, Grid, candidate_goals, choose_instruction, route
 from langcost.rollout.episodes import EpisodeSpec, run_episodes
@@ -159,10 +159,11 @@ def generate_dataset(
     for k, sc in enumerate(ev.scenes):
         for si, st in enumerate(sc.starts):
             base = {"scene_index": k, "start_index": si, "split": ev.split[k], "goal": None, "steps": 0, "length": None}
-            add(base, "faster", None, zeros, ones, VELOCITY_FASTER, "cmap", st)
-            add(base, "slower", None, zeros, ones, VELOCITY_SLOWER, "cmap", st)
-            for obj in sc.objects:
-                add(base, "stay_away", obj.key, stay_away_cost((obj.x, obj.y), pm), ones, VELOCITY_NONE, "cmap", st)
+            for name in VELOCITY_TYPES:
+                add(base, name, None, zeros, ones, velocity_code(name), "cmap", st)
+            for name in of_family("stay_away"):
+                for obj in sc.objects:
+                    add(base, name, obj.key, stay_away_cost((obj.x, obj.y), pm), ones, VELOCITY_NONE, "cmap", st)
 
     images = np.stack([render_frame(sc, px=px).rgb for sc in ev.scenes])
     out.mkdir(parents=True, exist_ok=True)

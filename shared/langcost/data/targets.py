@@ -21,11 +21,18 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from langcost.instructions import instruction_type
 from langcost.world.render import PixelMap
 
 VELOCITY_FASTER = 0.0
 VELOCITY_SLOWER = 0.5
 VELOCITY_NONE = 1.0
+
+
+def velocity_code(type_name: str) -> float:
+    """The velocity map's constant for an instruction type: speed up, slow down, or no speed constraint."""
+    scoring = instruction_type(type_name).scoring
+    return {"speed_up": VELOCITY_FASTER, "slow_down": VELOCITY_SLOWER}.get(scoring, VELOCITY_NONE)
 
 
 def path_targets(traj: np.ndarray, pm: PixelMap, width_px: int = 2, goal_disc_px: float = 1.6) -> tuple[np.ndarray, np.ndarray]:

@@ -24,6 +24,7 @@ import numpy as np
 
 from langcost.config import FrankaConfig, PlannerConfig, WorldConfig
 from langcost.geometry import footprint_distance
+from langcost.instructions import instruction_type
 from langcost.language.grounding import ground
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor, Prediction
@@ -212,7 +213,7 @@ def evaluate_goal_as_language(
     refused_rows: dict[int, dict] = {}
     for i, (t, p) in enumerate(zip(tasks, preds, strict=True)):
         if t.type in CONSTRAINT_TYPES:
-            goal = _constraint_goal(t.scene, t.start, t.object if t.type == "stay_away" else None)
+            goal = _constraint_goal(t.scene, t.start, t.object if instruction_type(t.type).names_object else None)
             if goal is None:
                 continue
             if p is not None:  # a refused constraint still runs its baseline: the task counts only if it is solvable
@@ -246,12 +247,13 @@ def evaluate_goal_as_language(
                          "length": t.length, "success": False, "refused": refused[i]})
             continue
         r = pair[True]
-        if t.type in ("faster", "slower"):
+        scoring = instruction_type(t.type).scoring
+        if scoring in ("speed_up", "slow_down"):
             base = pair[False]
             ratio = r.mean_speed / max(base.mean_speed, 1e-9)
-            ok = r.success and (ratio >= 1 + SPEED_MARGIN if t.type == "faster" else ratio <= 1 - SPEED_MARGIN)
+            ok = r.success and (ratio >= 1 + SPEED_MARGIN if scoring == "speed_up" else ratio <= 1 - SPEED_MARGIN)
             extra = {"speed_ratio": ratio}
-        elif t.type == "stay_away":
+        elif scoring == "clearance":
             base = pair[False]
             assert t.object is not None
             grow = route_clearance(r, t.object) - route_clearance(base, t.object)

@@ -30,6 +30,7 @@ import numpy as np
 from langcost.config import Algorithm1Config, WorldConfig
 from langcost.evaluation import composition, generalisation, speakers, table1
 from langcost.evaluation import correction_runs as runs
+from langcost.instructions import CONSTRAINT_TYPES, report_groups
 from langcost.rollout.planner_sweep import SPLITS
 
 # The paper's numbers (Sharma et al., RSS 2022)
@@ -50,11 +51,7 @@ PAPER_TABLE3 = {  # all, short, medium, long
     "Velocity": (1.00, None, None, None),
     "Stay Away": (0.95, None, None, None),
 }
-TABLE3_TYPES = {
-    "Above": ("above",), "Below": ("below",), "Left of": ("left_of",), "Right of": ("right_of",),
-    "Behind": ("behind",), "In front of": ("in_front_of",), "Positional": ("go_up", "go_down", "go_left", "go_right"),
-    "Velocity": ("faster", "slower"), "Stay Away": ("stay_away",),
-}
+TABLE3_TYPES = report_groups()
 PAPER_TABLE4 = {"new_language": (17, 20), "unseen_references": (4, 10), "clutter": (15, 15), "unseen_poses": (14, 15)}
 TABLE4_LABELS = {
     "reference": "Reference (training phrasings)", "new_language": "New language instructions",
@@ -285,7 +282,7 @@ class Report:
             table.append([label, str(len(rs))] + [f"{pct(o)} ({pct(p)})" for o, p in zip(cells, paper, strict=True)])
         body = (f"Solvable set, {solv['episodes']} episodes, overall {pct(solv['success_rate'])} (paper 69%); the paper's "
                 "number in brackets.\n\n" + md_table(["type", "episodes", "all", "short", "medium", "long"], table))
-        self.curves["goal-as-language (solvable)"] = [r["final_distance"] for r in rows if r["type"] not in ("faster", "slower", "stay_away")]
+        self.curves["goal-as-language (solvable)"] = [r["final_distance"] for r in rows if r["type"] not in CONSTRAINT_TYPES]
         lengths = ["short", "medium", "long"]
         self.figure("success_by_length.png", bar_plot(lengths, {
             "ours": [runs.rate([r["success"] for r in rows if r["length"] == L]) for L in lengths],

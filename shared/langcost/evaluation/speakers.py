@@ -15,12 +15,10 @@ import numpy as np
 
 from langcost.config import FrankaConfig, WorldConfig
 from langcost.data.targets import (
-    VELOCITY_FASTER,
-    VELOCITY_NONE,
-    VELOCITY_SLOWER,
     constant_map,
     path_targets,
     stay_away_cost,
+    velocity_code,
 )
 from langcost.evaluation.language_eval import SceneCamera
 from langcost.language.grounding import ground
@@ -101,9 +99,9 @@ class OracleSpeaker:
         pm = PixelMap(self.world.size_m, self.px)
         ones = constant_map(1.0, self.px)
         if ins.type in CONSTRAINT_TYPES:
-            vel = {"faster": VELOCITY_FASTER, "slower": VELOCITY_SLOWER}.get(ins.type, VELOCITY_NONE)
-            c = stay_away_cost((scene.object(ins.object).x, scene.object(ins.object).y), pm) if ins.type == "stay_away" \
-                and ins.object else constant_map(0.0, self.px)
+            vel = velocity_code(ins.type)
+            c = stay_away_cost((scene.object(ins.object).x, scene.object(ins.object).y), pm) if ins.object \
+                else constant_map(0.0, self.px)
             p = Prediction(position=c, velocity=constant_map(vel, self.px), mask=ones, kind=KIND_CONSTRAINT)
         else:
             if goal is None:

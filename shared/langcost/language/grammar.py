@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from langcost.instructions import DIRECTIONAL_TYPES, INSTRUCTION_TYPES, OBJECT_RELATIVE_TYPES
 from langcost.world.objects import OBJECT_KEYS
-from langcost.world.scene import INSTRUCTION_TYPES
 
 OUT_OF_SCOPE = "none"  # the intent type of a text that is not a correction
 INTENT_TYPES: tuple[str, ...] = INSTRUCTION_TYPES + (OUT_OF_SCOPE,)
@@ -32,8 +32,8 @@ NO_OBJECT = "-"  # the referent of a correction that names no object
 UNKNOWN_OBJECT = "?"  # the referent of a correction about an object outside OBJECT_KEYS
 REFERENTS: tuple[str, ...] = OBJECT_KEYS + (NO_OBJECT, UNKNOWN_OBJECT)
 
-OBJECT_RELATIVE = ("above", "below", "left_of", "right_of", "behind", "in_front_of")
-DIRECTIONAL = ("go_up", "go_down", "go_left", "go_right")
+OBJECT_RELATIVE = OBJECT_RELATIVE_TYPES
+DIRECTIONAL = tuple(DIRECTIONAL_TYPES)
 
 OPENINGS = ["", "", "", "", "please ", "could you ", "can you ", "would you ", "I'd like you to ", "I want you to ",
             "now ", "ok, ", "hey robot, ", "robot, ", "try to ", "you should ", "you need to ", "go ahead and ",

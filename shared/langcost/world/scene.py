@@ -12,25 +12,15 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from langcost.config import WorldConfig
+from langcost.instructions import (  # noqa: F401  (the scene's goals are made per family of type)
+    CONSTRAINT_TYPES,
+    DIRECTIONAL_TYPES,
+    EDGE_TYPES,
+    GOAL_TYPES,
+    INSTRUCTION_TYPES,
+    ROBOT_RELATIVE_TYPES,
+)
 from langcost.world.objects import OBJECT_KEYS, OBJECTS, ORIENTATIONS_DEG
-
-# Goal types tied to an object edge, by the world direction the edge faces.
-EDGE_TYPES: dict[str, tuple[float, float]] = {
-    "above": (0.0, 1.0),
-    "below": (0.0, -1.0),
-    "left_of": (-1.0, 0.0),
-    "right_of": (1.0, 0.0),
-}
-DIRECTIONAL_TYPES: dict[str, tuple[float, float]] = {
-    "go_up": (0.0, 1.0),
-    "go_down": (0.0, -1.0),
-    "go_left": (-1.0, 0.0),
-    "go_right": (1.0, 0.0),
-}
-ROBOT_RELATIVE_TYPES = ("behind", "in_front_of")
-CONSTRAINT_TYPES = ("faster", "slower", "stay_away")
-GOAL_TYPES = tuple(EDGE_TYPES) + ROBOT_RELATIVE_TYPES + tuple(DIRECTIONAL_TYPES)
-INSTRUCTION_TYPES = GOAL_TYPES + CONSTRAINT_TYPES
 
 
 @dataclass(frozen=True)
