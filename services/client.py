@@ -40,7 +40,9 @@ from langcost.stack.session import NoRouterError, QueryFailed, open_session
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="lc-client", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="lc-client", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--connect", default=None, help="router endpoint (LC_ZENOH_CONNECT; default tcp/127.0.0.1:7447)")
     p.add_argument("--user", default=None, help="user name for user/password auth (LC_ZENOH_USER)")
     p.add_argument("--password", default=None, help="password (LC_ZENOH_PASSWORD)")
@@ -96,8 +98,10 @@ def fmt_status(st: P.Status) -> str:
     dist = "-" if st.distance_to_goal is None else f"{st.distance_to_goal:.3f} m"
     active = [c for c in st.corrections if c.state == "active"]
     act = "; ".join(f"{c.kind} {c.text!r}" for c in active) or "none"
-    return (f"env {st.env}: {st.mode:<13} pos ({st.position[0]:.3f}, {st.position[1]:.3f}) goal {goal} dist {dist} "
-            f"reached {'yes' if st.reached else 'no'} L {st.language_cost:.3f} active: {act}")
+    return (
+        f"env {st.env}: {st.mode:<13} pos ({st.position[0]:.3f}, {st.position[1]:.3f}) goal {goal} dist {dist} "
+        f"reached {'yes' if st.reached else 'no'} L {st.language_cost:.3f} active: {act}"
+    )
 
 
 def print_say(res: SayResult, as_json: bool) -> None:
@@ -128,8 +132,11 @@ def cmd_say(cl: Client, a: argparse.Namespace) -> int:
 
         pv = res.reply.previews[0]
         path = preview_png(pv, text, res.acks[0].kind or "?", a.preview)
-        print(json.dumps({"id": res.id, "preview": str(path), "env": pv.env, "kind": res.acks[0].kind}) if a.json
-              else f"env {pv.env}: {res.acks[0].kind}: wrote {path}")
+        print(
+            json.dumps({"id": res.id, "preview": str(path), "env": pv.env, "kind": res.acks[0].kind})
+            if a.json
+            else f"env {pv.env}: {res.acks[0].kind}: wrote {path}"
+        )
         return 0
     res = cl.say(text, a.env, timeout=a.timeout, wait_applied=not a.no_wait)
     print_say(res, a.json)
@@ -229,7 +236,10 @@ def run(cl: Client, a: argparse.Namespace) -> int:
             print(json.dumps([P.to_plain(s) for s in stats], indent=2))
         else:
             for s in stats:
-                print(f"{s.entity}/{s.instance} up {s.uptime_s:.0f} s: " + ", ".join(f"{c.name}={c.value}" for c in s.counters))
+                print(
+                    f"{s.entity}/{s.instance} up {s.uptime_s:.0f} s: "
+                    + ", ".join(f"{c.name}={c.value}" for c in s.counters)
+                )
         return 0
     raise AssertionError(a.cmd)
 

@@ -36,7 +36,9 @@ from langcost.stack.sim_step import StepError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="langcost control", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="langcost control", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--envs", default=None, help="env ids, e.g. 0-15 or 0,2,3 (LC_CONTROL_ENVS; default: discover)")
     p.add_argument("--particles", type=int, default=None, help="MPPI particles (LC_PLANNER_PARTICLES, default 500)")
     add_common_args(p)
@@ -146,8 +148,11 @@ def main(argv: list[str] | None = None) -> int:
             if not envs:
                 return 0
             core = ControlCore(envs, cfg, planner_cfg, world_cfg, algo_cfg)
-            for name, depth, lossless in (("state", 1, False), ("observation", cfg.observation_queue, False),
-                                          ("lcost", cfg.lcost_queue, True)):
+            for name, depth, lossless in (
+                ("state", 1, False),
+                ("observation", cfg.observation_queue, False),
+                ("lcost", cfg.lcost_queue, True),
+            ):
                 svc.subscribe(name, depth=depth, lossless=lossless)
             for name in ("goal", "clear", "status", "costmap"):
                 svc.serve(name)
@@ -158,7 +163,11 @@ def main(argv: list[str] | None = None) -> int:
             except (QueryFailed, P.ProtocolError) as e:
                 log.info("no observations from perception yet (%s)", e)
             svc.announce()
-            log.info("controlling envs %s with %d particles", envs if len(envs) <= 8 else f"{envs[0]}-{envs[-1]}", planner_cfg.particles)
+            log.info(
+                "controlling envs %s with %d particles",
+                envs if len(envs) <= 8 else f"{envs[0]}-{envs[-1]}",
+                planner_cfg.particles,
+            )
             ControlService(svc, core).run()
         return 0
 

@@ -32,9 +32,15 @@ from langcost.stack.session import QueryFailed, query
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="langcost inference", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--checkpoint", default=None, help="model checkpoint (LC_INFERENCE_CHECKPOINT; default: the shipped model)")
-    p.add_argument("--batch-window-ms", type=float, default=None, help="wait this long for requests to batch (default 3)")
+    p = argparse.ArgumentParser(
+        prog="langcost inference", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--checkpoint", default=None, help="model checkpoint (LC_INFERENCE_CHECKPOINT; default: the shipped model)"
+    )
+    p.add_argument(
+        "--batch-window-ms", type=float, default=None, help="wait this long for requests to batch (default 3)"
+    )
     add_common_args(p)
     return p
 
@@ -87,9 +93,19 @@ class InferenceService:
             svc.counters.inc("acks_ok", ok)
             svc.counters.inc("acks_failed", len(ans.reply.acks) - ok)
             level = svc.log.info if ok == len(ans.reply.acks) and ok else svc.log.warning
-            level("correction %s %r%s: %d/%d envs ok, model %.1f ms, batch of %d%s", ans.request.id, ans.request.text[:80],
-                  " (preview)" if ans.request.preview else "", ok, len(ans.reply.acks), ans.reply.inference_ms, ans.reply.batch,
-                  "" if ok == len(ans.reply.acks) else f"; first error: {next((a.error for a in ans.reply.acks if not a.ok), 'no envs')}")
+            level(
+                "correction %s %r%s: %d/%d envs ok, model %.1f ms, batch of %d%s",
+                ans.request.id,
+                ans.request.text[:80],
+                " (preview)" if ans.request.preview else "",
+                ok,
+                len(ans.reply.acks),
+                ans.reply.inference_ms,
+                ans.reply.batch,
+                ""
+                if ok == len(ans.reply.acks)
+                else f"; first error: {next((a.error for a in ans.reply.acks if not a.ok), 'no envs')}",
+            )
 
     def run(self) -> None:
         svc = self.svc
@@ -114,14 +130,25 @@ def main(argv: list[str] | None = None) -> int:
         import torch
 
         zc = zenoh_from_args(args)
-        cfg = load(InferenceConfig, "inference", checkpoint=args.checkpoint, batch_window_ms=args.batch_window_ms, instance=args.instance)
+        cfg = load(
+            InferenceConfig,
+            "inference",
+            checkpoint=args.checkpoint,
+            batch_window_ms=args.batch_window_ms,
+            instance=args.instance,
+        )
         log_config(log, zenoh=zc, inference=cfg)
         torch.set_num_threads(cfg.threads)
         from langcost.model.inference import CostPredictor
 
         t0 = time.perf_counter()
         predictor = CostPredictor(cfg.checkpoint or None, device=cfg.device, precision=cfg.precision)
-        log.info("model loaded in %.1f s (image %d px, encoder %s)", time.perf_counter() - t0, predictor.px, predictor.encoder.id)
+        log.info(
+            "model loaded in %.1f s (image %d px, encoder %s)",
+            time.perf_counter() - t0,
+            predictor.px,
+            predictor.encoder.id,
+        )
         core = InferenceCore(predictor, cfg)
         with Service("inference", cfg.instance, zc, log) as svc:
             svc.subscribe("observation", depth=cfg.observation_queue)

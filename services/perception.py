@@ -30,7 +30,9 @@ from langcost.stack.session import QueryFailed, query
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="langcost perception", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="langcost perception", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--height-threshold", type=float, default=None, help="obstacle height, metres (default 0.02)")
     add_common_args(p)
     return p

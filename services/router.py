@@ -17,10 +17,20 @@ from langcost.stack.session import where
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="langcost router", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--listen", default=None, help="endpoint(s) to listen on, comma-separated (LC_ZENOH_LISTEN; default tcp/127.0.0.1:7447)")
+    p = argparse.ArgumentParser(
+        prog="langcost router", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--listen",
+        default=None,
+        help="endpoint(s) to listen on, comma-separated (LC_ZENOH_LISTEN; default tcp/127.0.0.1:7447)",
+    )
     p.add_argument("--port", type=int, default=None, help="shorthand for --listen tcp/127.0.0.1:PORT")
-    p.add_argument("--dictionary-file", default=None, help="accept only the user:password lines of this file (LC_ZENOH_DICTIONARY_FILE)")
+    p.add_argument(
+        "--dictionary-file",
+        default=None,
+        help="accept only the user:password lines of this file (LC_ZENOH_DICTIONARY_FILE)",
+    )
     p.add_argument("--instance", default=None, help="instance name of the liveliness token (default 0)")
     p.add_argument("--log-level", default=None)
     return p

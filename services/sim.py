@@ -33,13 +33,17 @@ from langcost.stack.sim_step import SimCore, StepError, Ticker, sim_world
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="langcost sim", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="langcost sim", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--world", choices=["2d", "franka"], default=None, help="LC_SIM_WORLD (default 2d)")
     p.add_argument("--envs", type=int, default=None, help="number of environments (LC_SIM_ENVS, default 4)")
     p.add_argument("--seed", type=int, default=None, help="env i shows scene seed+i (LC_SIM_SEED, default 0)")
     p.add_argument("--rate", type=float, default=None, help="steps per second, 0 = real time (LC_SIM_RATE_HZ)")
     p.add_argument("--camera-every", type=int, default=None, help="camera frames every N steps, 0 = on request only")
-    p.add_argument("--watchdog", type=int, default=None, help="brake after this many steps without a command (default 5)")
+    p.add_argument(
+        "--watchdog", type=int, default=None, help="brake after this many steps without a command (default 5)"
+    )
     p.add_argument("--max-ticks", type=int, default=None, help="stop after this many steps (default: never)")
     add_common_args(p)
     return p
@@ -102,8 +106,11 @@ class SimService:
             core.step()
             self.publish_states()
             if core.newly_braked:
-                svc.log.warning("watchdog: braking envs %s (no command for more than %d steps)", core.newly_braked,
-                                core.cfg.watchdog_ticks)
+                svc.log.warning(
+                    "watchdog: braking envs %s (no command for more than %d steps)",
+                    core.newly_braked,
+                    core.cfg.watchdog_ticks,
+                )
                 svc.counters.inc("watchdog_brakes", len(core.newly_braked))
             if core.camera_due():
                 self.publish_cameras(list(range(core.n)))
@@ -119,8 +126,18 @@ def main(argv: list[str] | None = None) -> int:
 
     def body() -> int:
         zc = zenoh_from_args(args)
-        cfg = load(SimConfig, "sim", world=args.world, envs=args.envs, seed=args.seed, rate_hz=args.rate,
-                   camera_every=args.camera_every, watchdog_ticks=args.watchdog, max_ticks=args.max_ticks, instance=args.instance)
+        cfg = load(
+            SimConfig,
+            "sim",
+            world=args.world,
+            envs=args.envs,
+            seed=args.seed,
+            rate_hz=args.rate,
+            camera_every=args.camera_every,
+            watchdog_ticks=args.watchdog,
+            max_ticks=args.max_ticks,
+            instance=args.instance,
+        )
         world_cfg = load(WorldConfig, "world")
         franka_cfg = load(FrankaConfig, "franka") if cfg.world == "franka" else None
         log_config(log, zenoh=zc, sim=cfg, world=world_cfg)
@@ -133,7 +150,14 @@ def main(argv: list[str] | None = None) -> int:
             for e in range(core.n):
                 svc.announce("env", str(e))
             svc.announce()
-            log.info("%s world, %d envs (seeds %d-%d), %.1f steps/s", cfg.world, core.n, cfg.seed, cfg.seed + core.n - 1, rate)
+            log.info(
+                "%s world, %d envs (seeds %d-%d), %.1f steps/s",
+                cfg.world,
+                core.n,
+                cfg.seed,
+                cfg.seed + core.n - 1,
+                rate,
+            )
             SimService(svc, core).run(rate, cfg.max_ticks)
         return 0
 

@@ -81,7 +81,9 @@ class StackManager(Manager):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="langcost up", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="langcost up", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("-f", "--file", default=None, help="compose file (default ./compose.yaml, else the repository's)")
     p.add_argument("--envs", type=int, default=None, help="environments in the simulator (LC_SIM_ENVS)")
     p.add_argument("--world", choices=list(WORLDS), default=None, help="2d or franka (LC_SIM_WORLD)")
@@ -89,9 +91,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"router port on 127.0.0.1 (default {DEFAULT_PORT})")
     p.add_argument("--only", default=None, help="comma-separated subset of services to run")
     p.add_argument("--gate-timeout", type=float, default=180.0, help="seconds a service waits for its dependencies")
-    p.add_argument("--demo", default=None, metavar="TEXT",
-                   help="once every service is live, broadcast this correction, watch the robots, then stop the stack")
-    p.add_argument("--demo-then", default=None, metavar="TEXT", help="with --demo: a second correction (e.g. 'go slower')")
+    p.add_argument(
+        "--demo",
+        default=None,
+        metavar="TEXT",
+        help="once every service is live, broadcast this correction, watch the robots, then stop the stack",
+    )
+    p.add_argument(
+        "--demo-then", default=None, metavar="TEXT", help="with --demo: a second correction (e.g. 'go slower')"
+    )
     p.add_argument("--demo-watch", type=float, default=30.0, help="with --demo: seconds to watch")
     return p
 
@@ -132,7 +140,17 @@ def main(argv: list[str] | None = None) -> int:
         cmd = gate_argv(deps, endpoint, a.gate_timeout, local_argv(s.command))
         m.add_process(s.name, "exec " + shlex.join(cmd), env=env)
     if a.demo:
-        demo = [sys.executable, "-m", "langcost.checks.demo", "--text", a.demo, "--connect", endpoint, "--watch", str(a.demo_watch)]
+        demo = [
+            sys.executable,
+            "-m",
+            "langcost.checks.demo",
+            "--text",
+            a.demo,
+            "--connect",
+            endpoint,
+            "--watch",
+            str(a.demo_watch),
+        ]
         demo += ["--then", a.demo_then] if a.demo_then else []
         env = {**os.environ, "PYTHONUNBUFFERED": "1", "TQDM_DISABLE": "1"}
         m.add_process("demo", "exec " + shlex.join(gate_argv(sorted(names), endpoint, a.gate_timeout, demo)), env=env)

@@ -17,7 +17,9 @@ ONES = np.ones((PX, PX), np.float32)
 ALGO = Algorithm1Config()
 
 
-def lc(id_: str, mask: np.ndarray | None = None, position: float | np.ndarray = 0.2, velocity: float = 1.0) -> LanguageCost:
+def lc(
+    id_: str, mask: np.ndarray | None = None, position: float | np.ndarray = 0.2, velocity: float = 1.0
+) -> LanguageCost:
     pos = np.full((PX, PX), position, np.float32) if np.isscalar(position) else position
     return LanguageCost(id_, id_, pos, np.full((PX, PX), velocity, np.float32), ONES if mask is None else mask)
 
@@ -134,13 +136,16 @@ def test_a_goal_directive_keeps_c_on_its_mask_and_the_fixed_high_cost_off_it() -
     assert cost[8, 15] == pytest.approx(0.0) and cost[8, 0] == pytest.approx(0.5)  # the path keeps C
     assert cost[2, 12] == pytest.approx(0.6) and cost[0, 0] == pytest.approx(ALGO.off_mask_cost)
     assert np.delete(cost, [2, 3, 8], axis=0).min() == pytest.approx(ALGO.off_mask_cost)
-    assert lc("e", mask=np.zeros((PX, PX), np.float32)).masked_cost(ALGO) == pytest.approx(np.full((PX, PX), ALGO.off_mask_cost))
+    assert lc("e", mask=np.zeros((PX, PX), np.float32)).masked_cost(ALGO) == pytest.approx(
+        np.full((PX, PX), ALGO.off_mask_cost)
+    )
 
 
 def test_controller_switches_the_task_cost_per_environment() -> None:
     # C as predicted, so a directive's cost at the robot is exactly what the test sets
-    ctl = BatchedController(np.zeros((2, PX, PX), np.float32), world=WorldConfig(),
-                            algo=Algorithm1Config(goal_geodesic_off_factor=0.0))
+    ctl = BatchedController(
+        np.zeros((2, PX, PX), np.float32), world=WorldConfig(), algo=Algorithm1Config(goal_geodesic_off_factor=0.0)
+    )
     ctl.set_goal(0, (0.4, 0.4))
     ctl.set_goal(1, (0.4, 0.4))
     ctl.apply(1, lc("g", mask=path_mask(), position=0.5))
@@ -165,11 +170,19 @@ def test_directive_detour_then_task_goal_reached() -> None:
     wx, wy = cols * w.pixel_m, w.size_m - rows * w.pixel_m
     waypoint = np.array([0.1, 0.4])
     dist = np.hypot(wx - waypoint[0], wy - waypoint[1])
-    directive = LanguageCost("up", "go up", np.sqrt(np.clip(dist / 0.7, 0, 1)).astype(np.float32), np.ones((px, px), np.float32),
-                             ((dist < 0.2) | ((np.abs(wx - 0.1) < 0.02) & (wy < 0.4))).astype(np.float32))
+    directive = LanguageCost(
+        "up",
+        "go up",
+        np.sqrt(np.clip(dist / 0.7, 0, 1)).astype(np.float32),
+        np.ones((px, px), np.float32),
+        ((dist < 0.2) | ((np.abs(wx - 0.1) < 0.02) & (wy < 0.4))).astype(np.float32),
+    )
     modes: list[str] = []
-    res = run_episodes([EpisodeSpec(scene, (0.1, 0.1), (0.4, 0.4), (0.4, 0.4), [directive])], budget=200,
-                       on_step=lambda slot, spec, st, pos, t: modes.append(st.mode))[0]
+    res = run_episodes(
+        [EpisodeSpec(scene, (0.1, 0.1), (0.4, 0.4), (0.4, 0.4), [directive])],
+        budget=200,
+        on_step=lambda slot, spec, st, pos, t: modes.append(st.mode),
+    )[0]
     assert res.success
     assert modes[0] == "directive" and modes[-1] == "task"
     # the robot went up first (the detour), not straight to the task goal: the task took over at the waypoint
@@ -224,12 +237,21 @@ def test_stay_away_keeps_a_passing_route_off_the_object_and_still_reaches_the_go
     hx, _ = can.half_extents
     start, goal = (0.25 + hx + 0.01, 0.08), (0.25 + hx + 0.01, 0.42)  # the straight route grazes the can's side
     px = w.image_px
-    away = LanguageCost("away", "stay away from the spam", stay_away_cost((can.x, can.y), PixelMap(w.size_m, px)),
-                        np.ones((px, px), np.float32), np.ones((px, px), np.float32))
-    plain, pushed = run_episodes([EpisodeSpec(scene, start, goal, goal), EpisodeSpec(scene, start, goal, goal, [away])],
-                                 budget=200)
+    away = LanguageCost(
+        "away",
+        "stay away from the spam",
+        stay_away_cost((can.x, can.y), PixelMap(w.size_m, px)),
+        np.ones((px, px), np.float32),
+        np.ones((px, px), np.float32),
+    )
+    plain, pushed = run_episodes(
+        [EpisodeSpec(scene, start, goal, goal), EpisodeSpec(scene, start, goal, goal, [away])], budget=200
+    )
     assert plain.success and pushed.success
-    assert footprint_distance(scene, pushed.trajectory)["spam"] > footprint_distance(scene, plain.trajectory)["spam"] + 0.01
+    assert (
+        footprint_distance(scene, pushed.trajectory)["spam"]
+        > footprint_distance(scene, plain.trajectory)["spam"] + 0.01
+    )
 
 
 def box_behind() -> tuple[Scene, tuple[float, float], tuple[float, float]]:
@@ -246,8 +268,13 @@ def euclidean_directive(goal: tuple[float, float], px: int, size_m: float) -> La
     d = np.hypot(cols * size_m / px - goal[0], size_m - rows * size_m / px - goal[1])
     mask = np.ones((px, px), np.float32)
     mask[:, : px // 8] = 0  # not all ones: a goal directive
-    return LanguageCost("up", "go above the box", np.sqrt(d / (size_m * np.sqrt(2))).astype(np.float32),
-                        np.ones((px, px), np.float32), mask)
+    return LanguageCost(
+        "up",
+        "go above the box",
+        np.sqrt(d / (size_m * np.sqrt(2))).astype(np.float32),
+        np.ones((px, px), np.float32),
+        mask,
+    )
 
 
 def test_geodesic_reading_has_no_minimum_but_the_goal() -> None:

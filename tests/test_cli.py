@@ -11,13 +11,27 @@ import pytest
 
 
 def langcost(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "langcost.cli", *args], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "langcost.cli", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_help_lists_every_command() -> None:
     r = langcost("--help")
     assert r.returncode == 0
-    for cmd in ("datagen", "train", "eval", "bench", "render", "predict", "up", "sim", "inference", "control", "report"):
+    for cmd in (
+        "datagen",
+        "train",
+        "eval",
+        "bench",
+        "render",
+        "predict",
+        "up",
+        "sim",
+        "inference",
+        "control",
+        "report",
+    ):
         assert cmd in r.stdout
 
 
@@ -36,8 +50,24 @@ def test_predict_draws_the_maps_with_the_shipped_model(tmp_path: Path) -> None:
 
 def test_planner_eval_writes_the_documented_json(tmp_path: Path) -> None:
     out = tmp_path / "planner.json"
-    r = langcost("eval", "--mode", "planner", "--envs", "2", "--starts", "2", "--seed", "4", "--min-hard", "0", "--quiet",
-                 "--json", str(out), "--out", str(tmp_path / "traj"))
+    r = langcost(
+        "eval",
+        "--mode",
+        "planner",
+        "--envs",
+        "2",
+        "--starts",
+        "2",
+        "--seed",
+        "4",
+        "--min-hard",
+        "0",
+        "--quiet",
+        "--json",
+        str(out),
+        "--out",
+        str(tmp_path / "traj"),
+    )
     assert r.returncode == 0, r.stderr
     res = json.loads(out.read_text())
     assert {"episodes", "success_rate", "hard_fraction", "lengths"} <= set(res)

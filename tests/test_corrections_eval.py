@@ -49,8 +49,21 @@ def write_dataset(root: Path) -> Path:
     sc = hard_scene()
     (root / "planner" / "scenes.json").write_text(json.dumps([sc.to_dict()]))
     (root / "planner" / "split.json").write_text(json.dumps({"0": "test"}))
-    rows = [{"episode": t.index, "scene_index": 0, "start_index": 0, "type": t.type, "object": t.object, "goal": list(t.goal),
-             "start": list(t.start), "success": False, "steps": 200, "split": "test"} for t in hard_tasks()]
+    rows = [
+        {
+            "episode": t.index,
+            "scene_index": 0,
+            "start_index": 0,
+            "type": t.type,
+            "object": t.object,
+            "goal": list(t.goal),
+            "start": list(t.start),
+            "success": False,
+            "steps": 200,
+            "split": "test",
+        }
+        for t in hard_tasks()
+    ]
     (root / "planner" / "episodes.json").write_text(json.dumps(rows))
     (root / "samples.json").write_text("[]")
     return root
@@ -86,7 +99,18 @@ def test_oracle_corrections_get_the_robot_round_the_box() -> None:
 def test_two_corrections_cli_with_the_shipped_model(tmp_path: Path) -> None:
     data = write_dataset(tmp_path / "d")
     res = run_mode(data, "two-corrections", max_episodes=2)
-    for key in ("episodes", "success_rate", "table1", "budget", "seed", "model", "model_path", "corrector", "rows", "seconds"):
+    for key in (
+        "episodes",
+        "success_rate",
+        "table1",
+        "budget",
+        "seed",
+        "model",
+        "model_path",
+        "corrector",
+        "rows",
+        "seconds",
+    ):
         assert key in res
     assert res["episodes"] == 2 and res["seed"] == 0
     t1 = res["table1"]
@@ -115,7 +139,14 @@ def test_composition_cli(tmp_path: Path) -> None:
     data = write_dataset(tmp_path / "d")
     res = run_mode(data, "composition", model="oracle", max_episodes=2)
     assert res["episodes"] == 2
-    for key in ("success_rate", "sequence_success_rate", "constraint_effect_rate", "by_constraint", "definition", "budget"):
+    for key in (
+        "success_rate",
+        "sequence_success_rate",
+        "constraint_effect_rate",
+        "by_constraint",
+        "definition",
+        "budget",
+    ):
         assert key in res
     for r in res["rows"]:
         assert len(r["said"]) >= 1 and r["constraint"] in ("slower", "stay_away")
@@ -127,7 +158,10 @@ def test_background_object_stays_off_the_route() -> None:
     assert len(tasks) + skipped == 3 and tasks
     for t in tasks:
         assert len(t.scene.objects) == 3
-        assert not t.scene.in_collision(*t.start, margin=0.02) or t.scene.objects[2].contains(*t.start, 0.02).item() is False
+        assert (
+            not t.scene.in_collision(*t.start, margin=0.02)
+            or t.scene.objects[2].contains(*t.start, 0.02).item() is False
+        )
         assert not t.scene.objects[2].contains(*t.goal, 0.02).item()
 
 
@@ -157,8 +191,13 @@ def test_franka_variants_drop_tasks_that_clutter_or_a_turned_object_covers() -> 
         for t in kept:
             poses = object_poses(t.scene, fcfg)
             for pt in (t.start, t.goal):
-                assert not any(p.contains(pt) for p, o in zip(poses, t.scene.objects, strict=True) if p.yaw_deg != o.yaw_deg)
-                assert all(math.dist(pt, (x, y)) >= CLUTTER_ITEMS[i].radius_m for i, x, y in clutter_positions(t.scene, fcfg, poses))
+                assert not any(
+                    p.contains(pt) for p, o in zip(poses, t.scene.objects, strict=True) if p.yaw_deg != o.yaw_deg
+                )
+                assert all(
+                    math.dist(pt, (x, y)) >= CLUTTER_ITEMS[i].radius_m
+                    for i, x, y in clutter_positions(t.scene, fcfg, poses)
+                )
     # the box's long sides are 4.5 mm from these starts: any turn of the box covers them
     kept, skipped = generalisation.franka_variant_tasks(tasks, FrankaConfig(unseen_poses=True))
     assert skipped == len(tasks)
@@ -205,7 +244,9 @@ def test_success_counts_a_step_that_crosses_the_goal_between_two_positions() -> 
     task = hard_tasks()[0]
     gx, gy = task.goal
     r = WorldConfig().success_radius_m
-    traj = np.array([[gx - 0.05, gy], [gx - 0.008, gy], [gx + 0.008, gy]])  # both positions 8 mm off, the step through it
+    traj = np.array(
+        [[gx - 0.05, gy], [gx - 0.008, gy], [gx + 0.008, gy]]
+    )  # both positions 8 mm off, the step through it
     spec = EpisodeSpec(task.scene, task.start, task.goal, task.goal)
     res = EpisodeResult(spec, True, 2, traj, 0.0, {}, 0.008)
     user = Corrector(task.scene, task.goal, load_phrasings(), np.random.default_rng(0), base_steps=200)

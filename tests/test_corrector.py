@@ -129,8 +129,11 @@ def test_corrector_speaks_once_when_stuck_and_extends_the_budget() -> None:
     assert len(said) == 1
     u = said[0]
     assert u.t == cfg.window_steps + 1
-    texts = [tpl.format(object=e) if "{object}" in tpl else tpl for tpl in phr.templates[u.instruction.type]
-             for e in (phr.objects.get(u.instruction.object or "", [""]))]
+    texts = [
+        tpl.format(object=e) if "{object}" in tpl else tpl
+        for tpl in phr.templates[u.instruction.type]
+        for e in (phr.objects.get(u.instruction.object or "", [""]))
+    ]
     assert u.instruction.text in texts
     assert user.budget == max(200, u.t + cfg.extra_steps)
 
@@ -188,7 +191,10 @@ def test_stuck_demos_start_at_the_stalled_robot_and_route_around_objects() -> No
     assert len(routes) == 3
     first = choose_instruction(scene, start, goal)
     assert first is not None and (routes[0][0].x, routes[0][0].y, routes[0][0].type) == (
-        first.goal.x, first.goal.y, first.goal.type)  # the corrector's choice comes first
+        first.goal.x,
+        first.goal.y,
+        first.goal.type,
+    )  # the corrector's choice comes first
     assert len({(g.x, g.y, g.type) for g, _ in routes}) == 3
     for g, path in routes:
         assert tuple(path[0]) == start and tuple(path[-1]) == (g.x, g.y)

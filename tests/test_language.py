@@ -84,7 +84,7 @@ def test_token_batch_pads_and_masks(encoder) -> None:
     x, m = token_batch(encoder, ["go left", "stay away from the yellow squeeze bottle please"])
     assert x.shape == (2, MAX_TOKENS, 384) and x.dtype == torch.float16
     assert 2 < int(m[0].sum()) < int(m[1].sum())
-    assert float(x[0, int(m[0].sum()):].abs().sum()) == 0.0
+    assert float(x[0, int(m[0].sum()) :].abs().sum()) == 0.0
 
 
 def test_a_tiny_training_run_learns_and_round_trips(encoder, tmp_path) -> None:
@@ -110,20 +110,24 @@ def test_shipped_reader_reads_every_training_phrasing(shipped) -> None:
     assert acc["type"] == 1.0 and acc["referent"] == 1.0 and acc["applied_right"] == 1.0
 
 
-@pytest.mark.parametrize("text,type_,obj", [
-    ("could you scoot over so you're left of the Clorox jug", "left_of", "bleach"),
-    ("please keep well clear of that yellow squeezy mustard thing", "stay_away", "mustard"),
-    ("a bit slower, please", "slower", None),
-    ("get round the back of the cracker box", "behind", "cheezit"),
-])
+@pytest.mark.parametrize(
+    "text,type_,obj",
+    [
+        ("could you scoot over so you're left of the Clorox jug", "left_of", "bleach"),
+        ("please keep well clear of that yellow squeezy mustard thing", "stay_away", "mustard"),
+        ("a bit slower, please", "slower", None),
+        ("get round the back of the cracker box", "behind", "cheezit"),
+    ],
+)
 def test_shipped_reader_reads_new_wording(shipped, text: str, type_: str, obj: str | None) -> None:
     i = shipped.read(text)
     assert i.ok, i
     assert (i.type, i.object) == (type_, obj)
 
 
-@pytest.mark.parametrize("text", ["make me a coffee", "what is the weather tomorrow", "go left of the banana",
-                                  "stay away from the mug"])
+@pytest.mark.parametrize(
+    "text", ["make me a coffee", "what is the weather tomorrow", "go left of the banana", "stay away from the mug"]
+)
 def test_shipped_reader_refuses_what_it_cannot_apply(shipped, text: str) -> None:
     assert not shipped.read(text).ok
 
@@ -134,7 +138,9 @@ def test_ground_refuses_an_object_not_in_view() -> None:
     assert ground(about, ("spam",)) == "no bleach bottle in view"
     free = Intent("slow down", "slower", "-", 0.99, 1.0)
     assert ground(free, ()) is None
-    bad = Intent("go left of the mug", "left_of", UNKNOWN_OBJECT, 0.9, 0.9, error="it names an object this system does not know")
+    bad = Intent(
+        "go left of the mug", "left_of", UNKNOWN_OBJECT, 0.9, 0.9, error="it names an object this system does not know"
+    )
     assert ground(bad, ("bleach",)) == bad.error
     oos = Intent("hi", OUT_OF_SCOPE, "-", 0.9, 0.9, error="not a correction this system understands")
     assert ground(oos, ("bleach",)) == oos.error

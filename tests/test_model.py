@@ -22,7 +22,11 @@ TINY = dict(px=32, base_channels=4, depth=3, text_dim=8, embed_channels=8)
 
 def _inputs(b: int = 2, px: int = 32, text_dim: int = 8) -> tuple[torch.Tensor, ...]:
     g = torch.Generator().manual_seed(0)
-    return torch.rand(b, 3, px, px, generator=g), torch.rand(b, 1, px, px, generator=g), torch.rand(b, text_dim, generator=g)
+    return (
+        torch.rand(b, 3, px, px, generator=g),
+        torch.rand(b, 1, px, px, generator=g),
+        torch.rand(b, text_dim, generator=g),
+    )
 
 
 @pytest.mark.parametrize("ablation", ABLATIONS)
@@ -56,8 +60,16 @@ def _batch(everywhere: bool) -> dict[str, torch.Tensor]:
     im, st, tx = _inputs()
     mask = torch.zeros(2, 32, 32)
     mask[:, 10:12, :] = 1
-    return {"image": im, "state": st, "text": tx, "vision": None, "cost": torch.rand(2, 32, 32), "mask": mask,
-            "velocity": torch.ones(2), "everywhere": torch.tensor([everywhere, everywhere])}
+    return {
+        "image": im,
+        "state": st,
+        "text": tx,
+        "vision": None,
+        "cost": torch.rand(2, 32, 32),
+        "mask": mask,
+        "velocity": torch.ones(2),
+        "everywhere": torch.tensor([everywhere, everywhere]),
+    }
 
 
 def test_demo_cost_loss_sees_only_trajectory_pixels_and_cmap_sees_all() -> None:
@@ -81,7 +93,9 @@ def test_no_mask_ablation_has_no_mask_loss() -> None:
 
 def test_checkpoint_round_trip(tmp_path: Path) -> None:
     m = LanguageCostModel(ModelConfig(**TINY)).eval()
-    p = save_checkpoint(tmp_path / "m.pt", m, {"encoder_id": "x", "data_fingerprint": "abc", "val_metrics": {"mask_iou": 0.5}})
+    p = save_checkpoint(
+        tmp_path / "m.pt", m, {"encoder_id": "x", "data_fingerprint": "abc", "val_metrics": {"mask_iou": 0.5}}
+    )
     m2, blob = load_checkpoint(p)
     assert blob["meta"]["data_fingerprint"] == "abc" and m2.cfg == m.cfg
     inp = _inputs()
@@ -107,14 +121,25 @@ def test_datagen_writes_consistent_samples(tiny_dataset: Path) -> None:
 
 
 def test_tiny_training_run_lowers_the_loss(tiny_dataset: Path, tmp_path: Path) -> None:
-    meta = train(tiny_dataset, tmp_path / "m.pt", ModelConfig(px=32, base_channels=4, depth=3),
-                 TrainConfig(epochs=4, batch_size=8, lr=3e-3, threads=1), progress=False)
+    meta = train(
+        tiny_dataset,
+        tmp_path / "m.pt",
+        ModelConfig(px=32, base_channels=4, depth=3),
+        TrainConfig(epochs=4, batch_size=8, lr=3e-3, threads=1),
+        progress=False,
+    )
     first, last = meta["history"][0]["train"]["loss"], meta["history"][-1]["train"]["loss"]
     assert last < first
     assert meta["encoder_id"].startswith("minilm") and meta["data_fingerprint"]
     # resuming a finished run trains no further and keeps the history
-    meta2 = train(tiny_dataset, tmp_path / "m.pt", ModelConfig(px=32, base_channels=4, depth=3),
-                  TrainConfig(epochs=4, batch_size=8, lr=3e-3, threads=1), resume=True, progress=False)
+    meta2 = train(
+        tiny_dataset,
+        tmp_path / "m.pt",
+        ModelConfig(px=32, base_channels=4, depth=3),
+        TrainConfig(epochs=4, batch_size=8, lr=3e-3, threads=1),
+        resume=True,
+        progress=False,
+    )
     assert len(meta2["history"]) == 4
 
 
@@ -132,8 +157,11 @@ def test_minilm_encoder_is_offline_normalised_and_cached(tmp_path: Path) -> None
 def test_clip_encoder_loads_a_local_checkpoint(tmp_path: Path) -> None:
     import open_clip
 
-    cfg = {"embed_dim": 32, "vision_cfg": {"image_size": 32, "layers": 1, "width": 32, "patch_size": 16, "head_width": 16},
-           "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1}}
+    cfg = {
+        "embed_dim": 32,
+        "vision_cfg": {"image_size": 32, "layers": 1, "width": 32, "patch_size": 16, "head_width": 16},
+        "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1},
+    }
     (tmp_path / "lc-test-clip.json").write_text(json.dumps(cfg))
     open_clip.add_model_config(tmp_path)
     torch.manual_seed(0)
@@ -201,11 +229,15 @@ def test_predictor_takes_the_reading_its_checkpoint_carries(tmp_path: Path) -> N
 
     model = LanguageCostModel(ModelConfig(px=32, base_channels=4, depth=2))
     plain = save_checkpoint(tmp_path / "plain.pt", model, {"encoder_id": "minilm:all-MiniLM-L6-v2"})
-    read = save_checkpoint(tmp_path / "read.pt", model, {"encoder_id": "minilm:all-MiniLM-L6-v2", "mask_reading": [0.3, 0.9]})
+    read = save_checkpoint(
+        tmp_path / "read.pt", model, {"encoder_id": "minilm:all-MiniLM-L6-v2", "mask_reading": [0.3, 0.9]}
+    )
     assert CostPredictor(plain).reading == MaskReading(0.5, 0.5)
     p = CostPredictor(read)
     assert p.reading == MaskReading(0.3, 0.9)
-    out = p.predict("go to the left of the bleach", np.zeros((2, 32, 32, 3), np.uint8), np.array([[0.1, 0.1], [0.2, 0.3]]))
+    out = p.predict(
+        "go to the left of the bleach", np.zeros((2, 32, 32, 3), np.uint8), np.array([[0.1, 0.1], [0.2, 0.3]])
+    )
     assert all(o.reading == p.reading for o in out)
 
 
@@ -213,10 +245,15 @@ def test_calibration_scores_each_reading_and_stores_the_best(tiny_dataset: Path,
     from langcost.evaluation.calibrate import calibrate_mask_reading, store_mask_reading
     from langcost.model.inference import CostPredictor, MaskReading
 
-    path = save_checkpoint(tmp_path / "m.pt", LanguageCostModel(ModelConfig(px=32, base_channels=4, depth=2)),
-                           {"encoder_id": "minilm:all-MiniLM-L6-v2"})
+    path = save_checkpoint(
+        tmp_path / "m.pt",
+        LanguageCostModel(ModelConfig(px=32, base_channels=4, depth=2)),
+        {"encoder_id": "minilm:all-MiniLM-L6-v2"},
+    )
     cands = ((0.5, 0.5), (0.3, 0.9))
-    res = calibrate_mask_reading(CostPredictor(path), tiny_dataset, split="all", episodes=4, seed=0, candidates=cands, progress=False)
+    res = calibrate_mask_reading(
+        CostPredictor(path), tiny_dataset, split="all", episodes=4, seed=0, candidates=cands, progress=False
+    )
     assert res["episodes"] == 4 and [(r["low"], r["high"]) for r in res["readings"]] == list(cands)
     best = max(res["readings"], key=lambda r: r["success_rate"])
     assert res["best"] == [best["low"], best["high"]]

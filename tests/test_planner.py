@@ -105,7 +105,11 @@ def test_goes_around_an_object_without_touching_it() -> None:
 
 def test_batched_episodes_report_each_environment() -> None:
     scenes = [generate_scene(i) for i in range(3)]
-    specs = [EpisodeSpec(s, s.starts[0], (g.x, g.y), (g.x, g.y), meta={"i": i}) for i, s in enumerate(scenes) for g in s.edge_goals()[:2]]
+    specs = [
+        EpisodeSpec(s, s.starts[0], (g.x, g.y), (g.x, g.y), meta={"i": i})
+        for i, s in enumerate(scenes)
+        for g in s.edge_goals()[:2]
+    ]
     res = run_episodes(specs, batch=4)
     assert [r.spec.meta for r in res] == [sp.meta for sp in specs]
     assert sum(r.success for r in res) >= len(res) - 1
@@ -118,7 +122,13 @@ def test_slower_and_faster_change_speed_and_still_reach_the_goal() -> None:
     s = Scene(seed=0, objects=[PlacedObject("spam", 0.45, 0.45, 0)], starts=[(0.05, 0.1)], config=W)
 
     def speed_map(value: float) -> LanguageCost:
-        return LanguageCost(str(value), "", np.zeros((px, px), np.float32), np.full((px, px), value, np.float32), np.ones((px, px), np.float32))
+        return LanguageCost(
+            str(value),
+            "",
+            np.zeros((px, px), np.float32),
+            np.full((px, px), value, np.float32),
+            np.ones((px, px), np.float32),
+        )
 
     goal = (0.35, 0.3)
     specs = [EpisodeSpec(s, (0.05, 0.1), goal, goal, c) for c in ([], [speed_map(0.5)], [speed_map(0.0)])]

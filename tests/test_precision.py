@@ -44,7 +44,12 @@ def test_shipped_model_in_bf16_agrees_with_fp32() -> None:
 
 def test_tiny_bf16_training_run_lowers_the_loss_and_records_its_precision(tiny_dataset: Path, tmp_path: Path) -> None:
     torch.manual_seed(0)
-    meta = train(tiny_dataset, tmp_path / "m.pt", ModelConfig(px=32, base_channels=4, depth=3),
-                 TrainConfig(epochs=3, batch_size=8, lr=3e-3, threads=1, precision="bf16"), progress=False)
+    meta = train(
+        tiny_dataset,
+        tmp_path / "m.pt",
+        ModelConfig(px=32, base_channels=4, depth=3),
+        TrainConfig(epochs=3, batch_size=8, lr=3e-3, threads=1, precision="bf16"),
+        progress=False,
+    )
     assert meta["precision"] == "bf16"
     assert meta["history"][-1]["train"]["loss"] < meta["history"][0]["train"]["loss"]

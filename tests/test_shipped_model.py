@@ -42,8 +42,9 @@ def test_shipped_checkpoint_is_small_and_self_describing() -> None:
 
 @pytest.mark.slow
 def test_shipped_model_goal_as_language_success(fixed_eval_data: Path) -> None:
-    res = evaluate_goal_as_language(CostPredictor(), fixed_eval_data, split="all", suite="solvable", seed=0,
-                                    max_episodes=EPISODES, progress=False)
+    res = evaluate_goal_as_language(
+        CostPredictor(), fixed_eval_data, split="all", suite="solvable", seed=0, max_episodes=EPISODES, progress=False
+    )
     assert res["episodes"] == EPISODES
     print(f"shipped model, training phrasings: {res['success_rate']:.1%} of {EPISODES}")
     assert res["success_rate"] >= MIN_SUCCESS, res["by_type"]
@@ -51,8 +52,16 @@ def test_shipped_model_goal_as_language_success(fixed_eval_data: Path) -> None:
 
 @pytest.mark.slow
 def test_shipped_model_goal_as_language_success_with_heldout_wording(fixed_eval_data: Path) -> None:
-    res = evaluate_goal_as_language(CostPredictor(), fixed_eval_data, split="all", suite="solvable", seed=0,
-                                    max_episodes=EPISODES, phrasings=load_phrasings("heldout"), progress=False)
+    res = evaluate_goal_as_language(
+        CostPredictor(),
+        fixed_eval_data,
+        split="all",
+        suite="solvable",
+        seed=0,
+        max_episodes=EPISODES,
+        phrasings=load_phrasings("heldout"),
+        progress=False,
+    )
     assert res["episodes"] == EPISODES
     print(f"shipped model, held-out phrasings: {res['success_rate']:.1%} of {EPISODES}")
     assert res["success_rate"] >= MIN_SUCCESS_HELDOUT, res["by_type"]

@@ -95,7 +95,9 @@ def test_render_shows_objects_in_colour_and_height() -> None:
     f = render_frame(s)
     assert f.rgb.shape == (128, 128, 3) and f.rgb.dtype == np.uint8
     assert f.height.shape == (128, 128)
-    iou = (mask_from_height(f.height) * collision_mask(s)).sum() / np.maximum(mask_from_height(f.height), collision_mask(s)).sum()
+    iou = (mask_from_height(f.height) * collision_mask(s)).sum() / np.maximum(
+        mask_from_height(f.height), collision_mask(s)
+    ).sum()
     assert iou > 0.8
     table = f.rgb[2, 2].astype(int)
     for o in s.objects:

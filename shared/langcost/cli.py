@@ -80,8 +80,16 @@ def cmd_datagen(a: argparse.Namespace) -> int:
     from langcost.data.datagen import generate_dataset
     from langcost.language.templates import load_phrasings
 
-    summary = generate_dataset(Path(a.out), a.envs, a.starts, a.seed, px=a.px, phrasings=load_phrasings(a.phrasings),
-                               progress=not a.quiet, stuck_demos=a.stuck_demos)
+    summary = generate_dataset(
+        Path(a.out),
+        a.envs,
+        a.starts,
+        a.seed,
+        px=a.px,
+        phrasings=load_phrasings(a.phrasings),
+        progress=not a.quiet,
+        stuck_demos=a.stuck_demos,
+    )
     _print_result(summary, a.json, ["samples", "envs", "fingerprint", "seconds"])
     print(f"wrote {a.out}/dataset.npz, samples.json, sheet.png", file=sys.stderr)
     return 0
@@ -91,10 +99,23 @@ def cmd_train(a: argparse.Namespace) -> int:
     from langcost.model.config import ModelConfig, TrainConfig
     from langcost.model.train import train
 
-    mc = ModelConfig(encoder=a.encoder, encoder_model=a.clip_model, encoder_pretrained=a.clip_pretrained, ablation=a.ablation,
-                     base_channels=a.base_channels, depth=a.depth)
-    tc = TrainConfig(epochs=a.epochs, batch_size=a.batch_size, lr=a.lr, seed=a.seed, max_minutes=a.max_minutes, threads=a.threads,
-                     precision=a.precision)
+    mc = ModelConfig(
+        encoder=a.encoder,
+        encoder_model=a.clip_model,
+        encoder_pretrained=a.clip_pretrained,
+        ablation=a.ablation,
+        base_channels=a.base_channels,
+        depth=a.depth,
+    )
+    tc = TrainConfig(
+        epochs=a.epochs,
+        batch_size=a.batch_size,
+        lr=a.lr,
+        seed=a.seed,
+        max_minutes=a.max_minutes,
+        threads=a.threads,
+        precision=a.precision,
+    )
     meta = train(a.data, a.out, mc, tc, resume=a.resume, progress=not a.quiet, limit_samples=a.limit)
     out = {"checkpoint": a.out, "minutes": meta["minutes"], **meta["val_metrics"]}
     _print_result(out, a.json, list(out))
@@ -122,8 +143,15 @@ def cmd_train_intent(a: argparse.Namespace) -> int:
         save_intent(probe, a.probe_out)
     reader = probe
     if a.parts == "all":
-        reader = train_intent(enc, n=a.sentences, seed=a.seed, epochs=a.epochs, parts="all",
-                              thresholds=IntentThresholds(**probe.meta["thresholds"]), progress=not a.quiet)
+        reader = train_intent(
+            enc,
+            n=a.sentences,
+            seed=a.seed,
+            epochs=a.epochs,
+            parts="all",
+            thresholds=IntentThresholds(**probe.meta["thresholds"]),
+            progress=not a.quiet,
+        )
         reader.meta["dev_of_train_parts_reader"] = probe.meta["dev"]
     reports = {}
     for name in a.report:
@@ -137,7 +165,10 @@ def cmd_train_intent(a: argparse.Namespace) -> int:
     else:
         print(f"wrote {a.out}: thresholds {reader.meta['thresholds']}, {reader.meta['minutes']:.1f} min")
         for name, acc in [("dev (train-parts reader)", probe.meta["dev"]), *reports.items()]:
-            print(f"  {name}: type {acc['type']:.3f}, referent {acc['referent']:.3f}, applied right {acc['applied_right']:.3f}")
+            print(
+                f"  {name}: type {acc['type']:.3f}, referent {acc['referent']:.3f}, "
+                f"applied right {acc['applied_right']:.3f}"
+            )
     return 0
 
 
@@ -152,8 +183,11 @@ def cmd_eval(a: argparse.Namespace) -> int:
 
     torch.set_num_threads(a.threads)
     if a.mode == "planner" and a.world != "2d":
-        print("langcost eval: --mode planner defines the hard set in the 2-D world; the Franka planner's rate on it is "
-              "the planner rerun row of --mode single-correction --world franka", file=sys.stderr)
+        print(
+            "langcost eval: --mode planner defines the hard set in the 2-D world; the Franka planner's rate on it is "
+            "the planner rerun row of --mode single-correction --world franka",
+            file=sys.stderr,
+        )
         return 2
     if a.mode == "planner":
         from langcost.rollout.planner_sweep import evaluate_planner, save_trajectories
@@ -168,7 +202,14 @@ def cmd_eval(a: argparse.Namespace) -> int:
         from langcost.language.templates import load_phrasings
 
         res = evaluate_goal_as_language(
-            _predictor(a.model, a.precision, a.text_reading), a.data, a.split, a.suite or "solvable", load_phrasings(a.phrasings), a.seed, a.max_episodes, progress=not a.quiet,
+            _predictor(a.model, a.precision, a.text_reading),
+            a.data,
+            a.split,
+            a.suite or "solvable",
+            load_phrasings(a.phrasings),
+            a.seed,
+            a.max_episodes,
+            progress=not a.quiet,
             world_kind=a.world,
         )
         if not a.rows:
@@ -181,18 +222,45 @@ def cmd_eval(a: argparse.Namespace) -> int:
         from langcost.evaluation.grounding_eval import evaluate_grounding, load_out_of_scope
         from langcost.language.templates import load_phrasings
 
-        res = evaluate_grounding(_predictor(a.model, a.precision), a.data, a.split, load_phrasings(a.phrasings),
-                                 load_out_of_scope(a.out_of_scope), a.seed, a.max_episodes, world_kind=a.world,
-                                 progress=not a.quiet)
+        res = evaluate_grounding(
+            _predictor(a.model, a.precision),
+            a.data,
+            a.split,
+            load_phrasings(a.phrasings),
+            load_out_of_scope(a.out_of_scope),
+            a.seed,
+            a.max_episodes,
+            world_kind=a.world,
+            progress=not a.quiet,
+        )
         if not a.rows:
             res.pop("rows", None)
-        keys = ["episodes", "present_accepted", "present_read_right", "absent_refused", "no_object_accepted",
-                "out_of_scope_refused", "seconds"]
+        keys = [
+            "episodes",
+            "present_accepted",
+            "present_read_right",
+            "absent_refused",
+            "no_object_accepted",
+            "out_of_scope_refused",
+            "seconds",
+        ]
     else:
         from langcost.evaluation.corrections import run_corrections_mode
 
-        res = run_corrections_mode(a.mode, a.data, a.split, a.suite, a.model, a.phrasings, a.seed, a.max_episodes, a.world,
-                                   a.precision, a.rows, progress=not a.quiet)
+        res = run_corrections_mode(
+            a.mode,
+            a.data,
+            a.split,
+            a.suite,
+            a.model,
+            a.phrasings,
+            a.seed,
+            a.max_episodes,
+            a.world,
+            a.precision,
+            a.rows,
+            progress=not a.quiet,
+        )
         keys = ["episodes", "success_rate", "seconds"]
     _write_json(res, a.json_out)
     _print_result(res, a.json, keys)
@@ -207,7 +275,9 @@ def cmd_calibrate(a: argparse.Namespace) -> int:
 
     torch.set_num_threads(a.threads)
     path = a.model or str(default_checkpoint())
-    res = calibrate_mask_reading(_predictor(path, a.precision), a.data, a.split, a.episodes, a.seed, progress=not a.quiet)
+    res = calibrate_mask_reading(
+        _predictor(path, a.precision), a.data, a.split, a.episodes, a.seed, progress=not a.quiet
+    )
     res["checkpoint"] = path
     if a.write:
         store_mask_reading(path, res["best"], res)
@@ -217,7 +287,10 @@ def cmd_calibrate(a: argparse.Namespace) -> int:
     else:
         for r in res["readings"]:
             print(f"  low {r['low']:.2f} high {r['high']:.2f}: {r['success_rate']:.3f}")
-        print(f"best (low, high) = {tuple(res['best'])}{' (written to ' + path + ')' if a.write else ''}; {res['seconds']:.0f} s")
+        print(
+            f"best (low, high) = {tuple(res['best'])}{' (written to ' + path + ')' if a.write else ''}; "
+            f"{res['seconds']:.0f} s"
+        )
     return 0
 
 
@@ -256,11 +329,18 @@ def cmd_predict(a: argparse.Namespace) -> int:
 def _add_precision(p: argparse.ArgumentParser) -> None:
     from langcost.model.config import PRECISIONS
 
-    p.add_argument("--precision", default="auto", choices=PRECISIONS, help="auto: bfloat16 where the CPU (or GPU) has it natively, else float32")
+    p.add_argument(
+        "--precision",
+        default="auto",
+        choices=PRECISIONS,
+        help="auto: bfloat16 where the CPU (or GPU) has it natively, else float32",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="langcost", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="langcost", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     sub = p.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("datagen", help="generate D_demos and D_cmap (runs the planner evaluation first)")
@@ -269,8 +349,13 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--px", type=int, default=64, help="side of the model's image and target maps")
     d.add_argument("--phrasings", default=None, help="phrasings JSON (default: the shipped training set)")
-    d.add_argument("--stuck-demos", type=int, default=3, help="goal directives per stalled planner episode, each a demo "
-                   "from where the robot stalled along the A* route to its goal (0: demos from the starts only)")
+    d.add_argument(
+        "--stuck-demos",
+        type=int,
+        default=3,
+        help="goal directives per stalled planner episode, each a demo "
+        "from where the robot stalled along the A* route to its goal (0: demos from the starts only)",
+    )
     d.add_argument("--out", required=True, help="output directory")
     d.add_argument("--json", action="store_true", help="print the summary as JSON")
     d.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -279,15 +364,24 @@ def build_parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train the language-cost model (C and M)")
     t.add_argument("--data", required=True, help="dataset directory from `langcost datagen`")
     t.add_argument("--out", required=True, help="checkpoint path (.pt); OUT.state is kept for --resume")
-    t.add_argument("--ablation", default="none", choices=["none", "no-language", "no-vision", "no-unet-encoder", "no-mask"])
+    t.add_argument(
+        "--ablation", default="none", choices=["none", "no-language", "no-vision", "no-unet-encoder", "no-mask"]
+    )
     t.add_argument("--encoder", default="minilm", choices=["minilm", "clip"])
     t.add_argument("--clip-model", default="", help="open_clip model name, with --encoder clip")
     t.add_argument("--clip-pretrained", default="", help="open_clip tag or local checkpoint path, with --encoder clip")
     t.add_argument("--epochs", type=int, default=8)
     t.add_argument("--batch-size", type=int, default=32)
-    t.add_argument("--base-channels", type=int, default=16, help="channels of the full-resolution level (doubling per level)")
-    t.add_argument("--depth", type=int, default=4, help="down-sampling levels; with 128-px data, --depth 5 --base-channels 8 "
-                   "adds one cheap full-resolution level to the 64-px network")
+    t.add_argument(
+        "--base-channels", type=int, default=16, help="channels of the full-resolution level (doubling per level)"
+    )
+    t.add_argument(
+        "--depth",
+        type=int,
+        default=4,
+        help="down-sampling levels; with 128-px data, --depth 5 --base-channels 8 "
+        "adds one cheap full-resolution level to the 64-px network",
+    )
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2)
@@ -299,15 +393,28 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_train)
 
-    ti = sub.add_parser("train-intent", help="train the intent reader (type and referent of a text, and when to refuse)")
-    ti.add_argument("--out", required=True, help="reader path (.pt); the shipped one is shared/langcost/weights/intent.pt")
+    ti = sub.add_parser(
+        "train-intent", help="train the intent reader (type and referent of a text, and when to refuse)"
+    )
+    ti.add_argument(
+        "--out", required=True, help="reader path (.pt); the shipped one is shared/langcost/weights/intent.pt"
+    )
     ti.add_argument("--sentences", type=int, default=30_000, help="grammar sentences to train on")
     ti.add_argument("--epochs", type=int, default=20)
     ti.add_argument("--seed", type=int, default=0)
-    ti.add_argument("--parts", default="all", choices=["train", "all"], help="train: the grammar's train parts only (dev "
-                    "held out); all: a final reader on every part, with the thresholds the train-parts reader chose on dev")
-    ti.add_argument("--probe-out", default=None, metavar="PATH", help="also keep the train-parts reader (for dev comparisons)")
-    ti.add_argument("--report", nargs="*", default=["default"], help="phrasings files to report accuracy on (read only)")
+    ti.add_argument(
+        "--parts",
+        default="all",
+        choices=["train", "all"],
+        help="train: the grammar's train parts only (dev "
+        "held out); all: a final reader on every part, with the thresholds the train-parts reader chose on dev",
+    )
+    ti.add_argument(
+        "--probe-out", default=None, metavar="PATH", help="also keep the train-parts reader (for dev comparisons)"
+    )
+    ti.add_argument(
+        "--report", nargs="*", default=["default"], help="phrasings files to report accuracy on (read only)"
+    )
     ti.add_argument("--threads", type=int, default=2)
     ti.add_argument("--json", dest="json", action="store_true", help="print the result as JSON")
     ti.add_argument("--json-out", dest="json_out", default=None, metavar="OUT", help="write the result JSON here")
@@ -315,26 +422,57 @@ def build_parser() -> argparse.ArgumentParser:
     ti.set_defaults(func=cmd_train_intent)
 
     e = sub.add_parser("eval", help="evaluate the planner, goal-as-language, or corrections")
-    e.add_argument("--mode", required=True, choices=["planner", "goal-as-language", "grounding", "single-correction", "two-corrections", "composition",
-                            "generalisation"])
+    e.add_argument(
+        "--mode",
+        required=True,
+        choices=[
+            "planner",
+            "goal-as-language",
+            "grounding",
+            "single-correction",
+            "two-corrections",
+            "composition",
+            "generalisation",
+        ],
+    )
     e.add_argument("--envs", type=int, default=100)
     e.add_argument("--starts", type=int, default=10)
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--min-hard", type=int, default=50, help="planner mode: add scenes until this many hard cases exist")
     e.add_argument("--data", default="data/default", help="dataset directory (goal-as-language, corrections)")
-    e.add_argument("--suite", default=None, choices=["solvable", "hard", "all"],
-                   help="goal-as-language: solvable (default), hard or all; single- and two-corrections: hard (default) or all")
+    e.add_argument(
+        "--suite",
+        default=None,
+        choices=["solvable", "hard", "all"],
+        help="goal-as-language: solvable (default), hard or all; single- and two-corrections: hard (default) or all",
+    )
     e.add_argument("--split", default="test", choices=["train", "val", "test", "all"])
     e.add_argument("--model", default=None, help="checkpoint (default: the shipped model)")
     e.add_argument("--ablation", default=None, help="label only: the ablation the --model was trained with")
-    e.add_argument("--phrasings", default=None, help="phrasings JSON replacing the training templates (or default, "
-                   "unseen, heldout: the shipped files)")
-    e.add_argument("--out-of-scope", default=None, metavar="FILE", help="grounding: a JSON list of texts that are not "
-                   "corrections (default: the shipped held-out list)")
-    e.add_argument("--text-reading", default="intent", choices=["intent", "raw"], help="goal-as-language: intent reads "
-                   "each text and refuses what it cannot ground (the service's way); raw hands the text to the network")
-    e.add_argument("--world", default="2d", choices=["2d", "franka"],
-                   help="franka: run the episodes in the pybullet Panda world, the model fed its camera (every mode but planner)")
+    e.add_argument(
+        "--phrasings",
+        default=None,
+        help="phrasings JSON replacing the training templates (or default, unseen, heldout: the shipped files)",
+    )
+    e.add_argument(
+        "--out-of-scope",
+        default=None,
+        metavar="FILE",
+        help="grounding: a JSON list of texts that are not corrections (default: the shipped held-out list)",
+    )
+    e.add_argument(
+        "--text-reading",
+        default="intent",
+        choices=["intent", "raw"],
+        help="goal-as-language: intent reads "
+        "each text and refuses what it cannot ground (the service's way); raw hands the text to the network",
+    )
+    e.add_argument(
+        "--world",
+        default="2d",
+        choices=["2d", "franka"],
+        help="franka: run the episodes in the pybullet Panda world, the model fed its camera (every mode but planner)",
+    )
     e.add_argument("--max-episodes", type=int, default=0, help="evaluate a seeded subset of this size (0: all)")
     e.add_argument("--threads", type=int, default=2)
     _add_precision(e)
@@ -351,7 +489,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--split", default="val", choices=["train", "val", "test", "all"], help="never the split you report")
     c.add_argument("--episodes", type=int, default=800, help="seeded goal-directive episodes per candidate reading")
     c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--write", action="store_true", help="store the best reading in the checkpoint (mask_reading in its meta)")
+    c.add_argument(
+        "--write", action="store_true", help="store the best reading in the checkpoint (mask_reading in its meta)"
+    )
     c.add_argument("--threads", type=int, default=2)
     _add_precision(c)
     c.add_argument("--json", dest="json_out", default=None, metavar="OUT", help="write the result JSON here")
@@ -359,7 +499,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--quiet", action="store_true")
     c.set_defaults(func=cmd_calibrate)
 
-    b = sub.add_parser("bench", help="benchmarks: planner, inference, franka, train; `bench stack --help` for the stack")
+    b = sub.add_parser(
+        "bench", help="benchmarks: planner, inference, franka, train; `bench stack --help` for the stack"
+    )
     b.add_argument("target", choices=list(TARGETS))
     b.add_argument("--json", dest="json_out", default=None, metavar="OUT")
     b.add_argument("--repeats", type=int, default=20)
@@ -380,7 +522,9 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--start", type=int, default=0)
     pr.add_argument("--text", required=True)
     pr.add_argument("--model", default=None)
-    pr.add_argument("--world", default="2d", choices=["2d", "franka"], help="franka: a strip of camera frames of the run")
+    pr.add_argument(
+        "--world", default="2d", choices=["2d", "franka"], help="franka: a strip of camera frames of the run"
+    )
     pr.add_argument("--steps", type=int, default=150, help="franka: control steps to run")
     pr.add_argument("--out", required=True)
     pr.set_defaults(func=cmd_predict)

@@ -85,7 +85,9 @@ class CostWeights:
     fast_ratio: float = 0.9  # "faster": speeds under this fraction of v_max cost
     slow_ratio: float = 0.4  # "slower": speeds over this fraction of v_cruise cost
     brake_m: float = 0.03  # "faster" fades out this close to the task goal
-    constraint_fade_m: float = 0.1  # constraint maps fade out within this of the task goal, so it stays reachable (0: never)
+    constraint_fade_m: float = (
+        0.1  # constraint maps fade out within this of the task goal, so it stays reachable (0: never)
+    )
     terminal_scale: float = 5.0  # extra weight on the last horizon step
 
     def __post_init__(self) -> None:
@@ -162,8 +164,11 @@ class Algorithm1Config:
     def __post_init__(self) -> None:
         _check(0 < self.eps < 1, "eps", "must be in (0, 1)")
         _check(self.stay_away_length >= 0, "stay_away_length", "must be >= 0")
-        _check(self.goal_geodesic_off_factor == 0 or self.goal_geodesic_off_factor >= 1, "goal_geodesic_off_factor",
-               "must be 0 (off) or >= 1")
+        _check(
+            self.goal_geodesic_off_factor == 0 or self.goal_geodesic_off_factor >= 1,
+            "goal_geodesic_off_factor",
+            "must be 0 (off) or >= 1",
+        )
         _check(0 < self.mask_low <= self.mask_high < 1, "mask_low", "need 0 < mask_low <= mask_high < 1")
         _check(0.5 < self.constraint_mask_fraction <= 1, "constraint_mask_fraction", "must be in (0.5, 1]")
 
@@ -179,8 +184,10 @@ def from_env(cls: type[T], prefix: str, **overrides: Any) -> T:
         key = f"{prefix}_{f.name}".upper()
         if key in os.environ:
             raw = os.environ[key]
-            typ = f.type if isinstance(f.type, type) else {"int": int, "float": float, "str": str, "bool": bool}.get(
-                str(f.type), str
+            typ = (
+                f.type
+                if isinstance(f.type, type)
+                else {"int": int, "float": float, "str": str, "bool": bool}.get(str(f.type), str)
             )
             try:
                 kwargs[f.name] = (raw.lower() in ("1", "true", "yes")) if typ is bool else typ(raw)

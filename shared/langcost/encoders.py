@@ -69,7 +69,9 @@ class ClipEncoder:
         if not model_name:
             raise ValueError("clip encoder: a model name is required (e.g. ViT-B-32)")
         self._torch = torch
-        model, _, preprocess = open_clip.create_model_and_transforms(model_name, pretrained=pretrained or None, device=device)
+        model, _, preprocess = open_clip.create_model_and_transforms(
+            model_name, pretrained=pretrained or None, device=device
+        )
         model.eval()
         self._model, self._preprocess = model, preprocess
         self._tokenizer = open_clip.get_tokenizer(model_name)
@@ -152,7 +154,9 @@ class CachedEncoder:
             np.savez(self.path, __encoder__=np.array(self.id), **self._cache)
 
 
-def make_encoder(name: str, model_name: str = "", pretrained: str = "", cache: str | Path | None = None) -> CachedEncoder:
+def make_encoder(
+    name: str, model_name: str = "", pretrained: str = "", cache: str | Path | None = None
+) -> CachedEncoder:
     """Build an encoder by config name (``minilm`` or ``clip``), wrapped in a cache."""
     if name == "minilm":
         enc: Encoder = MiniLMEncoder()

@@ -40,7 +40,9 @@ def path_segment_distances(path: np.ndarray, p: np.ndarray) -> np.ndarray:
     """(M - 1,) distance from p to each step of a path (M, 2): step k runs from point k to point k + 1."""
     a, b = np.asarray(path[:-1], np.float64), np.asarray(path[1:], np.float64)
     ab = b - a
-    t = np.clip(np.einsum("ij,ij->i", np.asarray(p) - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0.0, 1.0)
+    t = np.clip(
+        np.einsum("ij,ij->i", np.asarray(p) - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18), 0.0, 1.0
+    )
     return np.linalg.norm(a + t[:, None] * ab - np.asarray(p), axis=1)
 
 
@@ -49,8 +51,9 @@ def segment_distance(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> float:
     return float(path_segment_distances(np.stack([a, b]), p)[0])
 
 
-def segment_clearance(obj: PlacedObject, a: Sequence[float], b: Sequence[float], samples: int = 200,
-                      signed: bool = False) -> float:
+def segment_clearance(
+    obj: PlacedObject, a: Sequence[float], b: Sequence[float], samples: int = 200, signed: bool = False
+) -> float:
     """Closest approach of the straight segment a-b to the object's footprint.
 
     0 for a segment through the footprint; with ``signed``, minus how deep it goes in instead.

@@ -89,7 +89,9 @@ def instruction_type(name: str) -> InstructionType:
 # views the rest of the code reads
 EDGE_TYPES: dict[str, tuple[float, float]] = {t.name: t.direction for t in _DECLARED if t.family == "edge"}  # type: ignore[misc]
 DIRECTIONAL_TYPES: dict[str, tuple[float, float]] = {
-    t.name: t.direction for t in _DECLARED if t.family == "directional"  # type: ignore[misc]
+    t.name: t.direction
+    for t in _DECLARED
+    if t.family == "directional"  # type: ignore[misc]
 }
 ROBOT_RELATIVE_TYPES = of_family("robot_relative")
 OBJECT_RELATIVE_TYPES = of_family("edge", "robot_relative")

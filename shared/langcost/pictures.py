@@ -53,7 +53,14 @@ def predict_png(predictor, seed: int, start_index: int, text: str, out: str | Pa
     lc = pred.language_cost("predict", text, cfg.image_px)
     pm = PixelMap(cfg.size_m, cfg.image_px)
     goal = scene.edge_goals()[0] if pred.kind == "constraint" and scene.edge_goals() else None
-    spec = EpisodeSpec(scene, start, (goal.x, goal.y) if goal else start, (goal.x, goal.y) if goal else None, [lc], stop_on_success=False)
+    spec = EpisodeSpec(
+        scene,
+        start,
+        (goal.x, goal.y) if goal else start,
+        (goal.x, goal.y) if goal else None,
+        [lc],
+        stop_on_success=False,
+    )
     traj = run_episodes([spec], budget=120)[0].trajectory
     img = draw_point(draw_path(upscale(frame.rgb), traj, pm), start, pm, START_RGB)
     cm = lc.masked_cost(algo) if pred.kind == "goal" else lc.position
@@ -88,11 +95,17 @@ def hard_cases_png(data_dir: str | Path, out: str | Path, n: int = 6) -> Path:
         img = draw_path(img, trajs[f"ep{e['episode']:05d}"], pm, (255, 255, 255), 2)
         img = draw_point(img, e["start"], pm, START_RGB)
         img = draw_point(img, e["goal"], pm, GOAL_RGB)
-        panels.append(caption(img, f"scene {e['scene_index']}: {e['type']} {e['object']}, {e['final_distance'] * 100:.1f} cm short"))
+        panels.append(
+            caption(
+                img, f"scene {e['scene_index']}: {e['type']} {e['object']}, {e['final_distance'] * 100:.1f} cm short"
+            )
+        )
     return save_png(grid(panels, 3), out)
 
 
-def franka_strip_png(predictor, seed: int, start_index: int, text: str, out: str | Path, steps: int = 150, frames: int = 5) -> tuple[Path, dict]:
+def franka_strip_png(
+    predictor, seed: int, start_index: int, text: str, out: str | Path, steps: int = 150, frames: int = 5
+) -> tuple[Path, dict]:
     """Camera frames of one Franka episode with the hand's path so far, and the cost map the planner used."""
     from langcost.franka.env import FrankaWorld
     from langcost.planner.controller import BatchedController
@@ -125,7 +138,9 @@ def franka_strip_png(predictor, seed: int, start_index: int, text: str, out: str
             world.step(ctl.step(world.states).actions)
             path.append(world.states[0, :2].copy())
         cm = lc.masked_cost(Algorithm1Config()) if pred.kind == "goal" else lc.position
-        shots.append(caption(draw_path(upscale(colorize(cm)), np.array(path), pm, (255, 80, 80)), f"{pred.kind}: {text}"))
+        shots.append(
+            caption(draw_path(upscale(colorize(cm)), np.array(path), pm, (255, 80, 80)), f"{pred.kind}: {text}")
+        )
         info = {"kind": pred.kind, "final_xy": path[-1].tolist(), "steps": steps}
     finally:
         world.close()

@@ -27,7 +27,9 @@ def upscale(img: np.ndarray, px: int = PANEL_PX) -> np.ndarray:
     return cv2.resize(img, (px, px), interpolation=cv2.INTER_NEAREST)
 
 
-def draw_path(img: np.ndarray, traj: np.ndarray, pm: PixelMap, color: tuple[int, int, int] = (255, 255, 255), thickness: int = 2) -> np.ndarray:
+def draw_path(
+    img: np.ndarray, traj: np.ndarray, pm: PixelMap, color: tuple[int, int, int] = (255, 255, 255), thickness: int = 2
+) -> np.ndarray:
     """Draw a trajectory (M, 2) metres on an image of any size showing the PixelMap's area."""
     out = img.copy()
     if len(traj) == 0:
@@ -39,7 +41,9 @@ def draw_path(img: np.ndarray, traj: np.ndarray, pm: PixelMap, color: tuple[int,
     return out
 
 
-def draw_point(img: np.ndarray, xy: Sequence[float], pm: PixelMap, color: tuple[int, int, int], radius: int = 5) -> np.ndarray:
+def draw_point(
+    img: np.ndarray, xy: Sequence[float], pm: PixelMap, color: tuple[int, int, int], radius: int = 5
+) -> np.ndarray:
     out = img.copy()
     s = out.shape[0] / pm.px
     c, r = pm.to_pixel(np.asarray(xy)) * s

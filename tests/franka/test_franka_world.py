@@ -55,8 +55,9 @@ def test_pixel_world_mapping_within_one_pixel() -> None:
         for _ in range(12):
             x, y = rng.uniform(2 * half, WCFG.size_m - 2 * half, size=2)
             top = float(rng.uniform(0.01, 0.35))
-            vis = p.createVisualShape(p.GEOM_BOX, halfExtents=[half, half, top / 2], rgbaColor=[0, 0, 1, 1],
-                                      physicsClientId=client)
+            vis = p.createVisualShape(
+                p.GEOM_BOX, halfExtents=[half, half, top / 2], rgbaColor=[0, 0, 1, 1], physicsClientId=client
+            )
             pos = builder.table_pos(x, y, top / 2)
             markers.append((p.createMultiBody(0, -1, vis, basePosition=pos, physicsClientId=client), x, y, top))
         _, height, seg = cam.capture_raw(client)
@@ -81,8 +82,10 @@ def test_pinocchio_fk_matches_pybullet(kin: PandaKinematics) -> None:
     client = p.connect(p.DIRECT)
     try:
         robot = p.loadURDF(PANDA_URDF, useFixedBase=True, physicsClientId=client)
-        names = {p.getJointInfo(robot, j, physicsClientId=client)[12].decode(): j
-                 for j in range(p.getNumJoints(robot, physicsClientId=client))}
+        names = {
+            p.getJointInfo(robot, j, physicsClientId=client)[12].decode(): j
+            for j in range(p.getNumJoints(robot, physicsClientId=client))
+        }
         link = names[kin.frame]
         rng = np.random.default_rng(0)
         for _ in range(6):
@@ -271,4 +274,6 @@ def test_perception_recognises_the_objects_in_the_camera_frame(world: FrankaWorl
 
     for env, scene in enumerate(world.scenes):
         frame = world.frame(env)
-        assert objects_in_view(frame.rgb, frame.height, frame.pixel_map.size_m) == tuple(sorted(o.key for o in scene.objects))
+        assert objects_in_view(frame.rgb, frame.height, frame.pixel_map.size_m) == tuple(
+            sorted(o.key for o in scene.objects)
+        )

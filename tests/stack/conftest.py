@@ -71,12 +71,15 @@ def client(stack: LocalStack) -> Client:
     return Client(stack.session())
 
 
-def run_client(stack: LocalStack | None, *args: str, timeout: float = 60, connect: str | None = None) -> subprocess.CompletedProcess:
+def run_client(
+    stack: LocalStack | None, *args: str, timeout: float = 60, connect: str | None = None
+) -> subprocess.CompletedProcess:
     """lc-client as a real process."""
     env = {k: v for k, v in os.environ.items() if not k.startswith("LC_")}
     env["LC_ZENOH_CONNECT"] = connect or (stack.endpoint if stack else "tcp/127.0.0.1:1")
-    return subprocess.run([sys.executable, "-m", "services.client", *args], env=env, capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "services.client", *args], env=env, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def say_json(stack: LocalStack, text: str, *extra: str, timeout: float = 20) -> tuple[int, dict]:

@@ -59,14 +59,19 @@ def test_footprint_and_segment_clearance() -> None:
     np.testing.assert_allclose(d, [0.0, 0.01, 0.05], atol=1e-9)
     assert segment_clearance(m, (0.0, 0.25), (0.5, 0.25)) == 0.0
     assert segment_clearance(m, (0.0, 0.25 + hy + 0.02), (0.5, 0.25 + hy + 0.02)) == pytest.approx(0.02)
-    assert segment_clearance(m, (0.0, 0.25), (0.5, 0.25), signed=True) == pytest.approx(-hy, abs=1e-9)  # through the middle
+    assert segment_clearance(m, (0.0, 0.25), (0.5, 0.25), signed=True) == pytest.approx(
+        -hy, abs=1e-9
+    )  # through the middle
     assert segment_clearance(m, (0.0, 0.25 + hy - 0.01), (0.5, 0.25 + hy - 0.01), signed=True) == pytest.approx(-0.01)
 
 
 def _scene() -> Scene:
     """Mustard in the middle, spam on the left, start on the right: spam's right side is straight past the mustard."""
-    return Scene(seed=5, objects=[PlacedObject("mustard", 0.25, 0.25, 0), PlacedObject("spam", 0.08, 0.25, 0)],
-                 starts=[(0.45, 0.25)])
+    return Scene(
+        seed=5,
+        objects=[PlacedObject("mustard", 0.25, 0.25, 0), PlacedObject("spam", 0.08, 0.25, 0)],
+        starts=[(0.45, 0.25)],
+    )
 
 
 def test_stay_away_goal_is_the_one_whose_route_passes_the_object() -> None:
@@ -124,8 +129,13 @@ def test_stay_away_summary_and_comparison() -> None:
     sc = _scene()
     hy = sc.object("mustard").half_extents[1]
     start, goal = (0.45, 0.25), (0.08 + 0.0485 + 0.0049, 0.25)
-    close = np.vstack([_line(start, (0.3, 0.25 + hy + 0.01), 20), _line((0.3, 0.25 + hy + 0.01), (0.2, 0.25 + hy + 0.01), 10),
-                       _line((0.2, 0.25 + hy + 0.01), goal, 20)])
+    close = np.vstack(
+        [
+            _line(start, (0.3, 0.25 + hy + 0.01), 20),
+            _line((0.3, 0.25 + hy + 0.01), (0.2, 0.25 + hy + 0.01), 10),
+            _line((0.2, 0.25 + hy + 0.01), goal, 20),
+        ]
+    )
     wide = close.copy()
     wide[:, 1] = 0.25 + (wide[:, 1] - 0.25) * 3
     wide[-1] = goal
@@ -142,13 +152,20 @@ def test_stay_away_summary_and_comparison() -> None:
 
 
 def test_run_summary_counts() -> None:
-    rows = [{"success": True, "closest_distance": 0.01}, {"success": False, "closest_distance": 0.05}, {"success": True,
-                                                                                                         "closest_distance": 0.0}]
-    stay = [{"comparison": {"increase": 0.02, "increased": True, "reached_both": True}},
-            {"comparison": {"increase": -0.01, "increased": False, "reached_both": False}}]
+    rows = [
+        {"success": True, "closest_distance": 0.01},
+        {"success": False, "closest_distance": 0.05},
+        {"success": True, "closest_distance": 0.0},
+    ]
+    stay = [
+        {"comparison": {"increase": 0.02, "increased": True, "reached_both": True}},
+        {"comparison": {"increase": -0.01, "increased": False, "reached_both": False}},
+    ]
     s = A.summarise_run(rows, stay, 2)
     assert s["successes"] == 2 and s["scenes"] == 3 and s["passed"] and s["median_closest_distance"] == 0.01
-    assert s["stay_away_increased"] == 1 and s["stay_away_reached_both"] == 1 and s["median_stay_away_increase"] == 0.005
+    assert (
+        s["stay_away_increased"] == 1 and s["stay_away_reached_both"] == 1 and s["median_stay_away_increase"] == 0.005
+    )
     assert not A.summarise_run(rows, [], 3)["passed"]
     assert A.summarise_run([], [], 0)["success_rate"] == 0.0
 

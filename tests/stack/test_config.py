@@ -23,9 +23,18 @@ from langcost.stack.launch import ServiceSpec, load_compose, local_argv, localiz
 from langcost.stack.session import config_dict, zenoh_config
 
 ROOT = Path(__file__).resolve().parents[2]
-CONFIGS = {"zenoh": ZenohConfig, "router": RouterConfig, "sim": SimConfig, "perception": PerceptionConfig,
-           "inference": InferenceConfig, "control": ControlConfig, "world": WorldConfig, "planner": PlannerConfig,
-           "algo": Algorithm1Config, "franka": FrankaConfig}
+CONFIGS = {
+    "zenoh": ZenohConfig,
+    "router": RouterConfig,
+    "sim": SimConfig,
+    "perception": PerceptionConfig,
+    "inference": InferenceConfig,
+    "control": ControlConfig,
+    "world": WorldConfig,
+    "planner": PlannerConfig,
+    "algo": Algorithm1Config,
+    "franka": FrankaConfig,
+}
 
 
 def test_configs_from_environment(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -35,22 +44,28 @@ def test_configs_from_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     cfg = load(SimConfig, "sim", seed=3)
     assert (cfg.envs, cfg.world, cfg.seed) == (16, "franka", 3)
     assert load(SimConfig, "sim", envs=2).envs == 2  # flags win over the environment
-    assert config_dict(load(ZenohConfig, "zenoh"), "client")["connect/endpoints"] == ["tcp/10.0.0.2:7447", "tls/router:7448"]
+    assert config_dict(load(ZenohConfig, "zenoh"), "client")["connect/endpoints"] == [
+        "tcp/10.0.0.2:7447",
+        "tls/router:7448",
+    ]
 
 
-@pytest.mark.parametrize("cls,kw,field", [
-    (SimConfig, {"world": "3d"}, "world"),
-    (SimConfig, {"envs": 0}, "envs"),
-    (SimConfig, {"watchdog_ticks": 0}, "watchdog_ticks"),
-    (SimConfig, {"instance": "a b"}, "instance"),
-    (InferenceConfig, {"cost_px": 4}, "cost_px"),
-    (ControlConfig, {"envs": "0-x"}, "envs"),
-    (ControlConfig, {"lcost_queue": 0}, "lcost_queue"),
-    (PerceptionConfig, {"height_threshold_m": 0.0}, "height_threshold_m"),
-    (ZenohConfig, {"connect": "localhost"}, "connect"),
-    (ZenohConfig, {"user": "alice"}, "user"),
-    (ZenohConfig, {"tls_cert": "c.pem"}, "tls_key"),
-])
+@pytest.mark.parametrize(
+    "cls,kw,field",
+    [
+        (SimConfig, {"world": "3d"}, "world"),
+        (SimConfig, {"envs": 0}, "envs"),
+        (SimConfig, {"watchdog_ticks": 0}, "watchdog_ticks"),
+        (SimConfig, {"instance": "a b"}, "instance"),
+        (InferenceConfig, {"cost_px": 4}, "cost_px"),
+        (ControlConfig, {"envs": "0-x"}, "envs"),
+        (ControlConfig, {"lcost_queue": 0}, "lcost_queue"),
+        (PerceptionConfig, {"height_threshold_m": 0.0}, "height_threshold_m"),
+        (ZenohConfig, {"connect": "localhost"}, "connect"),
+        (ZenohConfig, {"user": "alice"}, "user"),
+        (ZenohConfig, {"tls_cert": "c.pem"}, "tls_key"),
+    ],
+)
 def test_bad_config_names_the_field(cls: type, kw: dict, field: str) -> None:
     with pytest.raises(ValueError, match=f"^{field}"):
         cls(**kw)
@@ -82,14 +97,25 @@ def test_zenoh_defaults_are_loopback_with_scouting_off() -> None:
 
 
 def test_zenoh_auth_and_tls() -> None:
-    zc = ZenohConfig(user="alice", password="secret", tls_root_ca="ca.pem", tls_cert="c.pem", tls_key="k.pem", tls_mtls=True,
-                     lease_ms=2000, connect="tls/robot-lab:7447")
+    zc = ZenohConfig(
+        user="alice",
+        password="secret",
+        tls_root_ca="ca.pem",
+        tls_cert="c.pem",
+        tls_key="k.pem",
+        tls_mtls=True,
+        lease_ms=2000,
+        connect="tls/robot-lab:7447",
+    )
     c = config_dict(zc, "client")
     assert c["transport/auth/usrpwd/user"] == "alice" and c["transport/auth/usrpwd/password"] == "secret"
     assert c["transport/link/tls/connect_certificate"] == "c.pem" and c["transport/link/tls/enable_mtls"] is True
     assert c["transport/link/tx/lease"] == 2000
     r = config_dict(ZenohConfig(dictionary_file="users.txt", tls_cert="s.pem", tls_key="s.key"), "router")
-    assert r["transport/auth/usrpwd/dictionary_file"] == "users.txt" and r["transport/link/tls/listen_private_key"] == "s.key"
+    assert (
+        r["transport/auth/usrpwd/dictionary_file"] == "users.txt"
+        and r["transport/link/tls/listen_private_key"] == "s.key"
+    )
     zenoh_config(zc, "client")
     assert zc.redacted()["password"] == "***"
     with pytest.raises(ValueError, match="mode"):
@@ -107,7 +133,7 @@ def test_compose_file_maps_onto_the_typed_configs() -> None:
             assert var in fields, f"compose.yaml: {s.name} sets {var}, which no config reads"
         for svc, cls in CONFIGS.items():  # every value parses into its config
             pre = PREFIXES[svc] + "_"
-            kw = {k[len(pre):].lower(): v for k, v in s.environment.items() if k.startswith(pre)}
+            kw = {k[len(pre) :].lower(): v for k, v in s.environment.items() if k.startswith(pre)}
             if kw:
                 types = {f.name: f.type for f in dataclasses.fields(cls)}
                 conv = {"int": int, "float": float, "str": str, "bool": lambda x: x.lower() in ("1", "true")}
@@ -118,7 +144,11 @@ def test_compose_file_maps_onto_the_typed_configs() -> None:
 
 
 def test_start_order_and_cycles(tmp_path: Path) -> None:
-    a, b, c = ServiceSpec("a", ["x"], {}, ["b"]), ServiceSpec("b", ["x"], {}, []), ServiceSpec("c", ["x"], {}, ["a", "b"])
+    a, b, c = (
+        ServiceSpec("a", ["x"], {}, ["b"]),
+        ServiceSpec("b", ["x"], {}, []),
+        ServiceSpec("c", ["x"], {}, ["a", "b"]),
+    )
     assert [s.name for s in start_order([c, a, b])] == ["b", "a", "c"]
     with pytest.raises(ValueError, match="cycle"):
         start_order([ServiceSpec("a", ["x"], {}, ["b"]), ServiceSpec("b", ["x"], {}, ["a"])])
@@ -136,6 +166,8 @@ def test_localize_rewrites_endpoints_to_loopback() -> None:
     sim = ServiceSpec("sim", ["langcost", "sim"], {"LC_ZENOH_CONNECT": "tcp/router:7447", "LC_SIM_ENVS": "4"})
     assert localize(router, 7500)["LC_ZENOH_LISTEN"] == "tcp/127.0.0.1:7500"
     env = localize(sim, 7500, {"LC_SIM_ENVS": "16"})
-    assert env["LC_ZENOH_CONNECT"] == "tcp/127.0.0.1:7500" and env["LC_SIM_ENVS"] == "16" and "LC_ZENOH_LISTEN" not in env
+    assert (
+        env["LC_ZENOH_CONNECT"] == "tcp/127.0.0.1:7500" and env["LC_SIM_ENVS"] == "16" and "LC_ZENOH_LISTEN" not in env
+    )
     assert local_argv(["langcost", "sim"])[1:] == ["-m", "langcost.cli", "sim"]
     assert local_argv(["lc-client", "alive"])[1:] == ["-m", "services.client", "alive"]

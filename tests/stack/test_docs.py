@@ -46,7 +46,7 @@ def test_the_key_table_matches_the_templates() -> None:
 
 def _bytes(v: object) -> object:
     if isinstance(v, str) and v.startswith("base64:"):
-        return base64.b64decode(v[len("base64:"):])
+        return base64.b64decode(v[len("base64:") :])
     if isinstance(v, dict):
         return {k: _bytes(x) for k, x in v.items()}
     if isinstance(v, list):
@@ -90,9 +90,14 @@ def test_field_tables_list_exactly_the_fields() -> None:
 def test_variable_table_matches_the_configs() -> None:
     rows = dict(re.findall(r"^\| `(LC_[A-Z0-9_]+)` \| ([^|]+) \|", TEXT, re.M))
     want = {}
-    for sec, cls in (("zenoh", C.ZenohConfig), ("router", C.RouterConfig), ("sim", C.SimConfig),
-                     ("perception", C.PerceptionConfig), ("inference", C.InferenceConfig),
-                     ("control", C.ControlConfig)):
+    for sec, cls in (
+        ("zenoh", C.ZenohConfig),
+        ("router", C.RouterConfig),
+        ("sim", C.SimConfig),
+        ("perception", C.PerceptionConfig),
+        ("inference", C.InferenceConfig),
+        ("control", C.ControlConfig),
+    ):
         for f in dataclasses.fields(cls):
             d = f.default
             want[C.env_var(sec, f.name)] = "(empty)" if d == "" else str(d).lower() if isinstance(d, bool) else str(d)
@@ -187,10 +192,12 @@ def _an_int_in(spec: P.Float, v: float) -> int:
     raise AssertionError(f"no int within the bounds near {v}")
 
 
-@pytest.mark.parametrize("cls,obj,name,spec", SCALAR_CASES,
-                         ids=[f"{c[1]['t']}.{c[2]}-{i}" for i, c in enumerate(SCALAR_CASES)])
-def test_numbers_take_ints_ints_refuse_floats_and_nothing_takes_bools(cls: type[P.Message], obj: dict, name: str,
-                                                                      spec: P.Spec) -> None:
+@pytest.mark.parametrize(
+    "cls,obj,name,spec", SCALAR_CASES, ids=[f"{c[1]['t']}.{c[2]}-{i}" for i, c in enumerate(SCALAR_CASES)]
+)
+def test_numbers_take_ints_ints_refuse_floats_and_nothing_takes_bools(
+    cls: type[P.Message], obj: dict, name: str, spec: P.Spec
+) -> None:
     """The *Types* rows: a number may be sent as an int, an int never as a float, and a bool is neither."""
     v = obj[name]
     if isinstance(spec, P.Float):
@@ -373,8 +380,22 @@ def test_the_error_pseudo_fields_are_documented() -> None:
     errors = TEXT.split("\n## Errors\n", 1)[1].split("\n## ", 1)[0]
     table = errors.split("| path | names |\n| --- | --- |\n", 1)[1].split("\n\n", 1)[0]
     paths = {p for row in table.splitlines() for p in re.findall(r"`([^`]+)`", row.split(" | ")[0])}
-    assert {"payload", "v", "t", "T.name", "T.name[i]", "T.name[i].sub", "T.name.dtype", "T.name.shape", "T.name.data",
-            "T", "key", "key.env", "key.entity", "key.instance"} <= paths
+    assert {
+        "payload",
+        "v",
+        "t",
+        "T.name",
+        "T.name[i]",
+        "T.name[i].sub",
+        "T.name.dtype",
+        "T.name.shape",
+        "T.name.data",
+        "T",
+        "key",
+        "key.env",
+        "key.entity",
+        "key.instance",
+    } <= paths
     assert "(empty)" in table
 
 
@@ -415,10 +436,12 @@ def test_the_key_table_says_what_each_get_sends() -> None:
 
 def test_empty_envs_says_which_envs_for_each_key() -> None:
     """One meaning per key, never a bare "all": what the serving service actually takes for an empty list."""
-    want = {"CorrectRequest": "every env inference holds an observation for",
-            "ResetRequest": "every env of the simulator",
-            "CaptureRequest": "every env of the simulator",
-            "ClearRequest": "every env this control runs"}
+    want = {
+        "CorrectRequest": "every env inference holds an observation for",
+        "ResetRequest": "every env of the simulator",
+        "CaptureRequest": "every env of the simulator",
+        "ClearRequest": "every env this control runs",
+    }
     for m in re.finditer(r"\*\*(\w+)\*\*(?: \(`t` = `(\w+)`\))?[.:]?[^\n]*\n\n(\| field \|.*?)\n\n", TEXT, re.S):
         if m.group(1) in want:
             row = re.search(r"^\| `envs` \|.*\| (.*) \|$", m.group(3), re.M)

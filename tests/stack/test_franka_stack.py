@@ -1,4 +1,4 @@
-"""The stack over the pybullet Franka world, as real processes: camera masks, a directive the hands follow, a constraint.
+"""The stack over the pybullet Franka world as real processes: camera masks, a directive the hands follow, a constraint.
 
 Two envs show scenes 0 (spam, mustard) and 1 (bleach, spam) of seed 0, so the
 directive names the spam, the object both have.

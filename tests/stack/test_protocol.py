@@ -32,28 +32,84 @@ def umap(px: int = 8) -> np.ndarray:
 
 def examples() -> list[P.Message]:
     """One valid instance of every message type."""
-    info = P.CorrectionInfo(id="abc123", text="go slower", kind="constraint", state="active", said_stamp=1.0,
-                            received_stamp=1.1, applied_stamp=1.2, inference_ms=20.0, published_stamp=1.05)
+    info = P.CorrectionInfo(
+        id="abc123",
+        text="go slower",
+        kind="constraint",
+        state="active",
+        said_stamp=1.0,
+        received_stamp=1.1,
+        applied_stamp=1.2,
+        inference_ms=20.0,
+        published_stamp=1.05,
+    )
     ack = P.Ack(env=2, ok=False, error="unknown env 2 (known envs: 0-1)")
-    pv = P.Preview(env=0, size_m=0.5, robot_xy=(0.1, 0.2), image=img(), position=fmap(), velocity=fmap(v=1.0), mask=fmap(v=0.9))
+    pv = P.Preview(
+        env=0, size_m=0.5, robot_xy=(0.1, 0.2), image=img(), position=fmap(), velocity=fmap(v=1.0), mask=fmap(v=0.9)
+    )
     return [
-        P.EnvState(env=3, tick=10, stamp=1.5, position=(0.1, 0.2), velocity=(0.0, -0.05), blocked=True, braked=False, scene_seed=3),
-        P.CameraFrame(env=0, tick=1, stamp=2.0, scene_seed=0, size_m=0.5, robot_xy=(0.25, 0.25), rgb=img(), height=fmap(v=0.03)),
-        P.Observation(env=0, tick=1, stamp=2.0, scene_seed=0, size_m=0.5, robot_xy=(0.25, 0.25), image=img(), collision=umap()),
+        P.EnvState(
+            env=3,
+            tick=10,
+            stamp=1.5,
+            position=(0.1, 0.2),
+            velocity=(0.0, -0.05),
+            blocked=True,
+            braked=False,
+            scene_seed=3,
+        ),
+        P.CameraFrame(
+            env=0, tick=1, stamp=2.0, scene_seed=0, size_m=0.5, robot_xy=(0.25, 0.25), rgb=img(), height=fmap(v=0.03)
+        ),
+        P.Observation(
+            env=0, tick=1, stamp=2.0, scene_seed=0, size_m=0.5, robot_xy=(0.25, 0.25), image=img(), collision=umap()
+        ),
         P.Command(env=1, tick=5, stamp=3.0, accel=(0.3, -0.3)),
-        P.LanguageCostMsg(env=0, id="abc123", text="go left", kind="goal", position=fmap(), velocity=fmap(v=1.0), mask=umap(),
-                          said_stamp=1.0, received_stamp=1.001, published_stamp=1.03, inference_ms=29.0),
+        P.LanguageCostMsg(
+            env=0,
+            id="abc123",
+            text="go left",
+            kind="goal",
+            position=fmap(),
+            velocity=fmap(v=1.0),
+            mask=umap(),
+            said_stamp=1.0,
+            received_stamp=1.001,
+            published_stamp=1.03,
+            inference_ms=29.0,
+        ),
         info,
-        P.Status(env=0, tick=9, stamp=4.0, mode="directive", goal=(0.4, 0.1), position=(0.2, 0.2), distance_to_goal=0.28,
-                 reached=False, language_cost=0.7, active=("abc123",), corrections=(info,), observed=True),
+        P.Status(
+            env=0,
+            tick=9,
+            stamp=4.0,
+            mode="directive",
+            goal=(0.4, 0.1),
+            position=(0.2, 0.2),
+            distance_to_goal=0.28,
+            reached=False,
+            language_cost=0.7,
+            active=("abc123",),
+            corrections=(info,),
+            observed=True,
+        ),
         P.CorrectRequest(id="abc123", text="go to the left of the bleach", envs=(0, 1), stamp=1.0),
         ack,
         pv,
-        P.CorrectReply(id="abc123", acks=(ack,), inference_ms=5.0, received_stamp=1.0, published_stamp=1.1, batch=2, previews=(pv,)),
+        P.CorrectReply(
+            id="abc123", acks=(ack,), inference_ms=5.0, received_stamp=1.0, published_stamp=1.1, batch=2, previews=(pv,)
+        ),
         P.ErrorReply(error="payload: empty", field="payload"),
         P.SceneObject(key="bleach", x=0.1, y=0.2, yaw_deg=90),
-        P.SceneInfo(env=0, tick=3, scene_seed=0, size_m=0.5, objects=(P.SceneObject(key="mug", x=0.3, y=0.3, yaw_deg=0),),
-                    start=(0.1, 0.1), trajectory=np.zeros((4, 2), np.float32)),
+        P.SceneInfo(
+            env=0,
+            tick=3,
+            scene_seed=0,
+            size_m=0.5,
+            objects=(P.SceneObject(key="mug", x=0.3, y=0.3, yaw_deg=0),),
+            start=(0.1, 0.1),
+            trajectory=np.zeros((4, 2), np.float32),
+        ),
         P.ResetRequest(seed=7, envs=()),
         P.ResetReply(envs=(0, 1), seeds=(7, 8)),
         P.CaptureRequest(envs=(1,)),
@@ -123,14 +179,17 @@ def test_version_and_type_tag() -> None:
         P.decode_any(pack({**d, "t": "nope"}))
 
 
-@pytest.mark.parametrize("payload,field", [
-    (b"", "payload"),
-    (b"\xc1", "payload"),  # reserved msgpack byte
-    (b"\x92\x01\x02", "payload"),  # a list, not a map
-    (b"\x81\xa1v\x01\x00", "payload"),  # trailing bytes
-    (b"\x81\xa3abc\xa3\xff\xfe\xfd", "payload"),  # invalid UTF-8 in a string
-    (bytes(range(256)), "payload"),
-])
+@pytest.mark.parametrize(
+    "payload,field",
+    [
+        (b"", "payload"),
+        (b"\xc1", "payload"),  # reserved msgpack byte
+        (b"\x92\x01\x02", "payload"),  # a list, not a map
+        (b"\x81\xa1v\x01\x00", "payload"),  # trailing bytes
+        (b"\x81\xa3abc\xa3\xff\xfe\xfd", "payload"),  # invalid UTF-8 in a string
+        (bytes(range(256)), "payload"),
+    ],
+)
 def test_malformed_bytes(payload: bytes, field: str) -> None:
     with pytest.raises(P.ProtocolError) as e:
         P.Command.decode(payload)
@@ -143,19 +202,22 @@ def state_wire(**changes: object) -> bytes:
     return pack(d)
 
 
-@pytest.mark.parametrize("changes,field,problem", [
-    ({"env": "3"}, "state.env", "integer"),
-    ({"env": True}, "state.env", "integer"),
-    ({"env": -1}, "state.env", "outside"),
-    ({"env": 70000}, "state.env", "outside"),
-    ({"tick": 1.5}, "state.tick", "integer"),
-    ({"stamp": "now"}, "state.stamp", "number"),
-    ({"position": [0.1]}, "state.position", "2 numbers"),
-    ({"position": [0.1, float("nan")]}, "state.position[1]", "not finite"),
-    ({"velocity": [float("inf"), 0.0]}, "state.velocity[0]", "not finite"),
-    ({"blocked": 1}, "state.blocked", "bool"),
-    ({"position": {"x": 1}}, "state.position", "2 numbers"),
-])
+@pytest.mark.parametrize(
+    "changes,field,problem",
+    [
+        ({"env": "3"}, "state.env", "integer"),
+        ({"env": True}, "state.env", "integer"),
+        ({"env": -1}, "state.env", "outside"),
+        ({"env": 70000}, "state.env", "outside"),
+        ({"tick": 1.5}, "state.tick", "integer"),
+        ({"stamp": "now"}, "state.stamp", "number"),
+        ({"position": [0.1]}, "state.position", "2 numbers"),
+        ({"position": [0.1, float("nan")]}, "state.position[1]", "not finite"),
+        ({"velocity": [float("inf"), 0.0]}, "state.velocity[0]", "not finite"),
+        ({"blocked": 1}, "state.blocked", "bool"),
+        ({"position": {"x": 1}}, "state.position", "2 numbers"),
+    ],
+)
 def test_wrong_types_and_values(changes: dict, field: str, problem: str) -> None:
     with pytest.raises(P.ProtocolError) as e:
         P.EnvState.decode(state_wire(**changes))
@@ -168,17 +230,20 @@ def frame_wire(**rgb_changes: object) -> bytes:
     return pack(d)
 
 
-@pytest.mark.parametrize("changes,field,problem", [
-    ({"dtype": "float64"}, "camera.rgb.dtype", "expected uint8"),
-    ({"dtype": 3}, "camera.rgb.dtype", "expected uint8"),
-    ({"shape": [8, 8]}, "camera.rgb", "3 dimensions"),
-    ({"shape": [8, 8, 4]}, "camera.rgb", "dimension 2 must be 3"),
-    ({"shape": [8, 4, 3]}, "camera.rgb", "square"),
-    ({"shape": [100_000, 100_000, 3]}, "camera.rgb", "expected 1..2048"),
-    ({"shape": [8, -1, 3]}, "camera.rgb.shape", "non-negative"),
-    ({"data": b"\x00" * 10}, "camera.rgb.data", "needs 192"),
-    ({"data": "not bytes"}, "camera.rgb.data", "expected bytes"),
-])
+@pytest.mark.parametrize(
+    "changes,field,problem",
+    [
+        ({"dtype": "float64"}, "camera.rgb.dtype", "expected uint8"),
+        ({"dtype": 3}, "camera.rgb.dtype", "expected uint8"),
+        ({"shape": [8, 8]}, "camera.rgb", "3 dimensions"),
+        ({"shape": [8, 8, 4]}, "camera.rgb", "dimension 2 must be 3"),
+        ({"shape": [8, 4, 3]}, "camera.rgb", "square"),
+        ({"shape": [100_000, 100_000, 3]}, "camera.rgb", "expected 1..2048"),
+        ({"shape": [8, -1, 3]}, "camera.rgb.shape", "non-negative"),
+        ({"data": b"\x00" * 10}, "camera.rgb.data", "needs 192"),
+        ({"data": "not bytes"}, "camera.rgb.data", "expected bytes"),
+    ],
+)
 def test_bad_arrays(changes: dict, field: str, problem: str) -> None:
     with pytest.raises(P.ProtocolError) as e:
         P.CameraFrame.decode(frame_wire(**changes))
@@ -203,7 +268,9 @@ def test_array_map_shape_and_nonfinite() -> None:
 
 def test_mask_values_and_strings() -> None:
     with pytest.raises(P.ProtocolError, match="values must be 0 or 1"):
-        P.Observation(env=0, tick=0, stamp=0, size_m=0.5, robot_xy=(0, 0), image=img(), collision=np.full((8, 8), 7, np.uint8))
+        P.Observation(
+            env=0, tick=0, stamp=0, size_m=0.5, robot_xy=(0, 0), image=img(), collision=np.full((8, 8), 7, np.uint8)
+        )
     with pytest.raises(P.ProtocolError) as e:
         P.CorrectRequest(id="a", text="x" * (1024 * 1024))
     assert e.value.field == "correct.text"
@@ -261,8 +328,18 @@ def test_keys_and_patterns() -> None:
         assert P.which_key(k) == name
 
 
-@pytest.mark.parametrize("key_expr", ["lc/env/abc/cmd", "lc/env/-1/cmd", "lc/env/01/cmd", "lc/env/99999999/cmd",
-                                      "lc/env/1/cmd/extra", "xx/env/1/cmd", "lc/env//cmd"])
+@pytest.mark.parametrize(
+    "key_expr",
+    [
+        "lc/env/abc/cmd",
+        "lc/env/-1/cmd",
+        "lc/env/01/cmd",
+        "lc/env/99999999/cmd",
+        "lc/env/1/cmd/extra",
+        "xx/env/1/cmd",
+        "lc/env//cmd",
+    ],
+)
 def test_bad_keys(key_expr: str) -> None:
     with pytest.raises(P.ProtocolError):
         P.env_of("cmd", key_expr)

@@ -39,17 +39,26 @@ class StandIn:
         self.applied: dict[int, P.CorrectionInfo] = {}
         self.status_gets: list[str] = []
         self.lock = threading.Lock()
-        self.decls = [session.declare_queryable(P.key("correct"), self.on_correct),
-                      session.declare_queryable(P.pattern("status"), self.on_status)]
+        self.decls = [
+            session.declare_queryable(P.key("correct"), self.on_correct),
+            session.declare_queryable(P.pattern("status"), self.on_status),
+        ]
         self.tokens = [session.liveliness().declare_token(P.key("alive", entity="env", instance=str(e))) for e in envs]
         for entity in ("inference", "control"):
             self.tokens.append(session.liveliness().declare_token(P.key("alive", entity=entity, instance="0")))
 
     def status(self, env: int) -> P.Status:
         c = self.applied.get(env)
-        return P.Status(env=env, tick=1, stamp=time.time(), mode="language_goal" if c else "idle", position=(0.2, 0.2),
-                        active=(c.id,) if c is not None and c.state == "active" else (),
-                        corrections=(c,) if c is not None else (), observed=True)
+        return P.Status(
+            env=env,
+            tick=1,
+            stamp=time.time(),
+            mode="language_goal" if c else "idle",
+            position=(0.2, 0.2),
+            active=(c.id,) if c is not None and c.state == "active" else (),
+            corrections=(c,) if c is not None else (),
+            observed=True,
+        )
 
     def on_correct(self, query: Any) -> None:
         with query:
@@ -67,9 +76,15 @@ class StandIn:
                 if e in self.never:
                     continue
                 with self.lock:
-                    self.applied[e] = P.CorrectionInfo(id=req.id, text=req.text.strip(), kind="goal", state=self.state,
-                                                       said_stamp=req.stamp, received_stamp=time.time(),
-                                                       applied_stamp=time.time())
+                    self.applied[e] = P.CorrectionInfo(
+                        id=req.id,
+                        text=req.text.strip(),
+                        kind="goal",
+                        state=self.state,
+                        said_stamp=req.stamp,
+                        received_stamp=time.time(),
+                        applied_stamp=time.time(),
+                    )
                 if e in self.published:  # control publishes the moment it applies, before inference replies
                     self.s.put(P.key("status", env=e), self.status(e).encode())
             reply = P.CorrectReply(id=req.id, acks=tuple(acks), received_stamp=time.time(), published_stamp=time.time())
@@ -189,7 +204,7 @@ def test_client_say_follows_the_documented_sequence(client_session: Any, stand_i
 def test_the_suggested_timeout_is_client_says_default() -> None:
     assert inspect.signature(Client.say).parameters["timeout"].default == 10.0
     assert "10 s" in TEXT.split("### Say until applied", 1)[1].split("\n## ", 1)[0]
-    assert 'timeout=10.0' in CODE["say"]
+    assert "timeout=10.0" in CODE["say"]
 
 
 def test_empty_envs_on_correct_means_every_env_with_an_observation() -> None:
@@ -201,7 +216,16 @@ def test_empty_envs_on_correct_means_every_env_with_an_observation() -> None:
 
     core = InferenceCore(None, InferenceConfig())  # type: ignore[arg-type]
     core.on_state(P.EnvState(env=5, tick=1, stamp=1.0, position=(0.1, 0.1), velocity=(0.0, 0.0)))
-    core.on_observation(P.Observation(env=2, tick=1, stamp=1.0, size_m=0.5, robot_xy=(0.1, 0.1),
-                                      image=np.zeros((4, 4, 3), np.uint8), collision=np.zeros((4, 4), np.uint8)))
+    core.on_observation(
+        P.Observation(
+            env=2,
+            tick=1,
+            stamp=1.0,
+            size_m=0.5,
+            robot_xy=(0.1, 0.1),
+            image=np.zeros((4, 4, 3), np.uint8),
+            collision=np.zeros((4, 4), np.uint8),
+        )
+    )
     assert core.targets(P.CorrectRequest(id="a", text="go slower")) == [2]
     assert core.known_envs() == {2, 5}

@@ -68,7 +68,9 @@ def test_say_applies_the_directive_and_the_robots_respond(stack: LocalStack, cli
         if kind == "goal":
             assert st.mode == "language_goal"
             maps = client.costmaps(st.env)
-            assert maps is not None and float(np.asarray(maps.goal).max()) > 0  # the directive's cost is what control plans with
+            assert (
+                maps is not None and float(np.asarray(maps.goal).max()) > 0
+            )  # the directive's cost is what control plans with
     time.sleep(2.0)
     after_cmds = mean_accel(collect(stack, "cmd", P.Command, 1.0))
     after = states_now(stack)
@@ -166,12 +168,28 @@ def test_client_commands(stack: LocalStack, client: Client, tmp_path: Path) -> N
 
 def junk_payloads(rng: random.Random, msg: P.Message | None, n: int) -> list[bytes]:
     """Random bytes, wrong types, missing fields, huge arrays, invalid UTF-8, 1 MB text, NaN, env mismatches."""
-    out: list[bytes] = [b"", b"\xc1", b"\xa3\xff\xfe\xfd", msgpack.packb([1, 2, 3]), msgpack.packb("state"),
-                        msgpack.packb({"v": 1, "t": "correct", "id": "x", "text": "y" * (1024 * 1024), "envs": [0],
-                                       "stamp": 0.0, "preview": False}),
-                        msgpack.packb({"v": 1, "t": "camera", "rgb": {"dtype": "uint8", "shape": [100000, 100000, 3], "data": b""}}),
-                        msgpack.packb({"v": 1, "t": "lcost", "text": b"\xff" * 10}),
-                        msgpack.packb({"v": 9}), b"\x81\xa1v\x01" + bytes(2 * 1024 * 1024)]
+    out: list[bytes] = [
+        b"",
+        b"\xc1",
+        b"\xa3\xff\xfe\xfd",
+        msgpack.packb([1, 2, 3]),
+        msgpack.packb("state"),
+        msgpack.packb(
+            {
+                "v": 1,
+                "t": "correct",
+                "id": "x",
+                "text": "y" * (1024 * 1024),
+                "envs": [0],
+                "stamp": 0.0,
+                "preview": False,
+            }
+        ),
+        msgpack.packb({"v": 1, "t": "camera", "rgb": {"dtype": "uint8", "shape": [100000, 100000, 3], "data": b""}}),
+        msgpack.packb({"v": 1, "t": "lcost", "text": b"\xff" * 10}),
+        msgpack.packb({"v": 9}),
+        b"\x81\xa1v\x01" + bytes(2 * 1024 * 1024),
+    ]
     if msg is not None:
         good = msgpack.unpackb(msg.encode(), raw=False)
         mutated: list[bytes] = []
@@ -186,15 +204,21 @@ def junk_payloads(rng: random.Random, msg: P.Message | None, n: int) -> list[byt
                 mutated.append(msgpack.packb({**good, k: {**v, "dtype": "float64"}}, use_bin_type=True))
                 mutated.append(msgpack.packb({**good, k: {**v, "shape": [3000, 3000]}}, use_bin_type=True))
                 mutated.append(msgpack.packb({**good, k: {**v, "data": v["data"][:-1]}}, use_bin_type=True))
-                mutated.append(msgpack.packb({**good, k: {"dtype": "uint8", "shape": [1024, 1024, 3],
-                                                          "data": bytes(1024 * 1024 * 3 - 1)}}, use_bin_type=True))
+                mutated.append(
+                    msgpack.packb(
+                        {**good, k: {"dtype": "uint8", "shape": [1024, 1024, 3], "data": bytes(1024 * 1024 * 3 - 1)}},
+                        use_bin_type=True,
+                    )
+                )
         for m in mutated:  # keep only what really is malformed (a None may be a valid optional)
             try:
                 type(msg).decode(m)
             except P.ProtocolError:
                 out.append(m)
         if "env" in good:
-            out.append(msgpack.packb({**good, "env": 2}, use_bin_type=True))  # valid, but disagrees with the key's env 1
+            out.append(
+                msgpack.packb({**good, "env": 2}, use_bin_type=True)
+            )  # valid, but disagrees with the key's env 1
     while len(out) < n:
         out.append(bytes(rng.getrandbits(8) for _ in range(rng.choice([1, 7, 64, 300]))))
     return out[:n]
@@ -209,8 +233,19 @@ def sample_messages() -> dict[str, P.Message]:
         "state": P.EnvState(env=1, tick=0, stamp=1, position=(0.1, 0.1), velocity=(0, 0), scene_seed=100 + 1),
         "camera": P.CameraFrame(env=1, tick=0, stamp=1, size_m=0.5, robot_xy=(0, 0), rgb=img, height=f, scene_seed=101),
         "observation": P.Observation(env=1, tick=0, stamp=1, size_m=0.5, robot_xy=(0, 0), image=img, collision=u),
-        "lcost": P.LanguageCostMsg(env=1, id="junk", text="x", kind="goal", position=f, velocity=f, mask=u, said_stamp=0,
-                                   received_stamp=0, published_stamp=0, inference_ms=0),
+        "lcost": P.LanguageCostMsg(
+            env=1,
+            id="junk",
+            text="x",
+            kind="goal",
+            position=f,
+            velocity=f,
+            mask=u,
+            said_stamp=0,
+            received_stamp=0,
+            published_stamp=0,
+            inference_ms=0,
+        ),
         "correct": P.CorrectRequest(id="junk", text="go left", envs=(1,)),
         "reset": P.ResetRequest(seed=1),
         "capture": P.CaptureRequest(envs=(1,)),
@@ -221,11 +256,20 @@ def sample_messages() -> dict[str, P.Message]:
 
 # (key name, entity whose input it is, tag counted, subscriber stream or queryable)
 READ_KEYS = [
-    ("cmd", ["sim"], "sub"), ("state", ["perception", "inference", "control"], "sub"), ("camera", ["perception"], "sub"),
-    ("observation", ["inference", "control"], "sub"), ("lcost", ["control"], "sub"),
-    ("scene", ["sim"], "query"), ("reset", ["sim"], "query"), ("capture", ["sim"], "query"), ("latest", ["perception"], "query"),
-    ("correct", ["inference"], "query"), ("goal", ["control"], "query"), ("clear", ["control"], "query"),
-    ("status", ["control"], "query"), ("costmap", ["control"], "query"),
+    ("cmd", ["sim"], "sub"),
+    ("state", ["perception", "inference", "control"], "sub"),
+    ("camera", ["perception"], "sub"),
+    ("observation", ["inference", "control"], "sub"),
+    ("lcost", ["control"], "sub"),
+    ("scene", ["sim"], "query"),
+    ("reset", ["sim"], "query"),
+    ("capture", ["sim"], "query"),
+    ("latest", ["perception"], "query"),
+    ("correct", ["inference"], "query"),
+    ("goal", ["control"], "query"),
+    ("clear", ["control"], "query"),
+    ("status", ["control"], "query"),
+    ("costmap", ["control"], "query"),
 ]
 
 
@@ -263,7 +307,9 @@ def test_malformed_input_on_every_key_is_rejected_counted_and_survived(stack: Lo
         time.sleep(0.2)
     with lock:
         for name, got in replies.items():
-            assert len(got) >= (15 if name == "reset" else 40), f"{name}: {len(got)} replies, every bad query must be answered"
+            assert len(got) >= (15 if name == "reset" else 40), (
+                f"{name}: {len(got)} replies, every bad query must be answered"
+            )
             assert all(got), f"{name}: a malformed query got an ok reply"
     time.sleep(1.0)
     for n in P.SERVICES:
@@ -295,8 +341,13 @@ def test_inference_killed_while_say_waits(stack: LocalStack, client: Client) -> 
     stack.signal("inference", signal.SIGSTOP)  # hung: the request waits
     try:
         t0 = time.monotonic()
-        proc = subprocess.Popen([sys.executable, "-m", "services.client", "say", "go slower", "--timeout", "8"], env=env,
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "services.client", "say", "go slower", "--timeout", "8"],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         time.sleep(2.0)
         assert proc.poll() is None, "say returned before inference answered"
         stack.kill("inference")

@@ -121,10 +121,14 @@ def test_perception_uses_the_newest_robot_position() -> None:
     frame = s.camera(0)
     obs = core.on_frame(frame)
     assert obs.robot_xy == frame.robot_xy
-    st = P.EnvState(env=0, tick=frame.tick + 3, stamp=1, position=(0.11, 0.22), velocity=(0, 0), scene_seed=frame.scene_seed)
+    st = P.EnvState(
+        env=0, tick=frame.tick + 3, stamp=1, position=(0.11, 0.22), velocity=(0, 0), scene_seed=frame.scene_seed
+    )
     core.on_state(st)
     assert core.latest(0).robot_xy == (0.11, 0.22)
-    old = st.replace(tick=0, position=(0.3, 0.3), scene_seed=frame.scene_seed + 1)  # another scene: not this frame's robot
+    old = st.replace(
+        tick=0, position=(0.3, 0.3), scene_seed=frame.scene_seed + 1
+    )  # another scene: not this frame's robot
     core.on_state(old)
     assert core.latest(0).robot_xy == frame.robot_xy
     assert core.latest(1) is None
@@ -150,8 +154,9 @@ class FakePredictor:
             return Intent(text, "left_of", "bleach", 0.9, 0.9)
         return None
 
-    def predict(self, text: str, images: np.ndarray, robot_xy: np.ndarray, size_m: float = 0.5,
-                intent: Intent | None = None) -> list[Prediction]:
+    def predict(
+        self, text: str, images: np.ndarray, robot_xy: np.ndarray, size_m: float = 0.5, intent: Intent | None = None
+    ) -> list[Prediction]:
         self.calls.append((text, len(images)))
         if self.fail:
             raise RuntimeError("out of memory")
@@ -159,14 +164,29 @@ class FakePredictor:
         for _ in images:
             mask = np.ones((16, 16), np.float32) if "slow" in text else np.eye(16, dtype=np.float32)
             kind = "constraint" if "slow" in text else "goal"
-            out.append(Prediction(position=np.full((16, 16), 0.3, np.float32), velocity=np.full((16, 16), 0.5, np.float32),
-                                  mask=mask, kind=kind))
+            out.append(
+                Prediction(
+                    position=np.full((16, 16), 0.3, np.float32),
+                    velocity=np.full((16, 16), 0.5, np.float32),
+                    mask=mask,
+                    kind=kind,
+                )
+            )
         return out
 
 
 def obs(env: int, tick: int = 1, px: int = 32, objects: tuple[str, ...] = ()) -> P.Observation:
-    return P.Observation(env=env, tick=tick, stamp=1.0, scene_seed=env, size_m=0.5, robot_xy=(0.1, 0.1),
-                         image=np.zeros((px, px, 3), np.uint8), collision=np.zeros((px, px), np.uint8), objects=objects)
+    return P.Observation(
+        env=env,
+        tick=tick,
+        stamp=1.0,
+        scene_seed=env,
+        size_m=0.5,
+        robot_xy=(0.1, 0.1),
+        image=np.zeros((px, px, 3), np.uint8),
+        collision=np.zeros((px, px), np.uint8),
+        objects=objects,
+    )
 
 
 def inference(n: int = 3, fail: bool = False) -> tuple[InferenceCore, FakePredictor]:
@@ -264,8 +284,14 @@ def test_fmt_envs() -> None:
 
 def control(envs: list[int] | None = None) -> ControlCore:
     t = [1000.0]
-    core = ControlCore(envs or [0, 1], ControlConfig(map_px=32, status_every=3), PlannerConfig(particles=32, horizon=8, knots=4),
-                       WORLD, Algorithm1Config(), clock=lambda: t[0])
+    core = ControlCore(
+        envs or [0, 1],
+        ControlConfig(map_px=32, status_every=3),
+        PlannerConfig(particles=32, horizon=8, knots=4),
+        WORLD,
+        Algorithm1Config(),
+        clock=lambda: t[0],
+    )
     core._t = t  # type: ignore[attr-defined]
     return core
 
@@ -276,9 +302,19 @@ def state(env: int, tick: int = 1, xy: tuple[float, float] = (0.1, 0.1), seed: i
 
 def lcost(env: int, cid: str, kind: str, px: int = 16) -> P.LanguageCostMsg:
     mask = np.ones((px, px), np.uint8) if kind == "constraint" else np.eye(px, dtype=np.uint8)
-    return P.LanguageCostMsg(env=env, id=cid, text=f"text {cid}", kind=kind, position=np.full((px, px), 0.2, np.float32),
-                             velocity=np.full((px, px), 0.5, np.float32), mask=mask, said_stamp=990.0, received_stamp=990.1,
-                             published_stamp=990.2, inference_ms=30.0)
+    return P.LanguageCostMsg(
+        env=env,
+        id=cid,
+        text=f"text {cid}",
+        kind=kind,
+        position=np.full((px, px), 0.2, np.float32),
+        velocity=np.full((px, px), 0.5, np.float32),
+        mask=mask,
+        said_stamp=990.0,
+        received_stamp=990.1,
+        published_stamp=990.2,
+        inference_ms=30.0,
+    )
 
 
 def test_lcost_applied_once_per_id_and_constraints_stack() -> None:
@@ -343,7 +379,9 @@ def test_step_waits_for_all_states_or_the_timeout_and_holds_unobserved_envs() ->
     core.on_state(state(0, tick=5))
     core.on_state(state(1, tick=5))
     cmds = core.step()
-    assert cmds[0].accel == pytest.approx((-0.3, 0.0))  # observed, but idle (no goal, no directive): it brakes and holds
+    assert cmds[0].accel == pytest.approx(
+        (-0.3, 0.0)
+    )  # observed, but idle (no goal, no directive): it brakes and holds
     core.set_goal(0, (0.4, 0.4))
     core.on_state(state(0, tick=6))
     core.on_state(state(1, tick=6))

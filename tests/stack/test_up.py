@@ -26,8 +26,13 @@ def start_up(tmp_path: Path, *args: str) -> tuple[subprocess.Popen, Path, int]:
     if os.environ.get("LANGCOST_TEST_CHECKPOINT"):
         env["LC_INFERENCE_CHECKPOINT"] = os.environ["LANGCOST_TEST_CHECKPOINT"]
     with open(log, "wb") as f:
-        proc = subprocess.Popen([sys.executable, "-m", "langcost.cli", "up", "--port", str(port), *args], env=env, stdout=f,
-                                stderr=subprocess.STDOUT, start_new_session=True)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "langcost.cli", "up", "--port", str(port), *args],
+            env=env,
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
     return proc, log, port
 
 
@@ -93,8 +98,17 @@ def test_up_names_the_service_that_died(tmp_path: Path) -> None:
 
 
 def test_demo_broadcasts_a_correction_and_stops_the_stack(tmp_path: Path) -> None:
-    proc, log, _ = start_up(tmp_path, "--envs", "2", "--demo", "go to the left of the bleach", "--demo-then", "go slower",
-                            "--demo-watch", "2")
+    proc, log, _ = start_up(
+        tmp_path,
+        "--envs",
+        "2",
+        "--demo",
+        "go to the left of the bleach",
+        "--demo-then",
+        "go slower",
+        "--demo-watch",
+        "2",
+    )
     try:
         rc = proc.wait(timeout=240)
     finally:

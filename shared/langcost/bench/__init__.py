@@ -24,8 +24,13 @@ def run(target: str, args: argparse.Namespace) -> dict:
     import torch
 
     torch.set_num_threads(2)
-    meta = {"target": target, "torch": torch.__version__, "threads": torch.get_num_threads(), "machine": platform.machine(),
-            "repeats": args.repeats}
+    meta = {
+        "target": target,
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+        "machine": platform.machine(),
+        "repeats": args.repeats,
+    }
     if target == "planner":
         from langcost.bench.planner import bench_planner
 

@@ -42,7 +42,9 @@ def bench_franka(
         ik_ms = median_ms(lambda: kin.solve(q, near, DOWN), repeats, warmup=WARMUP)
         ik_iters = kin.solve(q, near, DOWN).iterations
         far = world.to_base(centre)
-        ik_reset_ms = median_ms(lambda: kin.solve(kin.home, far, DOWN, iterations=fcfg.ik_reset_iterations), repeats, warmup=WARMUP)
+        ik_reset_ms = median_ms(
+            lambda: kin.solve(kin.home, far, DOWN, iterations=fcfg.ik_reset_iterations), repeats, warmup=WARMUP
+        )
 
         # a slow circle around the centre: every step is a real move, and the hands stay in reach
         k = [0]

@@ -21,8 +21,11 @@ def bench_inference(repeats: int, model: str | None, precision: str = "auto") ->
     text = "go to the left of the bleach"
     out: dict[str, object] = {"model_px": pred.px, "precision": pred.precision}
     for n in (1, 16, 64):
-        out[f"latency_ms_{n}env" if n < 64 else "latency_ms_64env_batched"] = median_ms(lambda n=n: pred.predict(text, ims[:n], xy[:n]), repeats)
-    out["latency_ms_64env_sequential"] = median_ms(lambda: [pred.predict(text, ims[i : i + 1], xy[i : i + 1]) for i in range(64)],
-                                                   max(3, repeats // 4), warmup=1)
+        out[f"latency_ms_{n}env" if n < 64 else "latency_ms_64env_batched"] = median_ms(
+            lambda n=n: pred.predict(text, ims[:n], xy[:n]), repeats
+        )
+    out["latency_ms_64env_sequential"] = median_ms(
+        lambda: [pred.predict(text, ims[i : i + 1], xy[i : i + 1]) for i in range(64)], max(3, repeats // 4), warmup=1
+    )
     out["batching_gain_64"] = out["latency_ms_64env_sequential"] / out["latency_ms_64env_batched"]  # type: ignore[operator]
     return out

@@ -25,8 +25,13 @@ def _controllers(n: int, with_language: bool) -> tuple[BatchedController, np.nda
         ctl.set_goal(i, (g.x, g.y))
         if with_language:
             px = wcfg.image_px
-            lc = LanguageCost(f"bench-{i}", "bench", rng.random((px, px), dtype=np.float32), np.ones((px, px), np.float32),
-                              (rng.random((px, px)) > 0.7).astype(np.float32))
+            lc = LanguageCost(
+                f"bench-{i}",
+                "bench",
+                rng.random((px, px), dtype=np.float32),
+                np.ones((px, px), np.float32),
+                (rng.random((px, px)) > 0.7).astype(np.float32),
+            )
             ctl.apply(i, lc)
     return ctl, states
 
@@ -69,9 +74,18 @@ def bench_pytorch_mppi(n: int, repeats: int) -> float:
         coll = sample_maps(maps, s[..., 0:1], s[..., 1:2], wcfg.size_m)[:, 0, :, 0]
         return (d + 10 * coll).reshape(-1)
 
-    ctl = MPPI_Batched(dynamics, cost, 4, torch.eye(2) * (0.3 * wcfg.a_max) ** 2, num_envs=n, num_samples=k,
-                       horizon=pcfg.horizon, lambda_=pcfg.temperature, u_min=torch.full((2,), -wcfg.a_max),
-                       u_max=torch.full((2,), wcfg.a_max))
+    ctl = MPPI_Batched(
+        dynamics,
+        cost,
+        4,
+        torch.eye(2) * (0.3 * wcfg.a_max) ** 2,
+        num_envs=n,
+        num_samples=k,
+        horizon=pcfg.horizon,
+        lambda_=pcfg.temperature,
+        u_min=torch.full((2,), -wcfg.a_max),
+        u_max=torch.full((2,), wcfg.a_max),
+    )
     states = torch.zeros(n, 4)
     states[:, :2] = torch.tensor([s.starts[0] for s in scenes])
     return median_ms(lambda: ctl.command(states), repeats, warmup=2)

@@ -37,7 +37,9 @@ TEXTS = ("go left", "go slower", "go up a little", "move to the right a bit", "m
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="langcost bench stack", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="langcost bench stack", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--envs", default="1,16,64", help="comma-separated stack sizes (default 1,16,64)")
     p.add_argument("--repeats", type=int, default=15, help="corrections per size (default 15)")
     p.add_argument("--timeout", type=float, default=30.0, help="per correction, seconds")
@@ -92,8 +94,14 @@ def bench_size(n: int, repeats: int, timeout: float, workdir: Path, checkpoint: 
         raise RuntimeError(f"{n} envs: every correction failed: {failures[:2]}")
     med = {k: round(statistics.median(r[k] for r in rows), 2) for k in rows[0]}
     p90 = sorted(r["say_to_applied_ms"] for r in rows)[max(0, int(0.9 * len(rows)) - 1)]
-    return {"median": med, "p90_say_to_applied_ms": round(p90, 2), "ok": len(rows), "failed": len(failures),
-            "failures": failures[:3], "startup_s": round(startup_s, 1)}
+    return {
+        "median": med,
+        "p90_say_to_applied_ms": round(p90, 2),
+        "ok": len(rows),
+        "failed": len(failures),
+        "failures": failures[:3],
+        "startup_s": round(startup_s, 1),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -106,16 +114,24 @@ def main(argv: list[str] | None = None) -> int:
         print(f"langcost bench stack: --envs {a.envs!r}: expected sizes like 1,16,64", file=sys.stderr)
         return 2
     workdir, tmp = workdir_or_temp(a.workdir, "lc-bench-stack-")
-    out: dict[str, Any] = {"say_to_applied_ms": {}, "breakdown": {}, "repeats": a.repeats,
-                           "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()}}
+    out: dict[str, Any] = {
+        "say_to_applied_ms": {},
+        "breakdown": {},
+        "repeats": a.repeats,
+        "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()},
+    }
     try:
         for n in sizes:
             print(f"bench stack: {n} envs ...", file=sys.stderr, flush=True)
             r = bench_size(n, a.repeats, a.timeout, workdir, a.checkpoint)
             out["say_to_applied_ms"][str(n)] = r["median"]["say_to_applied_ms"]
             out["breakdown"][str(n)] = r
-            print(f"bench stack: {n} envs: say -> applied {r['median']['say_to_applied_ms']:.1f} ms median "
-                  f"({r['ok']} ok, {r['failed']} failed)", file=sys.stderr, flush=True)
+            print(
+                f"bench stack: {n} envs: say -> applied {r['median']['say_to_applied_ms']:.1f} ms median "
+                f"({r['ok']} ok, {r['failed']} failed)",
+                file=sys.stderr,
+                flush=True,
+            )
     except (RuntimeError, TimeoutError) as e:
         print(f"langcost bench stack: {e}", file=sys.stderr)
         return 1

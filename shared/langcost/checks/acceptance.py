@@ -35,7 +35,9 @@ MIN_GOAL_CLEARANCE_M = 0.06  # a stay-away task's goal keeps this far from the o
 # ---- scenes and their goals ------------------------------------------------------
 
 
-def true_goal(scene: Scene, goal_type: str, obj: str | None, start: tuple[float, float] | None = None) -> tuple[float, float] | None:
+def true_goal(
+    scene: Scene, goal_type: str, obj: str | None, start: tuple[float, float] | None = None
+) -> tuple[float, float] | None:
     """xy of the goal of ``goal_type`` (``left_of``, ``behind``, ``go_up`` ...) at ``obj`` in ``scene``, or None.
 
     Edge goals come from :meth:`Scene.edge_goals` (kept only inside the
@@ -49,15 +51,23 @@ def true_goal(scene: Scene, goal_type: str, obj: str | None, start: tuple[float,
     return None
 
 
-def choose_scenes(n: int, seed: int, goal_type: str, obj: str | None, config: WorldConfig | None = None,
-                  max_span: int = MAX_SEED_SPAN) -> list[int]:
+def choose_scenes(
+    n: int, seed: int, goal_type: str, obj: str | None, config: WorldConfig | None = None, max_span: int = MAX_SEED_SPAN
+) -> list[int]:
     """The first ``n`` scene seeds >= ``seed`` whose scene has the object and that goal of it."""
-    return _scan_seeds(n, seed, lambda sc: int(sc.seed) if true_goal(sc, goal_type, obj) is not None else None,
-                       f"have a {goal_type} goal of {obj!r}", config, max_span)
+    return _scan_seeds(
+        n,
+        seed,
+        lambda sc: int(sc.seed) if true_goal(sc, goal_type, obj) is not None else None,
+        f"have a {goal_type} goal of {obj!r}",
+        config,
+        max_span,
+    )
 
 
-def _scan_seeds(n: int, seed: int, pick: Callable[[Scene], T | None], what: str, config: WorldConfig | None,
-                max_span: int) -> list[T]:
+def _scan_seeds(
+    n: int, seed: int, pick: Callable[[Scene], T | None], what: str, config: WorldConfig | None, max_span: int
+) -> list[T]:
     """What ``pick`` finds in the scenes of seeds ``seed``, ``seed + 1``, ... until it has ``n`` of them."""
     if n < 0 or seed < 0:
         raise ValueError(f"need n >= 0 and seed >= 0, got n={n}, seed={seed}")
@@ -111,7 +121,9 @@ def route_points(xy: np.ndarray, start: Sequence[float], goal: Sequence[float], 
     not by the route (as ``language_eval.route_clearance``).
     """
     xy = np.asarray(xy, np.float64).reshape(-1, 2)
-    keep = (np.linalg.norm(xy - np.asarray(start), axis=1) > margin_m) & (np.linalg.norm(xy - np.asarray(goal), axis=1) > margin_m)
+    keep = (np.linalg.norm(xy - np.asarray(start), axis=1) > margin_m) & (
+        np.linalg.norm(xy - np.asarray(goal), axis=1) > margin_m
+    )
     return xy[keep] if keep.any() else xy
 
 
@@ -134,8 +146,13 @@ class StayAwayTask:
         return asdict(self)
 
 
-def choose_stay_away_goal(scene: Scene, avoid: str, start: tuple[float, float] | None = None,
-                          min_length: float = 0.1, min_goal_clearance: float = MIN_GOAL_CLEARANCE_M) -> StayAwayTask | None:
+def choose_stay_away_goal(
+    scene: Scene,
+    avoid: str,
+    start: tuple[float, float] | None = None,
+    min_length: float = 0.1,
+    min_goal_clearance: float = MIN_GOAL_CLEARANCE_M,
+) -> StayAwayTask | None:
     """The edge goal (not one of ``avoid``'s own) whose straight route from the start passes closest to ``avoid``.
 
     Routes through the footprint rank by how deep they go (signed clearance), ties by length. Goals nearer the
@@ -160,14 +177,30 @@ def choose_stay_away_goal(scene: Scene, avoid: str, start: tuple[float, float] |
         key = (round(c, 4), length)  # ties (to 0.1 mm): the shorter route
         if key < best_key:
             best_key = key
-            best = StayAwayTask(int(scene.seed), avoid, (float(start[0]), float(start[1])), (float(g.x), float(g.y)), g.type,
-                                g.object, max(0.0, c))
+            best = StayAwayTask(
+                int(scene.seed),
+                avoid,
+                (float(start[0]), float(start[1])),
+                (float(g.x), float(g.y)),
+                g.type,
+                g.object,
+                max(0.0, c),
+            )
     return best
 
 
-def choose_stay_away_scenes(n: int, seed: int, avoid: str, max_clearance: float = 0.05, config: WorldConfig | None = None,
-                            max_span: int = MAX_SEED_SPAN, min_goal_clearance: float = MIN_GOAL_CLEARANCE_M) -> list[StayAwayTask]:
-    """The first ``n`` scenes >= ``seed`` with ``avoid`` and a goal whose straight route passes within ``max_clearance`` of it."""
+def choose_stay_away_scenes(
+    n: int,
+    seed: int,
+    avoid: str,
+    max_clearance: float = 0.05,
+    config: WorldConfig | None = None,
+    max_span: int = MAX_SEED_SPAN,
+    min_goal_clearance: float = MIN_GOAL_CLEARANCE_M,
+) -> list[StayAwayTask]:
+    """The first ``n`` scenes >= ``seed`` holding ``avoid`` and a goal whose straight route passes within
+    ``max_clearance`` of it."""
+
     def pick(sc: Scene) -> StayAwayTask | None:
         t = choose_stay_away_goal(sc, avoid, min_goal_clearance=min_goal_clearance)
         return t if t is not None and t.straight_clearance <= max_clearance else None
@@ -188,8 +221,9 @@ def _rnd(v: float | None, nd: int = 4) -> float | None:
     return None if v is None else round(float(v), nd)
 
 
-def summarise_directive(times: Sequence[float], xy: np.ndarray, goal: Sequence[float], radius: float,
-                        ticks: Sequence[int] | None = None) -> dict:
+def summarise_directive(
+    times: Sequence[float], xy: np.ndarray, goal: Sequence[float], radius: float, ticks: Sequence[int] | None = None
+) -> dict:
     """Per-scene numbers for a goal directive, from the hand's xy (M, 2) at ``times`` (seconds since it was said).
 
     Samples before t = 0 other than the last one are ignored (that one is the
@@ -200,8 +234,17 @@ def summarise_directive(times: Sequence[float], xy: np.ndarray, goal: Sequence[f
     t = np.asarray(times, np.float64).reshape(-1)
     p = np.asarray(xy, np.float64).reshape(-1, 2)
     if t.size == 0 or t.size != len(p):
-        return {"samples": 0, "success": False, "start_distance": None, "closest_distance": None, "final_distance": None,
-                "time_to_radius_s": None, "steps_to_radius": None, "start_xy": None, "final_xy": None}
+        return {
+            "samples": 0,
+            "success": False,
+            "start_distance": None,
+            "closest_distance": None,
+            "final_distance": None,
+            "time_to_radius_s": None,
+            "steps_to_radius": None,
+            "start_xy": None,
+            "final_xy": None,
+        }
     i0 = _start_index(t)
     t, p = t[i0:], p[i0:]
     d = np.linalg.norm(p - np.asarray(goal, np.float64), axis=1)
@@ -225,8 +268,15 @@ def summarise_directive(times: Sequence[float], xy: np.ndarray, goal: Sequence[f
     }
 
 
-def summarise_stay_away(times: Sequence[float], xy: np.ndarray, scene: Scene, avoid: str, goal: Sequence[float],
-                        radius: float, margin_m: float = 0.02) -> dict:
+def summarise_stay_away(
+    times: Sequence[float],
+    xy: np.ndarray,
+    scene: Scene,
+    avoid: str,
+    goal: Sequence[float],
+    radius: float,
+    margin_m: float = 0.02,
+) -> dict:
     """The hand's closest approach to ``avoid``'s footprint on its way to the task ``goal``.
 
     ``closest``: over the whole watched path from t = 0; ``route_closest``:
@@ -236,8 +286,14 @@ def summarise_stay_away(times: Sequence[float], xy: np.ndarray, scene: Scene, av
     t = np.asarray(times, np.float64).reshape(-1)
     p = np.asarray(xy, np.float64).reshape(-1, 2)
     if t.size == 0 or t.size != len(p):
-        return {"samples": 0, "reached": False, "closest": None, "route_closest": None, "final_distance": None,
-                "time_to_goal_s": None}
+        return {
+            "samples": 0,
+            "reached": False,
+            "closest": None,
+            "route_closest": None,
+            "final_distance": None,
+            "time_to_goal_s": None,
+        }
     i0 = _start_index(t)
     t, p = t[i0:], p[i0:]
     d_goal = np.linalg.norm(p - np.asarray(goal, np.float64), axis=1)

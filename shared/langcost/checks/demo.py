@@ -45,13 +45,19 @@ def set_task_goals(client: Client) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="langcost.checks.demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="langcost.checks.demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--text", required=True, help="the correction to broadcast")
-    p.add_argument("--then", default=None, help="a second correction, given once the first is applied (e.g. 'go slower')")
+    p.add_argument(
+        "--then", default=None, help="a second correction, given once the first is applied (e.g. 'go slower')"
+    )
     p.add_argument("--connect", default=None, help="router endpoint (LC_ZENOH_CONNECT)")
     p.add_argument("--watch", type=float, default=30.0, help="seconds to watch the robots afterwards")
     p.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for every acknowledgement")
-    p.add_argument("--no-task-goals", action="store_true", help="leave the robots without a task goal (language is the only goal)")
+    p.add_argument(
+        "--no-task-goals", action="store_true", help="leave the robots without a task goal (language is the only goal)"
+    )
     a = p.parse_args(argv)
     try:
         with open_session(load(ZenohConfig, "zenoh", connect=a.connect)) as sess:
@@ -71,7 +77,10 @@ def main(argv: list[str] | None = None) -> int:
             end = time.monotonic() + a.watch
             while time.monotonic() < end:
                 time.sleep(min(5.0, max(0.0, end - time.monotonic())))
-                print(f"t+{a.watch - (end - time.monotonic()):4.0f} s: {summarise(client.statuses(), said[0])}", flush=True)
+                print(
+                    f"t+{a.watch - (end - time.monotonic()):4.0f} s: {summarise(client.statuses(), said[0])}",
+                    flush=True,
+                )
             return 1 if none_applied else 0
     except NoRouterError as e:
         print(f"demo: {e}", file=sys.stderr)

@@ -67,28 +67,66 @@ from langcost.world.scene import GOAL_TYPES, generate_scene
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="langcost stack-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="langcost stack-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--world", choices=["2d", "franka"], default="franka", help="simulated world (default franka)")
     p.add_argument("--envs", type=int, default=2, help="environments the stack runs (default 2)")
     p.add_argument("--scenes", type=int, default=10, help="scenes for the directive (default 10)")
     p.add_argument("--seed", type=int, default=0, help="first scene seed considered (default 0)")
     p.add_argument("--text", default="go to the left of the bleach", help="the directive said (default: %(default)r)")
-    p.add_argument("--type", dest="goal_type", default="left_of", choices=GOAL_TYPES, help="goal type --text names (default left_of)")
+    p.add_argument(
+        "--type",
+        dest="goal_type",
+        default="left_of",
+        choices=GOAL_TYPES,
+        help="goal type --text names (default left_of)",
+    )
     p.add_argument("--object", default="bleach", help="object --text names (default bleach; none for go_up ...)")
-    p.add_argument("--radius", type=float, default=0.02, help="success: closer than this to the true goal, metres (default 0.02)")
-    p.add_argument("--seconds", type=float, default=25.0, help="wall seconds watched per round (default 25; the sim runs at 10 Hz)")
-    p.add_argument("--hold", type=float, default=3.0, help="end a directive round once every env stayed within --radius this long (0: never)")
-    p.add_argument("--stay-away-text", default="stay away from the mustard", help="the constraint said (default: %(default)r)")
+    p.add_argument(
+        "--radius", type=float, default=0.02, help="success: closer than this to the true goal, metres (default 0.02)"
+    )
+    p.add_argument(
+        "--seconds", type=float, default=25.0, help="wall seconds watched per round (default 25; the sim runs at 10 Hz)"
+    )
+    p.add_argument(
+        "--hold",
+        type=float,
+        default=3.0,
+        help="end a directive round once every env stayed within --radius this long (0: never)",
+    )
+    p.add_argument(
+        "--stay-away-text", default="stay away from the mustard", help="the constraint said (default: %(default)r)"
+    )
     p.add_argument("--stay-away-object", default="mustard", help="object it names (default mustard)")
-    p.add_argument("--stay-away-scenes", type=int, default=4, help="scenes for the stay-away check (default 4, 0 to skip)")
-    p.add_argument("--max-clearance", type=float, default=0.05,
-                   help="stay-away scenes: the straight route passes this close to the object, metres (default 0.05)")
-    p.add_argument("--min-goal-clearance", type=float, default=A.MIN_GOAL_CLEARANCE_M,
-                   help="stay-away scenes: the task goal is at least this far from the object, metres (default %(default)s)")
+    p.add_argument(
+        "--stay-away-scenes", type=int, default=4, help="scenes for the stay-away check (default 4, 0 to skip)"
+    )
+    p.add_argument(
+        "--max-clearance",
+        type=float,
+        default=0.05,
+        help="stay-away scenes: the straight route passes this close to the object, metres (default 0.05)",
+    )
+    p.add_argument(
+        "--min-goal-clearance",
+        type=float,
+        default=A.MIN_GOAL_CLEARANCE_M,
+        help="stay-away scenes: the task goal is at least this far from the object, metres (default %(default)s)",
+    )
     p.add_argument("--min-success", type=int, default=8, help="exit 1 if fewer directive scenes succeed (default 8)")
-    p.add_argument("--min-increased", type=int, default=0, help="exit 1 if fewer stay-away scenes increase the clearance (default 0)")
-    p.add_argument("--say-timeout", type=float, default=30.0, help="seconds for a say to be acked and applied (default 30)")
-    p.add_argument("--startup-timeout", type=float, default=180.0, help="seconds for the stack to come up (default 180)")
+    p.add_argument(
+        "--min-increased",
+        type=int,
+        default=0,
+        help="exit 1 if fewer stay-away scenes increase the clearance (default 0)",
+    )
+    p.add_argument(
+        "--say-timeout", type=float, default=30.0, help="seconds for a say to be acked and applied (default 30)"
+    )
+    p.add_argument(
+        "--startup-timeout", type=float, default=180.0, help="seconds for the stack to come up (default 180)"
+    )
     p.add_argument("--particles", type=int, default=None, help="MPPI particles of control (default: the service's)")
     p.add_argument("--checkpoint", default=None, help="model checkpoint for inference (default: the shipped model)")
     p.add_argument("--workdir", default=None, help="keep the services' logs here (default: a temporary directory)")
@@ -103,8 +141,10 @@ class Watcher:
         self.lock = threading.Lock()
         self.states: dict[int, list[tuple[float, int, float, float, int]]] = {}  # env -> (stamp, tick, x, y, seed)
         self.observations: dict[int, list[tuple[float, int]]] = {}  # env -> (stamp, seed)
-        self.subs = [session.declare_subscriber(P.pattern("state"), self._on_state),
-                     session.declare_subscriber(P.pattern("observation"), self._on_obs)]
+        self.subs = [
+            session.declare_subscriber(P.pattern("state"), self._on_state),
+            session.declare_subscriber(P.pattern("observation"), self._on_obs),
+        ]
 
     def _on_state(self, sample: Any) -> None:
         try:
@@ -112,7 +152,9 @@ class Watcher:
         except P.ProtocolError:
             return
         with self.lock:
-            self.states.setdefault(st.env, []).append((st.stamp, st.tick, st.position[0], st.position[1], st.scene_seed))
+            self.states.setdefault(st.env, []).append(
+                (st.stamp, st.tick, st.position[0], st.position[1], st.scene_seed)
+            )
 
     def _on_obs(self, sample: Any) -> None:
         try:
@@ -152,7 +194,9 @@ class Watcher:
                 s.undeclare()
 
 
-def place(stack: LocalStack, cl: Client, watcher: Watcher, placements: list[tuple[int, int]], timeout: float) -> dict[int, float]:
+def place(
+    stack: LocalStack, cl: Client, watcher: Watcher, placements: list[tuple[int, int]], timeout: float
+) -> dict[int, float]:
     """Put scene s on env e for each (e, s), no corrections or task goal; returns env -> time after its reset.
 
     Waits until control has a state of the new scene and a collision mask from an observation of it.
@@ -186,7 +230,9 @@ def place(stack: LocalStack, cl: Client, watcher: Watcher, placements: list[tupl
         if not pending:
             break
         if time.monotonic() > deadline:
-            raise TimeoutError(f"control did not observe the new scenes of envs {sorted(pending)} within {timeout:.0f} s")
+            raise TimeoutError(
+                f"control did not observe the new scenes of envs {sorted(pending)} within {timeout:.0f} s"
+            )
         time.sleep(0.1)
     return after
 
@@ -211,8 +257,9 @@ def watch(stack: LocalStack, seconds: float, done: Any) -> float:
     return time.monotonic() - t0
 
 
-def directive_rounds(stack: LocalStack, cl: Client, watcher: Watcher, a: argparse.Namespace, wcfg: WorldConfig,
-                     rows: list[dict]) -> None:
+def directive_rounds(
+    stack: LocalStack, cl: Client, watcher: Watcher, a: argparse.Namespace, wcfg: WorldConfig, rows: list[dict]
+) -> None:
     seeds = A.choose_scenes(a.scenes, a.seed, a.goal_type, a.object, wcfg)
     print(f"directive {a.text!r}: scenes {seeds} ({a.goal_type} {a.object}), within {a.radius * 100:g} cm", flush=True)
     goals = {s: A.true_goal(generate_scene(s, wcfg), a.goal_type, a.object) for s in seeds}
@@ -223,19 +270,31 @@ def directive_rounds(stack: LocalStack, cl: Client, watcher: Watcher, a: argpars
         res = cl.say(a.text, envs=envs, timeout=a.say_timeout)
         said = res.said
 
-        def all_held(placements: list[tuple[int, int]] = placements, said: float = said, after: dict[int, float] = after) -> bool:
+        def all_held(
+            placements: list[tuple[int, int]] = placements, said: float = said, after: dict[int, float] = after
+        ) -> bool:
             if a.hold <= 0:
                 return False
-            return all(A.held_within(*watcher.track(e, s, after[e], said)[:2], goals[s], a.radius, a.hold) for e, s in placements)
+            return all(
+                A.held_within(*watcher.track(e, s, after[e], said)[:2], goals[s], a.radius, a.hold)
+                for e, s in placements
+            )
 
         predicted = {e: predicted_goal(cl, e) for e in envs}
         watched = watch(stack, a.seconds, all_held) if any(x.ok for x in res.acks) else 0.0
         for e, s in placements:
             t, xy, ticks = watcher.track(e, s, after[e], said)
             p = predicted[e]
-            row = {"scene_seed": s, "env": e, "goal": [round(v, 4) for v in goals[s]], "ack": ack_of(res, e),
-                   "predicted_goal": p, "predicted_goal_error": None if p is None else round(float(np.hypot(*np.subtract(p, goals[s]))), 4),
-                   "round_s": round(watched, 1), **A.summarise_directive(t, xy, goals[s], a.radius, ticks)}
+            row = {
+                "scene_seed": s,
+                "env": e,
+                "goal": [round(v, 4) for v in goals[s]],
+                "ack": ack_of(res, e),
+                "predicted_goal": p,
+                "predicted_goal_error": None if p is None else round(float(np.hypot(*np.subtract(p, goals[s]))), 4),
+                "round_s": round(watched, 1),
+                **A.summarise_directive(t, xy, goals[s], a.radius, ticks),
+            }
             row["track"] = A.compact_track(t[t >= row_start(t)], xy[t >= row_start(t)])
             if not row["ack"]["ok"]:  # not applied: whatever the hand did, the text did not do it
                 row["success"] = False
@@ -264,18 +323,30 @@ def directive_line(r: dict, radius: float) -> str:
         return head + f"say FAILED: {ack['error']}"
     if r["samples"] == 0:
         return head + "no states seen"
-    tt = f"within {radius * 100:g} cm after {r['time_to_radius_s']:.1f} s" if r["success"] else f"never within {radius * 100:g} cm"
+    tt = (
+        f"within {radius * 100:g} cm after {r['time_to_radius_s']:.1f} s"
+        if r["success"]
+        else f"never within {radius * 100:g} cm"
+    )
     pe = "" if r.get("predicted_goal_error") is None else f", predicted goal off by {r['predicted_goal_error']:.3f} m"
-    return (head + f"{ack['kind']} ({ack['applied_ms'] or 0:.0f} ms{pe}), start {r['start_distance']:.3f} m, "
-            f"closest {r['closest_distance']:.3f} m, final {r['final_distance']:.3f} m, {tt} -- {'ok' if r['success'] else 'MISS'}")
+    return (
+        head + f"{ack['kind']} ({ack['applied_ms'] or 0:.0f} ms{pe}), start {r['start_distance']:.3f} m, "
+        f"closest {r['closest_distance']:.3f} m, final {r['final_distance']:.3f} m, {tt} -- "
+        f"{'ok' if r['success'] else 'MISS'}"
+    )
 
 
-def stay_away_rounds(stack: LocalStack, cl: Client, watcher: Watcher, a: argparse.Namespace, wcfg: WorldConfig,
-                     rows: list[dict]) -> None:
-    tasks = A.choose_stay_away_scenes(a.stay_away_scenes, a.seed, a.stay_away_object, a.max_clearance, wcfg,
-                                      min_goal_clearance=a.min_goal_clearance)
-    print(f"stay-away {a.stay_away_text!r}: scenes {[t.scene_seed for t in tasks]}, "
-          f"task goals whose straight route passes within {a.max_clearance * 100:g} cm of the {a.stay_away_object}", flush=True)
+def stay_away_rounds(
+    stack: LocalStack, cl: Client, watcher: Watcher, a: argparse.Namespace, wcfg: WorldConfig, rows: list[dict]
+) -> None:
+    tasks = A.choose_stay_away_scenes(
+        a.stay_away_scenes, a.seed, a.stay_away_object, a.max_clearance, wcfg, min_goal_clearance=a.min_goal_clearance
+    )
+    print(
+        f"stay-away {a.stay_away_text!r}: scenes {[t.scene_seed for t in tasks]}, "
+        f"task goals whose straight route passes within {a.max_clearance * 100:g} cm of the {a.stay_away_object}",
+        flush=True,
+    )
     jobs = [(t, variant) for t in tasks for variant in ("without", "with")]
     runs: dict[tuple[int, str], dict] = {}
     for rnd in A.assign_rounds([t.scene_seed for t, _ in jobs], a.envs):
@@ -298,8 +369,11 @@ def stay_away_rounds(stack: LocalStack, cl: Client, watcher: Watcher, a: argpars
         watched = watch(stack, a.seconds, all_reached)
         for e, (t, variant) in by_env.items():
             tt, xy, _ = watcher.track(e, t.scene_seed, after[e], t0)
-            run = {"env": e, "round_s": round(watched, 1),
-                   **A.summarise_stay_away(tt, xy, generate_scene(t.scene_seed, wcfg), t.avoid, t.goal, a.radius)}
+            run = {
+                "env": e,
+                "round_s": round(watched, 1),
+                **A.summarise_stay_away(tt, xy, generate_scene(t.scene_seed, wcfg), t.avoid, t.goal, a.radius),
+            }
             run["track"] = A.compact_track(tt[tt >= row_start(tt)], xy[tt >= row_start(tt)])
             if variant == "with" and res is not None:
                 run["ack"] = ack_of(res, e)
@@ -322,20 +396,29 @@ def stay_away_line(r: dict) -> str:
     def fmt(x: float | None) -> str:
         return "n/a" if x is None else f"{x * 100:.1f} cm"
 
-    return (f"  scene {r['scene_seed']:>4} (goal {r['goal_type']} {r['goal_object']}, straight route {fmt(r['straight_clearance'])}): "
-            f"{ack.get('kind')}; closest to the {r['avoid']} {fmt(wo['route_closest'])} -> {fmt(wi['route_closest'])} "
-            f"({'+' if (c['increase'] or 0) >= 0 else ''}{fmt(c['increase'])}), reached {'yes' if wo['reached'] else 'no'}/"
-            f"{'yes' if wi['reached'] else 'no'} -- {'increased' if c['increased'] else 'NOT increased'}")
+    return (
+        f"  scene {r['scene_seed']:>4} (goal {r['goal_type']} {r['goal_object']}, "
+        f"straight route {fmt(r['straight_clearance'])}): "
+        f"{ack.get('kind')}; closest to the {r['avoid']} {fmt(wo['route_closest'])} -> {fmt(wi['route_closest'])} "
+        f"({'+' if (c['increase'] or 0) >= 0 else ''}{fmt(c['increase'])}), reached {'yes' if wo['reached'] else 'no'}/"
+        f"{'yes' if wi['reached'] else 'no'} -- {'increased' if c['increased'] else 'NOT increased'}"
+    )
 
 
 def print_summary(s: dict, a: argparse.Namespace) -> None:
-    print(f"directive: {s['successes']} of {s['scenes']} scenes within {a.radius * 100:g} cm of the true goal "
-          f"(need {s['min_success']}): {'PASS' if s['passed'] else 'FAIL'}", flush=True)
+    print(
+        f"directive: {s['successes']} of {s['scenes']} scenes within {a.radius * 100:g} cm of the true goal "
+        f"(need {s['min_success']}): {'PASS' if s['passed'] else 'FAIL'}",
+        flush=True,
+    )
     if s["stay_away_scenes"]:
         med = s["median_stay_away_increase"]
-        print(f"stay-away: clearance increased in {s['stay_away_increased']} of {s['stay_away_scenes']} scenes "
-              f"(median {'n/a' if med is None else f'{med * 100:+.1f} cm'}; goal reached in both runs in "
-              f"{s['stay_away_reached_both']})", flush=True)
+        print(
+            f"stay-away: clearance increased in {s['stay_away_increased']} of {s['stay_away_scenes']} scenes "
+            f"(median {'n/a' if med is None else f'{med * 100:+.1f} cm'}; goal reached in both runs in "
+            f"{s['stay_away_reached_both']})",
+            flush=True,
+        )
 
 
 def check_args(a: argparse.Namespace) -> str | None:
@@ -367,12 +450,19 @@ def main(argv: list[str] | None = None) -> int:
     if a.particles:
         env["LC_PLANNER_PARTICLES"] = str(a.particles)
     config = {k: v for k, v in vars(a).items() if k != "json_out"}
-    out: dict[str, Any] = {"config": config, "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()},
-                           "directive": {"text": a.text, "type": a.goal_type, "object": a.object, "rows": []},
-                           "stay_away": {"text": a.stay_away_text, "object": a.stay_away_object, "rows": []}, "error": None}
+    out: dict[str, Any] = {
+        "config": config,
+        "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()},
+        "directive": {"text": a.text, "type": a.goal_type, "object": a.object, "rows": []},
+        "stay_away": {"text": a.stay_away_text, "object": a.stay_away_object, "rows": []},
+        "error": None,
+    }
     if a.min_success > a.scenes:
-        print(f"stack-eval: note: --min-success {a.min_success} > --scenes {a.scenes}, so this run cannot pass "
-              f"(give --min-success to gate a smaller run)", flush=True)
+        print(
+            f"stack-eval: note: --min-success {a.min_success} > --scenes {a.scenes}, so this run cannot pass "
+            f"(give --min-success to gate a smaller run)",
+            flush=True,
+        )
     t_start = time.monotonic()
     rc = 0
     watcher = None

@@ -84,7 +84,13 @@ def generate_dataset(
         for si, st in enumerate(sc.starts):
             for g in sc.directional_goals(st):
                 dir_specs.append(
-                    EpisodeSpec(sc, st, (g.x, g.y), (g.x, g.y), meta={"scene_index": k, "start_index": si, "type": g.type, "object": None})
+                    EpisodeSpec(
+                        sc,
+                        st,
+                        (g.x, g.y),
+                        (g.x, g.y),
+                        meta={"scene_index": k, "start_index": si, "type": g.type, "object": None},
+                    )
                 )
     bar = tqdm(total=len(dir_specs), desc="directional demos", unit="ep", disable=not progress)
     dir_results = run_episodes(dir_specs, wcfg, planner, progress=bar.update)
@@ -148,8 +154,13 @@ def generate_dataset(
     for r in tqdm(stalled, desc="stuck demos", unit="ep", disable=not progress or not stalled):
         k = r.spec.meta["scene_index"]
         grid = grids.setdefault(k, Grid.of(ev.scenes[k], CorrectorConfig().grid_px))
-        base = {"scene_index": k, "start_index": r.spec.meta["start_index"], "split": ev.split[k], "steps": 0,
-                "length": None}
+        base = {
+            "scene_index": k,
+            "start_index": r.spec.meta["start_index"],
+            "split": ev.split[k],
+            "steps": 0,
+            "length": None,
+        }
         for g, path in stuck_routes(ev.scenes[k], r.trajectory[-1], r.spec.target, stuck_demos, rng, grid):
             c, m = path_targets(path, pm)
             add({**base, "goal": [g.x, g.y]}, g.type, g.object, c, m, VELOCITY_NONE, "stuck", path[0])
@@ -204,8 +215,14 @@ def generate_dataset(
     return summary
 
 
-def stuck_routes(scene: Scene, robot: np.ndarray, task_goal: tuple[float, float], n: int,
-                 rng: np.random.Generator, grid: Grid | None = None) -> list[tuple[Goal, np.ndarray]]:
+def stuck_routes(
+    scene: Scene,
+    robot: np.ndarray,
+    task_goal: tuple[float, float],
+    n: int,
+    rng: np.random.Generator,
+    grid: Grid | None = None,
+) -> list[tuple[Goal, np.ndarray]]:
     """Up to ``n`` (goal directive, A* route from the robot to its goal) said from a stalled position.
 
     The first is what the simulated corrector would say there (the instruction nearest its waypoint

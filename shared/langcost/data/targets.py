@@ -35,7 +35,9 @@ def velocity_code(type_name: str) -> float:
     return {"speed_up": VELOCITY_FASTER, "slow_down": VELOCITY_SLOWER}.get(scoring, VELOCITY_NONE)
 
 
-def path_targets(traj: np.ndarray, pm: PixelMap, width_px: int = 2, goal_disc_px: float = 1.6) -> tuple[np.ndarray, np.ndarray]:
+def path_targets(
+    traj: np.ndarray, pm: PixelMap, width_px: int = 2, goal_disc_px: float = 1.6
+) -> tuple[np.ndarray, np.ndarray]:
     """Trajectory (M, 2) metres ending at the goal -> (C, M) maps at the PixelMap's resolution."""
     px = pm.px
     cr = pm.to_pixel(traj)  # continuous (col, row)

@@ -27,9 +27,16 @@ from langcost.world.scene import CONSTRAINT_TYPES
 CANDIDATES: tuple[tuple[float, float], ...] = ((0.5, 0.5), (0.7, 0.7), (0.8, 0.8), (0.5, 0.9), (0.3, 0.9))
 
 
-def calibrate_mask_reading(predictor: CostPredictor, data_dir: str | Path, split: str = "val", episodes: int = 800,
-                           seed: int = 0, candidates: tuple[tuple[float, float], ...] = CANDIDATES,
-                           world: WorldConfig | None = None, progress: bool = True) -> dict:
+def calibrate_mask_reading(
+    predictor: CostPredictor,
+    data_dir: str | Path,
+    split: str = "val",
+    episodes: int = 800,
+    seed: int = 0,
+    candidates: tuple[tuple[float, float], ...] = CANDIDATES,
+    world: WorldConfig | None = None,
+    progress: bool = True,
+) -> dict:
     """Success of each candidate reading on the same episodes; ``best`` is the highest (ties: the earlier)."""
     from tqdm import tqdm
 
@@ -47,17 +54,33 @@ def calibrate_mask_reading(predictor: CostPredictor, data_dir: str | Path, split
     rows = []
     for low, high in tqdm(candidates, desc="readings", unit="reading", disable=not progress):
         reading = dataclasses.replace(predictor.reading, low=low, high=high)
-        specs = [EpisodeSpec(t.scene, t.start, t.goal, None,
-                             [dataclasses.replace(p, reading=reading).language_cost(f"cal-{i}", t.text, wcfg.image_px)])
-                 for i, (t, p) in enumerate(zip(tasks, preds, strict=True))]
+        specs = [
+            EpisodeSpec(
+                t.scene,
+                t.start,
+                t.goal,
+                None,
+                [dataclasses.replace(p, reading=reading).language_cost(f"cal-{i}", t.text, wcfg.image_px)],
+            )
+            for i, (t, p) in enumerate(zip(tasks, preds, strict=True))
+        ]
         results = run_episodes(specs, wcfg)
         rows.append({"low": low, "high": high, "success_rate": float(np.mean([r.success for r in results]))})
     best = max(rows, key=lambda r: r["success_rate"])
-    return {"split": split, "episodes": len(tasks), "seed": seed, "readings": rows,
-            "best": [best["low"], best["high"]], "seconds": time.time() - t0}
+    return {
+        "split": split,
+        "episodes": len(tasks),
+        "seed": seed,
+        "readings": rows,
+        "best": [best["low"], best["high"]],
+        "seconds": time.time() - t0,
+    }
 
 
 def store_mask_reading(checkpoint: str | Path, reading: list[float], calibration: dict) -> None:
     """Write ``mask_reading`` (and the table it was chosen from) into a checkpoint's meta, in place."""
-    update_meta(checkpoint, mask_reading=[float(reading[0]), float(reading[1])],
-                mask_calibration={k: v for k, v in calibration.items() if k != "best"})
+    update_meta(
+        checkpoint,
+        mask_reading=[float(reading[0]), float(reading[1])],
+        mask_calibration={k: v for k, v in calibration.items() if k != "best"},
+    )

@@ -61,12 +61,20 @@ def route_tasks(data_dir: str | Path, split: str = "test", seed: int = 0, max_ep
             pair = [rest[i] for i in rng.choice(len(rest), 2, replace=False)]
 
             def length(a: Goal, b: Goal, goal: Goal = goal, st: tuple[float, float] = st) -> float:
-                return math.dist(st, (a.x, a.y)) + math.dist((a.x, a.y), (b.x, b.y)) + math.dist((b.x, b.y), (goal.x, goal.y))
+                return (
+                    math.dist(st, (a.x, a.y))
+                    + math.dist((a.x, a.y), (b.x, b.y))
+                    + math.dist((b.x, b.y), (goal.x, goal.y))
+                )
 
             a, b = pair if length(pair[0], pair[1]) <= length(pair[1], pair[0]) else pair[::-1]
             others = [o.key for o in sc.objects if o.key != obj.key]
             constraint = "stay_away" if (len(out) % 2 and others) else "slower"
-            out.append(RouteTask(len(out), sc, k, st, [a, b], goal, constraint, others[0] if constraint == "stay_away" else None))
+            out.append(
+                RouteTask(
+                    len(out), sc, k, st, [a, b], goal, constraint, others[0] if constraint == "stay_away" else None
+                )
+            )
     out = subset(out, max_episodes, seed)
     for i, t in enumerate(out):
         t.index = i
@@ -108,20 +116,31 @@ def evaluate_composition(
         for with_c in (True, False):
             # the same seed for both runs: the directives are said in the same words
             users[(t.index, with_c)] = RouteUser(t.directives, phr, np.random.default_rng([seed, t.index, 2]), ccfg)
-            specs.append(EpisodeSpec(t.scene, t.start, (t.goal.x, t.goal.y), (t.goal.x, t.goal.y), [c.cost] if with_c and c.cost is not None else [],
-                                     meta={"k": t.index, "with": with_c, "constraint_kind": c.kind}))
+            specs.append(
+                EpisodeSpec(
+                    t.scene,
+                    t.start,
+                    (t.goal.x, t.goal.y),
+                    (t.goal.x, t.goal.y),
+                    [c.cost] if with_c and c.cost is not None else [],
+                    meta={"k": t.index, "with": with_c, "constraint_kind": c.kind},
+                )
+            )
 
     def hook(slot: int, spec: EpisodeSpec, cs: CorrectionState, pos: np.ndarray, t: int) -> None:
         key = (spec.meta["k"], spec.meta["with"])
         utt = users[key].observe(pos, t)
         if utt is not None:
-            s = speaker(utt.instruction, utt.goal, spec.scene, utt.robot, f"dir-{key[0]}-{int(key[1])}-{len(users[key].said)}")
+            s = speaker(
+                utt.instruction, utt.goal, spec.scene, utt.robot, f"dir-{key[0]}-{int(key[1])}-{len(users[key].said)}"
+            )
             if s.cost is not None:
                 cs.apply(s.cost)
 
     bar = tqdm(total=len(specs), desc="composition", unit="ep", disable=not progress)
-    results = run_episodes(specs, wcfg, planner, batch=64, budget=budget, progress=bar.update, on_step=hook,
-                           world_kind=world_kind)
+    results = run_episodes(
+        specs, wcfg, planner, batch=64, budget=budget, progress=bar.update, on_step=hook, world_kind=world_kind
+    )
     bar.close()
     by: dict[int, dict[bool, EpisodeResult]] = {}
     for r in results:
@@ -132,7 +151,9 @@ def evaluate_composition(
         user = users[(t.index, True)]
         sequence = user.in_order and r.success and all(x is not None and x < r.steps for x in user.reached)
         base_user = users[(t.index, False)]
-        base_sequence = base_user.in_order and base.success and all(x is not None and x < base.steps for x in base_user.reached)
+        base_sequence = (
+            base_user.in_order and base.success and all(x is not None and x < base.steps for x in base_user.reached)
+        )
         if t.constraint == "slower":
             ratio = r.mean_speed / max(base.mean_speed, 1e-9)
             effect, measure = ratio <= 1 - SPEED_MARGIN, {"speed_ratio": ratio}
@@ -142,25 +163,41 @@ def evaluate_composition(
             effect, measure = grow > 0, {"approach_growth_m": grow}
         if keep is not None:
             keep.append((t, r, user))
-        rows.append({
-            "task": t.index, "scene_index": t.scene_index, "start": list(t.start),
-            "directives": [{"type": g.type, "object": g.object, "goal": [g.x, g.y]} for g in t.directives],
-            "said": [u.to_dict() for u in user.said], "reached": user.reached,
-            "goal": {"type": t.goal.type, "object": t.goal.object, "xy": [t.goal.x, t.goal.y]},
-            "constraint": t.constraint, "constraint_text": constraint_text[t.index], "avoid": t.avoid,
-            "constraint_predicted_kind": r.spec.meta["constraint_kind"],
-            "goal_reached": bool(r.success), "sequence_success": bool(sequence), "constraint_effect": bool(effect),
-            "success": bool(sequence and effect), "steps": r.steps, **measure,
-            "sequence_success_without_constraint": bool(base_sequence),
-        })
+        rows.append(
+            {
+                "task": t.index,
+                "scene_index": t.scene_index,
+                "start": list(t.start),
+                "directives": [{"type": g.type, "object": g.object, "goal": [g.x, g.y]} for g in t.directives],
+                "said": [u.to_dict() for u in user.said],
+                "reached": user.reached,
+                "goal": {"type": t.goal.type, "object": t.goal.object, "xy": [t.goal.x, t.goal.y]},
+                "constraint": t.constraint,
+                "constraint_text": constraint_text[t.index],
+                "avoid": t.avoid,
+                "constraint_predicted_kind": r.spec.meta["constraint_kind"],
+                "goal_reached": bool(r.success),
+                "sequence_success": bool(sequence),
+                "constraint_effect": bool(effect),
+                "success": bool(sequence and effect),
+                "steps": r.steps,
+                **measure,
+                "sequence_success_without_constraint": bool(base_sequence),
+            }
+        )
     n_dir = max((len(t.directives) for t in tasks), default=0)
     return {
-        "mode": "composition", "world": world_kind, "split": split, "seed": seed, "data": str(data_dir), "phrasings": phr.name,
+        "mode": "composition",
+        "world": world_kind,
+        "split": split,
+        "seed": seed,
+        "data": str(data_dir),
+        "phrasings": phr.name,
         **model_info(speaker),
         "budget": {"steps": budget, "rule": "base + extra_steps per directive"},
-        "definition": "success = every directive reached (within waypoint_radius_m) in order, then the task goal within "
-                      "the success radius in the budget, and the constraint measurably on (slower: mean speed <= "
-                      f"{1 - SPEED_MARGIN:.1f} x the run without it; stay_away: closest approach to the object grows)",
+        "definition": "success = every directive reached (within waypoint_radius_m) in order, then the task goal "
+        "within the success radius in the budget, and the constraint measurably on (slower: mean speed <= "
+        f"{1 - SPEED_MARGIN:.1f} x the run without it; stay_away: closest approach to the object grows)",
         "waypoint_radius_m": ccfg.waypoint_radius_m,
         "episodes": len(rows),
         "success_rate": rate([r["success"] for r in rows]) or 0.0,
@@ -169,11 +206,15 @@ def evaluate_composition(
         "sequence_success_rate_without_constraint": rate([r["sequence_success_without_constraint"] for r in rows]),
         "goal_reached_rate": rate([r["goal_reached"] for r in rows]),
         "directive_reached_rate": [rate([r["reached"][i] is not None for r in rows]) for i in range(n_dir)],
-        "by_constraint": {c: {"episodes": sum(r["constraint"] == c for r in rows),
-                              "success_rate": rate([r["success"] for r in rows if r["constraint"] == c]),
-                              "sequence_success_rate": rate([r["sequence_success"] for r in rows if r["constraint"] == c]),
-                              "constraint_effect_rate": rate([r["constraint_effect"] for r in rows if r["constraint"] == c])}
-                          for c in ("slower", "stay_away")},
+        "by_constraint": {
+            c: {
+                "episodes": sum(r["constraint"] == c for r in rows),
+                "success_rate": rate([r["success"] for r in rows if r["constraint"] == c]),
+                "sequence_success_rate": rate([r["sequence_success"] for r in rows if r["constraint"] == c]),
+                "constraint_effect_rate": rate([r["constraint_effect"] for r in rows if r["constraint"] == c]),
+            }
+            for c in ("slower", "stay_away")
+        },
         "seconds": time.time() - t0,
         "rows": rows,
     }

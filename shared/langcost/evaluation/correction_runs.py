@@ -53,15 +53,29 @@ def load_planner_tasks(data_dir: str | Path, split: str = "test", suite: str = "
     scenes = [Scene.from_dict(d) for d in json.loads((data_dir / "planner" / "scenes.json").read_text())]
     rows = json.loads((data_dir / "planner" / "episodes.json").read_text())
     rows = [e for e in rows if split == "all" or e["split"] == split]
-    counts = {"episodes": len(rows), "solvable": sum(bool(e["success"]) for e in rows),
-              "hard": sum(not e["success"] for e in rows)}
+    counts = {
+        "episodes": len(rows),
+        "solvable": sum(bool(e["success"]) for e in rows),
+        "hard": sum(not e["success"] for e in rows),
+    }
     tasks = []
     for e in rows:
         if suite == "hard" and e["success"]:
             continue
         k = e["scene_index"]
-        tasks.append(Task(len(tasks), scenes[k], k, tuple(e["start"]), tuple(e["goal"]), e["type"], e["object"],
-                          bool(e["success"]), int(e["steps"])))
+        tasks.append(
+            Task(
+                len(tasks),
+                scenes[k],
+                k,
+                tuple(e["start"]),
+                tuple(e["goal"]),
+                e["type"],
+                e["object"],
+                bool(e["success"]),
+                int(e["steps"]),
+            )
+        )
     return tasks, counts
 
 
@@ -102,7 +116,9 @@ class CorrectedEpisode:
             return False
         base = self.user.base_steps
         extra = self.user.cfg.extra_steps
-        budget = base if n_corrections == 0 or not said else max(base, said[min(n_corrections, len(said)) - 1].t + extra)
+        budget = (
+            base if n_corrections == 0 or not said else max(base, said[min(n_corrections, len(said)) - 1].t + extra)
+        )
         if len(said) > n_corrections:  # the next correction was needed: success only if it came before it
             return reach <= said[n_corrections].t and reach <= budget
         return reach <= budget
@@ -128,13 +144,15 @@ def run_corrections(
     world_kind: str = "2d",
     franka: FrankaConfig | None = None,
 ) -> list[CorrectedEpisode]:
-    """Run every task with a corrector allowed ``max_corrections`` (0: the planner alone), in the 2-D or Franka world."""
+    """Run every task with a corrector allowed ``max_corrections`` (0: the planner alone), in either world."""
     from tqdm import tqdm
 
     wcfg = world or WorldConfig()
     ccfg = dataclasses.replace(corrector or CorrectorConfig(), max_corrections=max_corrections)
-    users = [Corrector(t.scene, t.goal, phrasings, np.random.default_rng([seed, t.index]), ccfg, wcfg.step_budget)
-             for t in tasks]
+    users = [
+        Corrector(t.scene, t.goal, phrasings, np.random.default_rng([seed, t.index]), ccfg, wcfg.step_budget)
+        for t in tasks
+    ]
     spoken: list[list[Spoken]] = [[] for _ in tasks]
     specs = [EpisodeSpec(t.scene, t.start, t.goal, t.goal, meta={"k": k}) for k, t in enumerate(tasks)]
 
@@ -149,9 +167,18 @@ def run_corrections(
         spoken[k].append(s)
 
     bar = tqdm(total=len(specs), desc=desc, unit="ep", disable=not progress)
-    results = run_episodes(specs, wcfg, planner, algo, batch=batch, budget=wcfg.step_budget + max_corrections * ccfg.extra_steps,
-                           progress=bar.update, on_step=hook if max_corrections > 0 else None, world_kind=world_kind,
-                           franka=franka)
+    results = run_episodes(
+        specs,
+        wcfg,
+        planner,
+        algo,
+        batch=batch,
+        budget=wcfg.step_budget + max_corrections * ccfg.extra_steps,
+        progress=bar.update,
+        on_step=hook if max_corrections > 0 else None,
+        world_kind=world_kind,
+        franka=franka,
+    )
     bar.close()
     return [CorrectedEpisode(tasks[k], r, users[k], spoken[k]) for k, r in enumerate(results)]
 
@@ -159,13 +186,21 @@ def run_corrections(
 def episode_row(ep: CorrectedEpisode, radius: float, max_corrections: int) -> dict:
     t = ep.task
     row = {
-        "task": t.index, "scene_index": t.scene_index, "type": t.type, "object": t.object, "solvable": t.solvable,
-        "start": list(t.start), "goal": list(t.goal),
+        "task": t.index,
+        "scene_index": t.scene_index,
+        "type": t.type,
+        "object": t.object,
+        "solvable": t.solvable,
+        "start": list(t.start),
+        "goal": list(t.goal),
         "success": ep.success_with(max_corrections, radius),
-        "steps": int(ep.result.steps), "budget": int(ep.user.budget),
+        "steps": int(ep.result.steps),
+        "budget": int(ep.user.budget),
         "final_distance": ep.distance_at_budget(),
         "entered_object": bool(min(ep.result.min_object_distance.values(), default=1.0) <= 0.0),
-        "corrections": [{**u.to_dict(), "predicted_kind": s.kind} for u, s in zip(ep.user.said, ep.spoken, strict=False)],
+        "corrections": [
+            {**u.to_dict(), "predicted_kind": s.kind} for u, s in zip(ep.user.said, ep.spoken, strict=False)
+        ],
     }
     for n in range(1, max_corrections):
         row[f"success_{n}"] = ep.success_with(n, radius)
@@ -186,6 +221,9 @@ def combined_rate(hard_rate: float | None, counts: dict, solvable_rate: float = 
 def model_info(speaker: object) -> dict:
     if isinstance(speaker, ModelSpeaker):
         p = speaker.predictor
-        return {"model": str(p.blob.get("meta", {}).get("encoder_id")), "model_ablation": p.cfg.ablation,
-                "model_path": str(getattr(p, "path", ""))}
+        return {
+            "model": str(p.blob.get("meta", {}).get("encoder_id")),
+            "model_ablation": p.cfg.ablation,
+            "model_path": str(getattr(p, "path", "")),
+        }
     return {"model": ORACLE, "model_ablation": None, "model_path": ""}

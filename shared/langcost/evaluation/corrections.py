@@ -17,9 +17,20 @@ CORRECTION_MODES = ("single-correction", "two-corrections", "composition", "gene
 CORRECTION_SUITES = ("hard", "all")
 
 
-def run_corrections_mode(mode: str, data: str, split: str, suite: str | None = None, model: str | None = None,
-                         phrasings: str | None = None, seed: int = 0, max_episodes: int = 0, world_kind: str = "2d",
-                         precision: str = "auto", rows: bool = False, progress: bool = True) -> dict:
+def run_corrections_mode(
+    mode: str,
+    data: str,
+    split: str,
+    suite: str | None = None,
+    model: str | None = None,
+    phrasings: str | None = None,
+    seed: int = 0,
+    max_episodes: int = 0,
+    world_kind: str = "2d",
+    precision: str = "auto",
+    rows: bool = False,
+    progress: bool = True,
+) -> dict:
     """One corrections experiment as ``langcost eval`` runs it.
 
     ``suite`` matters to single- and two-corrections only: ``hard`` (the default) or ``all``; the

@@ -38,8 +38,9 @@ def mixed_phrasings(templates: Phrasings, objects: Phrasings, name: str) -> Phra
     return Phrasings(templates=templates.templates, objects=objects.objects, name=name)
 
 
-def add_background_object(scene: Scene, keep_clear: list[np.ndarray], rng: np.random.Generator, clear_m: float = 0.03,
-                          tries: int = 400) -> Scene | None:
+def add_background_object(
+    scene: Scene, keep_clear: list[np.ndarray], rng: np.random.Generator, clear_m: float = 0.03, tries: int = 400
+) -> Scene | None:
     """The scene with one more (unused) object placed off ``keep_clear`` points by ``clear_m``, or None."""
     spare = [k for k in OBJECT_KEYS if k not in {o.key for o in scene.objects}]
     if not spare:
@@ -49,7 +50,9 @@ def add_background_object(scene: Scene, keep_clear: list[np.ndarray], rng: np.ra
     for _ in range(tries):
         probe = PlacedObject(str(rng.choice(spare)), 0.0, 0.0, int(rng.choice(ORIENTATIONS_DEG)))
         hx, hy = probe.half_extents
-        cand = PlacedObject(probe.key, float(rng.uniform(hx, size - hx)), float(rng.uniform(hy, size - hy)), probe.yaw_deg)
+        cand = PlacedObject(
+            probe.key, float(rng.uniform(hx, size - hx)), float(rng.uniform(hy, size - hy)), probe.yaw_deg
+        )
         grown = Scene(scene.seed, [cand], [], scene.config)
         if any(cand.overlaps(o, gap_m=0.01) for o in scene.objects):
             continue
@@ -96,12 +99,17 @@ def _clear_of(points: list[tuple[float, float]], fcfg: FrankaConfig, scene: Scen
         probe = np.vstack([pt, np.asarray(pt) + ring])
         if any(pose.contains(probe).any() for pose in turned):
             return False
-        if any(math.dist(pt, (x, y)) < CLUTTER_ITEMS[i].radius_m + margin_m for i, x, y in clutter_positions(scene, fcfg, poses)):
+        if any(
+            math.dist(pt, (x, y)) < CLUTTER_ITEMS[i].radius_m + margin_m
+            for i, x, y in clutter_positions(scene, fcfg, poses)
+        ):
             return False
     return True
 
 
-def turned_goal(goal: tuple[float, float], fcfg: FrankaConfig, scene: Scene, clearance_m: float) -> tuple[float, float] | None:
+def turned_goal(
+    goal: tuple[float, float], fcfg: FrankaConfig, scene: Scene, clearance_m: float
+) -> tuple[float, float] | None:
     """The task goal kept beside its object when an unseen pose turns that object over it.
 
     An edge goal sits 4.9 mm off its object; turned, the object may cover it. The goal then moves away from
@@ -179,17 +187,30 @@ def evaluate_generalisation(
         t.index = i
     variants = {
         "reference": (tasks, default, "training templates and expressions"),
-        "new_language": (tasks, mixed_phrasings(unseen, default, "unseen-templates"), "templates never used in training"),
-        "unseen_references": (tasks, mixed_phrasings(default, unseen, "unseen-expressions"),
-                              "object expressions never used in training"),
+        "new_language": (
+            tasks,
+            mixed_phrasings(unseen, default, "unseen-templates"),
+            "templates never used in training",
+        ),
+        "unseen_references": (
+            tasks,
+            mixed_phrasings(default, unseen, "unseen-expressions"),
+            "object expressions never used in training",
+        ),
     }
     franka_of: dict[str, FrankaConfig | None] = {name: None for name in variants}
     if world_kind == "2d":
         clutter, skipped = cluttered_tasks(tasks, seed, corrector)
-        variants["clutter"] = (clutter, default, f"a third object in the background ({skipped} episodes skipped: no room)")
+        variants["clutter"] = (
+            clutter,
+            default,
+            f"a third object in the background ({skipped} episodes skipped: no room)",
+        )
     else:
-        for name, fcfg, what in (("clutter", FrankaConfig(clutter=True), "pybullet_data clutter (mug, blocks, tray, ...) on the table"),
-                                 ("unseen_poses", FrankaConfig(unseen_poses=True), "object yaws off the four training ones")):
+        for name, fcfg, what in (
+            ("clutter", FrankaConfig(clutter=True), "pybullet_data clutter (mug, blocks, tray, ...) on the table"),
+            ("unseen_poses", FrankaConfig(unseen_poses=True), "object yaws off the four training ones"),
+        ):
             ts, skipped = franka_variant_tasks(tasks, fcfg)
             variants[name] = (ts, default, f"{what} ({skipped} episodes skipped: start or goal covered)")
             franka_of[name] = fcfg
@@ -197,17 +218,46 @@ def evaluate_generalisation(
     for name, (ts, phr, what) in variants.items():
         t1 = time.time()
         speaker.use_world(world_kind, franka_of.get(name))
-        eps = run_corrections(ts, speaker, phr, 1, seed, wcfg, planner, corrector=corrector, progress=progress, desc=f"gen: {name}",
-                              world_kind=world_kind, franka=franka_of.get(name))
+        eps = run_corrections(
+            ts,
+            speaker,
+            phr,
+            1,
+            seed,
+            wcfg,
+            planner,
+            corrector=corrector,
+            progress=progress,
+            desc=f"gen: {name}",
+            world_kind=world_kind,
+            franka=franka_of.get(name),
+        )
         ok = [e.success_with(1, wcfg.success_radius_m) for e in eps]
-        out[name] = {"what": what, "phrasings": phr.name, "episodes": len(ok), "successes": int(sum(ok)),
-                     "success_rate": rate(ok), "seconds": time.time() - t1}
+        out[name] = {
+            "what": what,
+            "phrasings": phr.name,
+            "episodes": len(ok),
+            "successes": int(sum(ok)),
+            "success_rate": rate(ok),
+            "seconds": time.time() - t1,
+        }
     if world_kind == "2d":
-        out["unseen_poses"] = {"what": "object yaws off the four training ones", "episodes": 0, "successes": None,
-                               "success_rate": None, "note": UNSEEN_POSES_NOTE}
+        out["unseen_poses"] = {
+            "what": "object yaws off the four training ones",
+            "episodes": 0,
+            "successes": None,
+            "success_rate": None,
+            "note": UNSEEN_POSES_NOTE,
+        }
     return {
-        "mode": "generalisation", "world": world_kind, "split": split, "seed": seed, "data": str(data_dir), **model_info(speaker),
-        "protocol": "single-correction on the split's hard episodes", "split_counts": counts,
+        "mode": "generalisation",
+        "world": world_kind,
+        "split": split,
+        "seed": seed,
+        "data": str(data_dir),
+        **model_info(speaker),
+        "protocol": "single-correction on the split's hard episodes",
+        "split_counts": counts,
         "episodes": sum(v["episodes"] for v in out.values()),
         "success_rate": out["reference"]["success_rate"] or 0.0,
         "table4": out,

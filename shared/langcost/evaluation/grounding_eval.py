@@ -56,7 +56,9 @@ def _scenes(data_dir: Path, split: str) -> list[Scene]:
     return [scenes[i] for i in keep]
 
 
-def make_pairs(scenes: list[Scene], phrasings: Phrasings, out_of_scope: list[str], rng: np.random.Generator) -> list[dict]:
+def make_pairs(
+    scenes: list[Scene], phrasings: Phrasings, out_of_scope: list[str], rng: np.random.Generator
+) -> list[dict]:
     """Per scene: one present and one absent text per object type, one per other type, and two out-of-scope."""
     pairs = []
     other_types = [t for t in INSTRUCTION_TYPES if t not in OBJECT_TYPES and t in phrasings.templates]
@@ -67,21 +69,42 @@ def make_pairs(scenes: list[Scene], phrasings: Phrasings, out_of_scope: list[str
             if t not in phrasings.templates:
                 continue
             obj = held[int(rng.integers(len(held)))]
-            pairs.append({"scene": si, "case": "present", "type": t, "object": obj, "text": phrasings.make(t, obj, rng).text})
+            pairs.append(
+                {"scene": si, "case": "present", "type": t, "object": obj, "text": phrasings.make(t, obj, rng).text}
+            )
             if missing:
                 obj = missing[int(rng.integers(len(missing)))]
-                pairs.append({"scene": si, "case": "absent", "type": t, "object": obj, "text": phrasings.make(t, obj, rng).text})
+                pairs.append(
+                    {"scene": si, "case": "absent", "type": t, "object": obj, "text": phrasings.make(t, obj, rng).text}
+                )
         for t in other_types:
-            pairs.append({"scene": si, "case": "no_object", "type": t, "object": None, "text": phrasings.make(t, None, rng).text})
+            pairs.append(
+                {"scene": si, "case": "no_object", "type": t, "object": None, "text": phrasings.make(t, None, rng).text}
+            )
         for _ in range(2):
-            pairs.append({"scene": si, "case": "out_of_scope", "type": "none", "object": None,
-                          "text": out_of_scope[int(rng.integers(len(out_of_scope)))]})
+            pairs.append(
+                {
+                    "scene": si,
+                    "case": "out_of_scope",
+                    "type": "none",
+                    "object": None,
+                    "text": out_of_scope[int(rng.integers(len(out_of_scope)))],
+                }
+            )
     return pairs
 
 
-def evaluate_grounding(predictor: CostPredictor, data_dir: str | Path, split: str = "test", phrasings: Phrasings | None = None,
-                       out_of_scope: list[str] | None = None, seed: int = 0, max_episodes: int = 0,
-                       world_kind: str = "2d", progress: bool = True) -> dict:
+def evaluate_grounding(
+    predictor: CostPredictor,
+    data_dir: str | Path,
+    split: str = "test",
+    phrasings: Phrasings | None = None,
+    out_of_scope: list[str] | None = None,
+    seed: int = 0,
+    max_episodes: int = 0,
+    world_kind: str = "2d",
+    progress: bool = True,
+) -> dict:
     from tqdm import tqdm
 
     if predictor.intents is None:
@@ -103,8 +126,16 @@ def evaluate_grounding(predictor: CostPredictor, data_dir: str | Path, split: st
         why = ground(intent, camera.objects(scenes[p["scene"]]))
         applied = why is None
         read_right = applied and intent.type == p["type"] and (p["object"] is None or intent.object == p["object"])
-        rows.append({**p, "scene_seed": scenes[p["scene"]].seed, "applied": applied, "read_right": read_right,
-                     "reading": f"{intent.type} {intent.object or ''}".strip(), "refused": why})
+        rows.append(
+            {
+                **p,
+                "scene_seed": scenes[p["scene"]].seed,
+                "applied": applied,
+                "read_right": read_right,
+                "reading": f"{intent.type} {intent.object or ''}".strip(),
+                "refused": why,
+            }
+        )
     camera.close()
 
     def share(rs: list[dict], key: str, want: bool = True) -> float | None:
@@ -118,10 +149,18 @@ def evaluate_grounding(predictor: CostPredictor, data_dir: str | Path, split: st
         rs = [r for r in rows if r["type"] == t]
         pres = [r for r in rs if r["case"] in ("present", "no_object")]
         ab = [r for r in rs if r["case"] in ("absent", "out_of_scope")]
-        by_type[t] = {"pairs": len(rs), "accepted": share(pres, "applied"), "read_right": share(pres, "read_right"),
-                      "refused": share(ab, "applied", False)}
+        by_type[t] = {
+            "pairs": len(rs),
+            "accepted": share(pres, "applied"),
+            "read_right": share(pres, "read_right"),
+            "refused": share(ab, "applied", False),
+        }
     return {
-        "mode": "grounding", "world": world_kind, "split": split, "seed": seed, "phrasings": phr.name,
+        "mode": "grounding",
+        "world": world_kind,
+        "split": split,
+        "seed": seed,
+        "phrasings": phr.name,
         "episodes": len(rows),
         "present_accepted": share(by_case["present"], "applied"),
         "present_read_right": share(by_case["present"], "read_right"),

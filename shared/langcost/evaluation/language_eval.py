@@ -148,8 +148,9 @@ def sample_tasks(tasks: list[Task], max_episodes: int, phrasings: Phrasings, rng
     return tasks
 
 
-def predict_tasks(predictor: CostPredictor, tasks: list[Task], camera: SceneCamera, wcfg: WorldConfig,
-                  progress: bool = True) -> tuple[list[Prediction | None], list[str | None]]:
+def predict_tasks(
+    predictor: CostPredictor, tasks: list[Task], camera: SceneCamera, wcfg: WorldConfig, progress: bool = True
+) -> tuple[list[Prediction | None], list[str | None]]:
     """One forward pass per distinct text, over every task that uses it and is grounded in its scene.
 
     Returns the predictions (None where refused) and the refusal reasons (None where applied), as the
@@ -174,7 +175,9 @@ def predict_tasks(predictor: CostPredictor, tasks: list[Task], camera: SceneCame
         if not idx:
             continue
         ims = [camera.rgb(tasks[i].scene) for i in idx]
-        out = predictor.predict(text, np.stack(ims), np.array([tasks[i].start for i in idx]), wcfg.size_m, intent=intent)
+        out = predictor.predict(
+            text, np.stack(ims), np.array([tasks[i].start for i in idx]), wcfg.size_m, intent=intent
+        )
         for i, p in zip(idx, out, strict=True):
             if predictor.cfg.ablation == "no-mask":  # no mask to read the kind from: use the instruction's
                 p = dataclasses.replace(p, kind=KIND_CONSTRAINT if tasks[i].type in CONSTRAINT_TYPES else KIND_GOAL)
@@ -243,8 +246,17 @@ def evaluate_goal_as_language(
             unsolvable_constraint_tasks += 1  # the planner alone misses this goal: not a solvable task
             continue
         if refused[i] is not None:  # a correction wrongly refused is a failed episode
-            rows.append({"scene_seed": t.scene.seed, "type": t.type, "object": t.object, "text": t.text,
-                         "length": t.length, "success": False, "refused": refused[i]})
+            rows.append(
+                {
+                    "scene_seed": t.scene.seed,
+                    "type": t.type,
+                    "object": t.object,
+                    "text": t.text,
+                    "length": t.length,
+                    "success": False,
+                    "refused": refused[i],
+                }
+            )
             continue
         r = pair[True]
         scoring = instruction_type(t.type).scoring
@@ -262,9 +274,19 @@ def evaluate_goal_as_language(
         else:
             ok = r.success
             extra = {"predicted_kind": r.spec.meta.get("kind")}
-        rows.append({"scene_seed": t.scene.seed, "type": t.type, "object": t.object, "text": t.text,
-                     "length": t.length, "success": bool(ok),
-                     "steps": r.steps, "final_distance": r.final_distance, **extra})
+        rows.append(
+            {
+                "scene_seed": t.scene.seed,
+                "type": t.type,
+                "object": t.object,
+                "text": t.text,
+                "length": t.length,
+                "success": bool(ok),
+                "steps": r.steps,
+                "final_distance": r.final_distance,
+                **extra,
+            }
+        )
     return {
         "mode": "goal-as-language",
         "world": world_kind,
@@ -292,7 +314,10 @@ def summarise(rows: list[dict]) -> dict:
         entry = {"episodes": len(rs), "success_rate": float(np.mean([r["success"] for r in rs]))}
         for length in ("short", "medium", "long"):
             lr = [r for r in rs if r["length"] == length]
-            entry[length] = {"episodes": len(lr), "success_rate": float(np.mean([r["success"] for r in lr])) if lr else None}
+            entry[length] = {
+                "episodes": len(lr),
+                "success_rate": float(np.mean([r["success"] for r in lr])) if lr else None,
+            }
         by_type[typ] = entry
     return {
         "episodes": len(rows),

@@ -54,8 +54,10 @@ PAPER_TABLE3 = {  # all, short, medium, long
 TABLE3_TYPES = report_groups()
 PAPER_TABLE4 = {"new_language": (17, 20), "unseen_references": (4, 10), "clutter": (15, 15), "unseen_poses": (14, 15)}
 TABLE4_LABELS = {
-    "reference": "Reference (training phrasings)", "new_language": "New language instructions",
-    "unseen_references": "Reference to unseen objects", "clutter": "New objects in background; clutter",
+    "reference": "Reference (training phrasings)",
+    "new_language": "New language instructions",
+    "unseen_references": "Reference to unseen objects",
+    "clutter": "New objects in background; clutter",
     "unseen_poses": "Unseen poses for known objects",
 }
 
@@ -81,14 +83,44 @@ class ReportConfig:
 
     @classmethod
     def from_args(cls, a: argparse.Namespace) -> ReportConfig:
-        sizes = dict(gal_episodes=12, hard_episodes=12, all_episodes=16, composition_episodes=8,
-                     generalisation_episodes=8, franka_episodes=2) if a.quick else dict(all_episodes=0, composition_episodes=100)
+        sizes = (
+            dict(
+                gal_episodes=12,
+                hard_episodes=12,
+                all_episodes=16,
+                composition_episodes=8,
+                generalisation_episodes=8,
+                franka_episodes=2,
+            )
+            if a.quick
+            else dict(all_episodes=0, composition_episodes=100)
+        )
         if getattr(a, "max_episodes", 0):
             n = a.max_episodes
-            sizes = {k: (min(v, n) if v else n) for k, v in {**dict(gal_episodes=0, hard_episodes=0, all_episodes=0,
-                     composition_episodes=0, generalisation_episodes=0, franka_episodes=0), **sizes}.items()}
-        return cls(out=Path(a.out), data=Path(a.data) if a.data else None, model=a.model, seed=a.seed, split=a.split,
-                   quick=a.quick, threads=a.threads, **sizes)
+            sizes = {
+                k: (min(v, n) if v else n)
+                for k, v in {
+                    **dict(
+                        gal_episodes=0,
+                        hard_episodes=0,
+                        all_episodes=0,
+                        composition_episodes=0,
+                        generalisation_episodes=0,
+                        franka_episodes=0,
+                    ),
+                    **sizes,
+                }.items()
+            }
+        return cls(
+            out=Path(a.out),
+            data=Path(a.data) if a.data else None,
+            model=a.model,
+            seed=a.seed,
+            split=a.split,
+            quick=a.quick,
+            threads=a.threads,
+            **sizes,
+        )
 
 
 @dataclass
@@ -117,8 +149,14 @@ def _cmd(*parts: object) -> str:
 COLOURS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75)]
 
 
-def line_plot(series: dict[str, tuple[np.ndarray, np.ndarray]], title: str, xlabel: str, ylabel: str,
-              mark_x: float | None = None, size: tuple[int, int] = (640, 420)) -> np.ndarray:
+def line_plot(
+    series: dict[str, tuple[np.ndarray, np.ndarray]],
+    title: str,
+    xlabel: str,
+    ylabel: str,
+    mark_x: float | None = None,
+    size: tuple[int, int] = (640, 420),
+) -> np.ndarray:
     """A small line chart drawn with OpenCV (y in [0, 1])."""
     w, h = size
     img = np.full((h, w, 3), 255, np.uint8)
@@ -130,7 +168,9 @@ def line_plot(series: dict[str, tuple[np.ndarray, np.ndarray]], title: str, xlab
         cv2.line(img, (x0 - 4, yy), (x0, yy), (0, 0, 0), 1)
         cv2.putText(img, f"{k / 5:.1f}", (x0 - 38, yy + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
         xx = int(x0 + (x1 - x0) * k / 5)
-        cv2.putText(img, f"{xmax * k / 5:.3g}", (xx - 10, y1 + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.putText(
+            img, f"{xmax * k / 5:.3g}", (xx - 10, y1 + 16), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA
+        )
     if mark_x is not None:
         xx = int(x0 + (x1 - x0) * mark_x / xmax)
         cv2.line(img, (xx, y0), (xx, y1), (160, 160, 160), 1)
@@ -145,7 +185,9 @@ def line_plot(series: dict[str, tuple[np.ndarray, np.ndarray]], title: str, xlab
     return img
 
 
-def bar_plot(groups: list[str], series: dict[str, list[float | None]], title: str, size: tuple[int, int] = (640, 380)) -> np.ndarray:
+def bar_plot(
+    groups: list[str], series: dict[str, list[float | None]], title: str, size: tuple[int, int] = (640, 380)
+) -> np.ndarray:
     """Grouped bars (values in [0, 1]; None is left out) drawn with OpenCV."""
     w, h = size
     img = np.full((h, w, 3), 255, np.uint8)
@@ -157,7 +199,9 @@ def bar_plot(groups: list[str], series: dict[str, list[float | None]], title: st
     gw = (x1 - x0) / max(len(groups), 1)
     bw = gw * 0.8 / max(len(series), 1)
     for gi, g in enumerate(groups):
-        cv2.putText(img, g, (int(x0 + gi * gw + gw * 0.3), y1 + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+        cv2.putText(
+            img, g, (int(x0 + gi * gw + gw * 0.3), y1 + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA
+        )
         for si, vals in enumerate(series.values()):
             v = vals[gi]
             if v is None:
@@ -165,8 +209,16 @@ def bar_plot(groups: list[str], series: dict[str, list[float | None]], title: st
             bx = int(x0 + gi * gw + gw * 0.1 + si * bw)
             cv2.rectangle(img, (bx, int(y1 - (y1 - y0) * v)), (int(bx + bw - 2), y1), COLOURS[si % len(COLOURS)], -1)
     for si, name in enumerate(series):
-        cv2.putText(img, name[:20], (x1 + 8, y0 + 16 + 18 * si), cv2.FONT_HERSHEY_SIMPLEX, 0.42, COLOURS[si % len(COLOURS)], 1,
-                    cv2.LINE_AA)
+        cv2.putText(
+            img,
+            name[:20],
+            (x1 + 8, y0 + 16 + 18 * si),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.42,
+            COLOURS[si % len(COLOURS)],
+            1,
+            cv2.LINE_AA,
+        )
     cv2.putText(img, title, (x0, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     return img
 
@@ -248,17 +300,41 @@ class Report:
             rows = json.loads((self.data / "planner" / "episodes.json").read_text())
             summ = {"episodes": len(rows), "success_rate": float(np.mean([r["success"] for r in rows])), "seed": None}
         by_split = summ.get("by_split", {})
-        body = md_table(["", "ours", "paper"], [
-            ["episodes", str(summ["episodes"]), "–"],
-            ["planner success (all)", pct(summ["success_rate"]), "93.6% (6.4% failed)"],
-            ["hard episodes", str(summ.get("hard_episodes", "–")), "–"],
-            ["stalled next to an object", str(summ.get("hard_stalled_by_object", "–")), "–"],
-        ] + [[f"{sp}: solvable / hard", f"{by_split[sp]['solvable']} / {by_split[sp]['hard']}", "–"] for sp in SPLITS if sp in by_split])
+        body = md_table(
+            ["", "ours", "paper"],
+            [
+                ["episodes", str(summ["episodes"]), "–"],
+                ["planner success (all)", pct(summ["success_rate"]), "93.6% (6.4% failed)"],
+                ["hard episodes", str(summ.get("hard_episodes", "–")), "–"],
+                ["stalled next to an object", str(summ.get("hard_stalled_by_object", "–")), "–"],
+            ]
+            + [
+                [f"{sp}: solvable / hard", f"{by_split[sp]['solvable']} / {by_split[sp]['hard']}", "–"]
+                for sp in SPLITS
+                if sp in by_split
+            ],
+        )
         self.save_json("planner", summ)
-        return Section("Planner evaluation (the hard set)", body,
-                       [_cmd("datagen", "--envs", top.get("envs", "N"), "--starts", top.get("starts", "S"), "--seed", top.get("seed", "SEED"),
-                             "--px", top.get("px", 64), "--out", self.data)],
-                       time.time() - t0)
+        return Section(
+            "Planner evaluation (the hard set)",
+            body,
+            [
+                _cmd(
+                    "datagen",
+                    "--envs",
+                    top.get("envs", "N"),
+                    "--starts",
+                    top.get("starts", "S"),
+                    "--seed",
+                    top.get("seed", "SEED"),
+                    "--px",
+                    top.get("px", 64),
+                    "--out",
+                    self.data,
+                )
+            ],
+            time.time() - t0,
+        )
 
     def goal_as_language(self, predictor: object) -> Section:
         from langcost.evaluation.language_eval import evaluate_goal_as_language
@@ -280,19 +356,34 @@ class Report:
                 cells.append(runs.rate([r["success"] for r in rs if r["length"] == length]))
             paper = PAPER_TABLE3[label]
             table.append([label, str(len(rs))] + [f"{pct(o)} ({pct(p)})" for o, p in zip(cells, paper, strict=True)])
-        body = (f"Solvable set, {solv['episodes']} episodes, overall {pct(solv['success_rate'])} (paper 69%); the paper's "
-                "number in brackets.\n\n" + md_table(["type", "episodes", "all", "short", "medium", "long"], table))
-        self.curves["goal-as-language (solvable)"] = [r["final_distance"] for r in rows if r["type"] not in CONSTRAINT_TYPES]
+        body = (
+            f"Solvable set, {solv['episodes']} episodes, overall {pct(solv['success_rate'])} (paper 69%); the paper's "
+            "number in brackets.\n\n" + md_table(["type", "episodes", "all", "short", "medium", "long"], table)
+        )
+        self.curves["goal-as-language (solvable)"] = [
+            r["final_distance"] for r in rows if r["type"] not in CONSTRAINT_TYPES
+        ]
         lengths = ["short", "medium", "long"]
-        self.figure("success_by_length.png", bar_plot(lengths, {
-            "ours": [runs.rate([r["success"] for r in rows if r["length"] == L]) for L in lengths],
-        }, "goal-as-language success by path length (solvable)"), "Goal-as-language success by path length (short < 40 steps, medium 40-60, long > 60).")
+        self.figure(
+            "success_by_length.png",
+            bar_plot(
+                lengths,
+                {
+                    "ours": [runs.rate([r["success"] for r in rows if r["length"] == L]) for L in lengths],
+                },
+                "goal-as-language success by path length (solvable)",
+            ),
+            "Goal-as-language success by path length (short < 40 steps, medium 40-60, long > 60).",
+        )
         flags = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
         if n:
             flags += ["--max-episodes", n]
-        return Section("Goal-as-language by instruction type (Table III)", body,
-                       [_cmd("eval", "--mode", "goal-as-language", "--suite", s, *flags) for s in ("solvable", "hard")],
-                       time.time() - t0)
+        return Section(
+            "Goal-as-language by instruction type (Table III)",
+            body,
+            [_cmd("eval", "--mode", "goal-as-language", "--suite", s, *flags) for s in ("solvable", "hard")],
+            time.time() - t0,
+        )
 
     def table1(self, speaker: object) -> Section:
         t0 = time.time()
@@ -300,37 +391,84 @@ class Report:
         cmds = []
         for suite, n in (("hard", self.cfg.hard_episodes), ("all", self.cfg.all_episodes)):
             keep: list[runs.CorrectedEpisode] = []
-            res = table1.evaluate_corrections(speaker, self.data, 2, self.cfg.split, suite, seed=self.cfg.seed,  # type: ignore[arg-type]
-                                         max_episodes=n, keep=keep)
+            res = table1.evaluate_corrections(
+                speaker,
+                self.data,
+                2,
+                self.cfg.split,
+                suite,
+                seed=self.cfg.seed,  # type: ignore[arg-type]
+                max_episodes=n,
+                keep=keep,
+            )
             runs[suite] = res
             self.kept += keep
             self.curves[f"two corrections ({suite})"] = res["final_distances"]
             self.save_json(f"table1-{suite}", res)
-            flags = ["--suite", suite, "--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
+            flags = [
+                "--suite",
+                suite,
+                "--split",
+                self.cfg.split,
+                "--data",
+                self.data,
+                "--seed",
+                self.cfg.seed,
+                *self.model_flag(),
+            ]
             if n:
                 flags += ["--max-episodes", n]
             cmds.append(_cmd("eval", "--mode", "two-corrections", *flags, "--json", f"table1-{suite}.json"))
         hard, every = runs["hard"]["table1"], runs["all"]["table1"]
         gal = getattr(self, "gal_row", {"hard": None, "solvable_plus_hard": None})
         rows = []
-        for key, label in (("planner", "Planner"), ("planner_rerun", "Planner, run again (no correction)"),
-                           ("single_correction", "Single-correction"), ("two_corrections", "Two-corrections")):
+        for key, label in (
+            ("planner", "Planner"),
+            ("planner_rerun", "Planner, run again (no correction)"),
+            ("single_correction", "Single-correction"),
+            ("two_corrections", "Two-corrections"),
+        ):
             paper = PAPER_TABLE1.get(key, (None, None))
-            rows.append([label, pct(hard.get(key, {}).get("hard")), pct(hard.get(key, {}).get("solvable_plus_hard")),
-                         pct(every.get(key, {}).get("solvable_plus_hard")), pct(paper[0]), pct(paper[1])])
-        rows.append(["Goal-as-Language", pct(gal["hard"]), pct(gal["solvable_plus_hard"]), "–",
-                     pct(PAPER_TABLE1["goal_as_language"][0]), pct(PAPER_TABLE1["goal_as_language"][1])])
+            rows.append(
+                [
+                    label,
+                    pct(hard.get(key, {}).get("hard")),
+                    pct(hard.get(key, {}).get("solvable_plus_hard")),
+                    pct(every.get(key, {}).get("solvable_plus_hard")),
+                    pct(paper[0]),
+                    pct(paper[1]),
+                ]
+            )
+        rows.append(
+            [
+                "Goal-as-Language",
+                pct(gal["hard"]),
+                pct(gal["solvable_plus_hard"]),
+                "–",
+                pct(PAPER_TABLE1["goal_as_language"][0]),
+                pct(PAPER_TABLE1["goal_as_language"][1]),
+            ]
+        )
         rh = runs["hard"]
         body = (
-            f"Hard: {rh['episodes']} of the split's {rh['split_counts']['hard']} hard episodes; Solvable + Hard (measured): "
-            f"{runs['all']['episodes']} of its {runs['all']['split_counts']['episodes']} episodes. Budget: "
-            f"{rh['budget']['base_steps']} steps, after a correction at step t at least t + "
-            f"{rh['budget']['extra_steps_per_correction']}. The single-correction row comes from the two-corrections run "
-            "(success before the second correction). 'Solvable + Hard (from Hard)' counts the solvable episodes as the "
-            "recorded planner evaluation did. Model: "
+            f"Hard: {rh['episodes']} of the split's {rh['split_counts']['hard']} hard episodes; "
+            f"Solvable + Hard (measured): {runs['all']['episodes']} of its {runs['all']['split_counts']['episodes']} "
+            f"episodes. Budget: {rh['budget']['base_steps']} steps, after a correction at step t at least t + "
+            f"{rh['budget']['extra_steps_per_correction']}. The single-correction row comes from the "
+            "two-corrections run (success before the second correction). 'Solvable + Hard (from Hard)' counts the "
+            "solvable episodes as the recorded planner evaluation did. Model: "
             f"`{rh['model_path'] or rh['model']}`.\n\n"
-            + md_table(["", "Hard", "Solvable + Hard (from Hard)", "Solvable + Hard (measured)", "paper Hard",
-                        "paper Solvable + Hard"], rows)
+            + md_table(
+                [
+                    "",
+                    "Hard",
+                    "Solvable + Hard (from Hard)",
+                    "Solvable + Hard (measured)",
+                    "paper Hard",
+                    "paper Solvable + Hard",
+                ],
+                rows,
+            )
             + f"\n\nHard episodes that succeeded with no correction said: {rh['uncorrected_successes']}; corrections "
             f"said per episode: {rh['corrections_said']}.\n"
         )
@@ -341,37 +479,78 @@ class Report:
         n = self.cfg.composition_episodes
         res = composition.evaluate_composition(speaker, self.data, self.cfg.split, seed=self.cfg.seed, max_episodes=n)  # type: ignore[arg-type]
         self.save_json("composition", res)
-        rows = [["all", str(res["episodes"]), pct(res["success_rate"]), pct(res["sequence_success_rate"]),
-                 pct(res["constraint_effect_rate"]), pct(res["sequence_success_rate_without_constraint"])]]
+        rows = [
+            [
+                "all",
+                str(res["episodes"]),
+                pct(res["success_rate"]),
+                pct(res["sequence_success_rate"]),
+                pct(res["constraint_effect_rate"]),
+                pct(res["sequence_success_rate_without_constraint"]),
+            ]
+        ]
         for c, v in res["by_constraint"].items():
-            rows.append([c, str(v["episodes"]), pct(v["success_rate"]), pct(v["sequence_success_rate"]),
-                         pct(v["constraint_effect_rate"]), ""])
-        body = (res["definition"] + ". The paper shows this qualitatively (Fig. 7, Discussion); it reports no number.\n\n"
-                + md_table(["constraint", "episodes", "success", "directives in order + goal", "constraint effect",
-                            "in order without the constraint"], rows))
+            rows.append(
+                [
+                    c,
+                    str(v["episodes"]),
+                    pct(v["success_rate"]),
+                    pct(v["sequence_success_rate"]),
+                    pct(v["constraint_effect_rate"]),
+                    "",
+                ]
+            )
+        body = (
+            res["definition"]
+            + ". The paper shows this qualitatively (Fig. 7, Discussion); it reports no number.\n\n"
+            + md_table(
+                [
+                    "constraint",
+                    "episodes",
+                    "success",
+                    "directives in order + goal",
+                    "constraint effect",
+                    "in order without the constraint",
+                ],
+                rows,
+            )
+        )
         flags = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
         if n:
             flags += ["--max-episodes", n]
-        return Section("Composition in time with a constraint (Fig. 7)", body, [_cmd("eval", "--mode", "composition", *flags)],
-                       time.time() - t0)
+        return Section(
+            "Composition in time with a constraint (Fig. 7)",
+            body,
+            [_cmd("eval", "--mode", "composition", *flags)],
+            time.time() - t0,
+        )
 
     def generalisation(self, speaker: object) -> Section:
         t0 = time.time()
-        res = generalisation.evaluate_generalisation(speaker, self.data, self.cfg.split, self.cfg.seed,  # type: ignore[arg-type]
-                                        self.cfg.generalisation_episodes)
+        res = generalisation.evaluate_generalisation(
+            speaker,
+            self.data,
+            self.cfg.split,
+            self.cfg.seed,  # type: ignore[arg-type]
+            self.cfg.generalisation_episodes,
+        )
         self.save_json("generalisation", res)
         rows = []
         for key, v in res["table4"].items():
             paper = PAPER_TABLE4.get(key)
             ours = "not run" if not v["episodes"] else f"{v['successes']}/{v['episodes']} ({pct(v['success_rate'])})"
             rows.append([TABLE4_LABELS[key], ours, f"{paper[0]}/{paper[1]}" if paper else "–", v["what"]])
-        body = (f"Protocol: {res['protocol']} (the paper's Table IV is on the real robot). Unseen poses: "
-                f"{res['table4']['unseen_poses']['note']}; the Franka section below has them.\n\n"
-                + md_table(["generalisation", "ours", "paper", "what"], rows))
+        body = (
+            f"Protocol: {res['protocol']} (the paper's Table IV is on the real robot). Unseen poses: "
+            f"{res['table4']['unseen_poses']['note']}; the Franka section below has them.\n\n"
+            + md_table(["generalisation", "ours", "paper", "what"], rows)
+        )
         flags = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
         if self.cfg.generalisation_episodes:
             flags += ["--max-episodes", self.cfg.generalisation_episodes]
-        return Section("Generalisation (Table IV, 2-D)", body, [_cmd("eval", "--mode", "generalisation", *flags)], time.time() - t0)
+        return Section(
+            "Generalisation (Table IV, 2-D)", body, [_cmd("eval", "--mode", "generalisation", *flags)], time.time() - t0
+        )
 
     def franka(self, speaker: object, predictor: object | None) -> Section:
         """The same protocols in the pybullet Panda world: the model sees its camera, the planner its height mask."""
@@ -379,57 +558,118 @@ class Report:
 
         t0 = time.time()
         n = self.cfg.franka_episodes
-        base = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, "--world", "franka", *self.model_flag()]
+        base = [
+            "--split",
+            self.cfg.split,
+            "--data",
+            self.data,
+            "--seed",
+            self.cfg.seed,
+            "--world",
+            "franka",
+            *self.model_flag(),
+        ]
         flags = [*base, "--max-episodes", n] if n else base
         cmds, parts = [], []
         if predictor is not None:
-            gal = evaluate_goal_as_language(predictor, self.data, self.cfg.split, "solvable", seed=self.cfg.seed,  # type: ignore[arg-type]
-                                            max_episodes=n or 60, world_kind="franka")
+            gal = evaluate_goal_as_language(
+                predictor,
+                self.data,
+                self.cfg.split,
+                "solvable",
+                seed=self.cfg.seed,  # type: ignore[arg-type]
+                max_episodes=n or 60,
+                world_kind="franka",
+            )
             self.save_json("franka-goal-as-language", gal)
             two_d = self.json.get("goal-as-language-solvable")
-            parts.append(f"Goal-as-language on the Franka camera, {gal['episodes']} seeded solvable episodes: "
-                         f"**{pct(gal['success_rate'])}** (2-D, this report: {pct(two_d['success_rate']) if two_d else '–'}).")
-            cmds.append(_cmd("eval", "--mode", "goal-as-language", "--suite", "solvable", *base, "--max-episodes", n or 60))
-        t1 = table1.evaluate_corrections(speaker, self.data, 2, self.cfg.split, "hard", seed=self.cfg.seed,  # type: ignore[arg-type]
-                                    max_episodes=n, world_kind="franka")
+            parts.append(
+                f"Goal-as-language on the Franka camera, {gal['episodes']} seeded solvable episodes: "
+                f"**{pct(gal['success_rate'])}** (2-D, this report: {pct(two_d['success_rate']) if two_d else '–'})."
+            )
+            cmds.append(
+                _cmd("eval", "--mode", "goal-as-language", "--suite", "solvable", *base, "--max-episodes", n or 60)
+            )
+        t1 = table1.evaluate_corrections(
+            speaker,
+            self.data,
+            2,
+            self.cfg.split,
+            "hard",
+            seed=self.cfg.seed,  # type: ignore[arg-type]
+            max_episodes=n,
+            world_kind="franka",
+        )
         self.save_json("franka-table1-hard", t1)
         cmds.append(_cmd("eval", "--mode", "two-corrections", "--suite", "hard", *flags))
         tab = t1["table1"]
-        rows = [[label, pct(tab.get(key, {}).get("hard")), pct(PAPER_TABLE1.get(key, (None,))[0])]
-                for key, label in (("planner_rerun", "Planner (Franka, no correction)"), ("single_correction", "Single-correction"),
-                                   ("two_corrections", "Two-corrections"))]
-        parts.append(f"Table I on {t1['episodes']} hard episodes (the 2-D planner's failures, so the planner row is the Franka "
-                     "planner's own rate on them); episodes in which the hand passed through an object's footprint (the arm is "
-                     f"checked against the table only): {pct(t1['entered_object_rate'])}.\n\n"
-                     + md_table(["", "Hard (Franka)", "paper Hard"], rows))
-        gen = generalisation.evaluate_generalisation(speaker, self.data, self.cfg.split, self.cfg.seed, n, world_kind="franka")  # type: ignore[arg-type]
+        rows = [
+            [label, pct(tab.get(key, {}).get("hard")), pct(PAPER_TABLE1.get(key, (None,))[0])]
+            for key, label in (
+                ("planner_rerun", "Planner (Franka, no correction)"),
+                ("single_correction", "Single-correction"),
+                ("two_corrections", "Two-corrections"),
+            )
+        ]
+        parts.append(
+            f"Table I on {t1['episodes']} hard episodes (the 2-D planner's failures, so the planner row is the Franka "
+            "planner's own rate on them); episodes in which the hand passed through an object's footprint (the arm is "
+            f"checked against the table only): {pct(t1['entered_object_rate'])}.\n\n"
+            + md_table(["", "Hard (Franka)", "paper Hard"], rows)
+        )
+        gen = generalisation.evaluate_generalisation(
+            speaker, self.data, self.cfg.split, self.cfg.seed, n, world_kind="franka"
+        )  # type: ignore[arg-type]
         self.save_json("franka-generalisation", gen)
         cmds.append(_cmd("eval", "--mode", "generalisation", *flags))
         grows = []
         for key, v in gen["table4"].items():
             paper = PAPER_TABLE4.get(key)
-            grows.append([TABLE4_LABELS[key], f"{v['successes']}/{v['episodes']} ({pct(v['success_rate'])})" if v["episodes"] else "none",
-                          f"{paper[0]}/{paper[1]}" if paper else "–", v["what"]])
-        parts.append("Table IV in the Franka world (single correction on the hard episodes):\n\n"
-                     + md_table(["generalisation", "ours", "paper", "what"], grows))
-        return Section("The Franka world (goal-as-language, Table I, Table IV)", "\n\n".join(parts), cmds, time.time() - t0)
+            grows.append(
+                [
+                    TABLE4_LABELS[key],
+                    f"{v['successes']}/{v['episodes']} ({pct(v['success_rate'])})" if v["episodes"] else "none",
+                    f"{paper[0]}/{paper[1]}" if paper else "–",
+                    v["what"],
+                ]
+            )
+        parts.append(
+            "Table IV in the Franka world (single correction on the hard episodes):\n\n"
+            + md_table(["generalisation", "ours", "paper", "what"], grows)
+        )
+        return Section(
+            "The Franka world (goal-as-language, Table I, Table IV)", "\n\n".join(parts), cmds, time.time() - t0
+        )
 
     # -- output ---------------------------------------------------------------------------------
     def write(self, argv: list[str], total: float) -> Path:
         radii = np.linspace(0, 0.05, 51)
-        self.figure("success_vs_radius.png", line_plot({k: (radii * 100, success_curve(v, radii)) for k, v in self.curves.items() if v},
-                                                       "success vs success radius", "radius (cm)", "success",
-                                                       mark_x=self.world.success_radius_m * 100),
-                    f"Success rate as a function of the success radius (from each episode's distance to its goal at the end of its "
-                    f"budget; grey: the paper's radius, {self.world.success_radius_m * 1000:.1f} mm).")
-        self.figure("corrected_episodes.png", episode_panels(self.kept, self.cfg.panels, self.world),
-                    "Corrected episodes: the render with the robot (white) and the instruction's true goal (yellow), the "
-                    "predicted C, M and C*M of the first correction, and the whole trajectory (start grey, task goal green).")
+        self.figure(
+            "success_vs_radius.png",
+            line_plot(
+                {k: (radii * 100, success_curve(v, radii)) for k, v in self.curves.items() if v},
+                "success vs success radius",
+                "radius (cm)",
+                "success",
+                mark_x=self.world.success_radius_m * 100,
+            ),
+            "Success rate as a function of the success radius (from each episode's distance to its goal at the "
+            f"end of its budget; grey: the paper's radius, {self.world.success_radius_m * 1000:.1f} mm).",
+        )
+        self.figure(
+            "corrected_episodes.png",
+            episode_panels(self.kept, self.cfg.panels, self.world),
+            "Corrected episodes: the render with the robot (white) and the instruction's true goal (yellow), the "
+            "predicted C, M and C*M of the first correction, and the whole trajectory (start grey, task goal green).",
+        )
         lines = [
-            "# langcost evaluation report", "",
+            "# langcost evaluation report",
+            "",
             f"Command: `langcost report {' '.join(shlex.quote(a) for a in argv)}`  ",
-            f"Data: `{self.data}`; model: `{self.cfg.model or 'shipped (langcost/weights/default.pt)'}`; seed {self.cfg.seed}; "
-            f"split {self.cfg.split}; {'quick (small subsets)' if self.cfg.quick else 'full'}; total {total:.0f} s.", "",
+            f"Data: `{self.data}`; model: `{self.cfg.model or 'shipped (langcost/weights/default.pt)'}`; "
+            f"seed {self.cfg.seed}; "
+            f"split {self.cfg.split}; {'quick (small subsets)' if self.cfg.quick else 'full'}; total {total:.0f} s.",
+            "",
         ]
         for s in self.sections:
             lines += [f"## {s.title}", "", s.body, "", f"Took {s.seconds:.1f} s. Reproduce with:", ""]
@@ -438,25 +678,39 @@ class Report:
             lines += ["## Figures", ""]
             for name, cap in self.figures:
                 lines += [f"![{name}]({name})", "", cap, ""]
-        lines += ["Every section's full result is in the JSON files beside this report: "
-                  + ", ".join(f"`{k}.json`" for k in self.json) + "."]
+        lines += [
+            "Every section's full result is in the JSON files beside this report: "
+            + ", ".join(f"`{k}.json`" for k in self.json)
+            + "."
+        ]
         path = self.cfg.out / "REPORT.md"
         path.write_text("\n".join(lines) + "\n")
         return path
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="langcost report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="langcost report", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--out", required=True, help="directory for REPORT.md, figures and JSON")
-    p.add_argument("--data", default=None, help="dataset directory (default: with --quick, a tiny one made with datagen)")
+    p.add_argument(
+        "--data", default=None, help="dataset directory (default: with --quick, a tiny one made with datagen)"
+    )
     p.add_argument("--model", default=None, help="checkpoint (default: the shipped model; 'oracle': ground-truth maps)")
     p.add_argument("--quick", action="store_true", help="a few dozen episodes per section")
-    p.add_argument("--max-episodes", type=int, default=0, help="cap every section at this many episodes (seeded subsets)")
+    p.add_argument(
+        "--max-episodes", type=int, default=0, help="cap every section at this many episodes (seeded subsets)"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--split", default="test", choices=["train", "val", "test", "all"])
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--skip", nargs="*", default=[], choices=["goal-as-language", "table1", "composition", "generalisation", "franka"],
-                   help="sections to leave out")
+    p.add_argument(
+        "--skip",
+        nargs="*",
+        default=[],
+        choices=["goal-as-language", "table1", "composition", "generalisation", "franka"],
+        help="sections to leave out",
+    )
     return p
 
 

@@ -67,8 +67,9 @@ class ModelSpeaker:
     def render(self, scene: Scene) -> np.ndarray:
         return self.camera.rgb(scene)
 
-    def __call__(self, ins: Instruction, goal: tuple[float, float] | None, scene: Scene, robot: tuple[float, float],
-                 cid: str) -> Spoken:
+    def __call__(
+        self, ins: Instruction, goal: tuple[float, float] | None, scene: Scene, robot: tuple[float, float], cid: str
+    ) -> Spoken:
         image = self.render(scene)
         intent = self.predictor.read(ins.text)
         if intent is not None and ground(intent, self.camera.objects(scene)) is not None:  # refused, as inference would
@@ -94,14 +95,18 @@ class OracleSpeaker:
     def use_world(self, kind: str, franka: FrankaConfig | None = None) -> None:
         """Ground truth does not depend on the camera."""
 
-    def __call__(self, ins: Instruction, goal: tuple[float, float] | None, scene: Scene, robot: tuple[float, float],
-                 cid: str) -> Spoken:
+    def __call__(
+        self, ins: Instruction, goal: tuple[float, float] | None, scene: Scene, robot: tuple[float, float], cid: str
+    ) -> Spoken:
         pm = PixelMap(self.world.size_m, self.px)
         ones = constant_map(1.0, self.px)
         if ins.type in CONSTRAINT_TYPES:
             vel = velocity_code(ins.type)
-            c = stay_away_cost((scene.object(ins.object).x, scene.object(ins.object).y), pm) if ins.object \
+            c = (
+                stay_away_cost((scene.object(ins.object).x, scene.object(ins.object).y), pm)
+                if ins.object
                 else constant_map(0.0, self.px)
+            )
             p = Prediction(position=c, velocity=constant_map(vel, self.px), mask=ones, kind=KIND_CONSTRAINT)
         else:
             if goal is None:

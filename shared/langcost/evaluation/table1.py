@@ -31,24 +31,40 @@ from langcost.language.templates import Phrasings, load_phrasings
 from langcost.rollout.corrector import CorrectorConfig
 
 
-def table1_rows(eps: list[CorrectedEpisode], counts: dict, suite: str, max_corrections: int, radius: float,
-                rerun: list[CorrectedEpisode] | None = None) -> dict:
+def table1_rows(
+    eps: list[CorrectedEpisode],
+    counts: dict,
+    suite: str,
+    max_corrections: int,
+    radius: float,
+    rerun: list[CorrectedEpisode] | None = None,
+) -> dict:
     """Table I rows measured by this run, keyed planner / planner_rerun / single_correction / two_corrections."""
     hard = [e for e in eps if not e.task.solvable]
     solv = [e for e in eps if e.task.solvable]
-    table: dict[str, dict] = {"planner": {"hard": 0.0 if counts["hard"] else None,
-                                          "solvable_plus_hard": counts["solvable"] / max(counts["episodes"], 1),
-                                          "source": "recorded planner evaluation"}}
+    table: dict[str, dict] = {
+        "planner": {
+            "hard": 0.0 if counts["hard"] else None,
+            "solvable_plus_hard": counts["solvable"] / max(counts["episodes"], 1),
+            "source": "recorded planner evaluation",
+        }
+    }
     if rerun is not None:
         rh = rate([e.success_with(0, radius) for e in rerun if not e.task.solvable])
         rs = rate([e.success_with(0, radius) for e in rerun if e.task.solvable])
-        table["planner_rerun"] = {"hard": rh, "solvable_plus_hard": combined_rate(rh, counts, 1.0 if rs is None else rs)}
+        table["planner_rerun"] = {
+            "hard": rh,
+            "solvable_plus_hard": combined_rate(rh, counts, 1.0 if rs is None else rs),
+        }
     names = {1: "single_correction", 2: "two_corrections"}
     for n in range(1, max_corrections + 1):
         h = rate([e.success_with(n, radius) for e in hard])
         s = rate([e.success_with(n, radius) for e in solv])
-        entry = {"hard": h, "solvable_plus_hard": combined_rate(h, counts, 1.0 if s is None else s),
-                 "solvable_counted_as": "recorded" if suite == "hard" else "measured"}
+        entry = {
+            "hard": h,
+            "solvable_plus_hard": combined_rate(h, counts, 1.0 if s is None else s),
+            "solvable_counted_as": "recorded" if suite == "hard" else "measured",
+        }
         if n < max_corrections:
             entry["derived_from"] = f"{max_corrections}-correction run (success before correction {n + 1})"
         table[names.get(n, f"corrections_{n}")] = entry
@@ -82,26 +98,66 @@ def evaluate_corrections(
     for i, t in enumerate(tasks):
         t.index = i
     speaker.use_world(world_kind)
-    eps = run_corrections(tasks, speaker, phr, max_corrections, seed, wcfg, planner, corrector=ccfg, progress=progress,
-                          desc=f"{max_corrections}-correction ({suite})", world_kind=world_kind)
-    rerun = run_corrections(tasks, speaker, phr, 0, seed, wcfg, planner, corrector=ccfg, progress=progress,
-                            desc="planner rerun", world_kind=world_kind) if rerun_planner else None
+    eps = run_corrections(
+        tasks,
+        speaker,
+        phr,
+        max_corrections,
+        seed,
+        wcfg,
+        planner,
+        corrector=ccfg,
+        progress=progress,
+        desc=f"{max_corrections}-correction ({suite})",
+        world_kind=world_kind,
+    )
+    rerun = (
+        run_corrections(
+            tasks,
+            speaker,
+            phr,
+            0,
+            seed,
+            wcfg,
+            planner,
+            corrector=ccfg,
+            progress=progress,
+            desc="planner rerun",
+            world_kind=world_kind,
+        )
+        if rerun_planner
+        else None
+    )
     radius = wcfg.success_radius_m
     rows = [episode_row(e, radius, max_corrections) for e in eps]
     said = Counter(len(e.user.said) for e in eps)
     first_types = Counter(e.user.said[0].instruction.type for e in eps if e.user.said)
     by_first_type = {
-        typ: {"episodes": n, "success_rate": rate([r["success"] for r in rows if r["corrections"] and r["corrections"][0]["type"] == typ])}
+        typ: {
+            "episodes": n,
+            "success_rate": rate(
+                [r["success"] for r in rows if r["corrections"] and r["corrections"][0]["type"] == typ]
+            ),
+        }
         for typ, n in sorted(first_types.items())
     }
     if keep is not None:
         keep.extend(eps)
     return {
         "mode": {1: "single-correction", 2: "two-corrections"}.get(max_corrections, f"{max_corrections}-corrections"),
-        "world": world_kind, "suite": suite, "split": split, "seed": seed, "data": str(data_dir), "phrasings": phr.name,
+        "world": world_kind,
+        "suite": suite,
+        "split": split,
+        "seed": seed,
+        "data": str(data_dir),
+        "phrasings": phr.name,
         **model_info(speaker),
-        "budget": {"base_steps": wcfg.step_budget, "extra_steps_per_correction": ccfg.extra_steps,
-                   "rule": "budget = max(base, t_last_correction + extra)", "max_corrections": max_corrections},
+        "budget": {
+            "base_steps": wcfg.step_budget,
+            "extra_steps_per_correction": ccfg.extra_steps,
+            "rule": "budget = max(base, t_last_correction + extra)",
+            "max_corrections": max_corrections,
+        },
         "success_radius_m": radius,
         "corrector": as_dict(ccfg) | {"max_corrections": max_corrections},
         "split_counts": counts,
@@ -131,13 +187,20 @@ def goal_as_language_row(hard: dict, solvable: dict, data_dir: str | Path, split
     _, counts = load_planner_tasks(data_dir, split, "hard")
     h = hard["success_rate"] if hard["episodes"] else None
     s = rate([r["success"] for r in goal_rows])
-    n_solv = sum(1 for r in json.loads((Path(data_dir) / "samples.json").read_text())
-                 if (split == "all" or r["split"] == split) and r["source"] == "demo")
+    n_solv = sum(
+        1
+        for r in json.loads((Path(data_dir) / "samples.json").read_text())
+        if (split == "all" or r["split"] == split) and r["source"] == "demo"
+    )
     comb = None
     if h is not None and s is not None:
         comb = (s * n_solv + h * counts["hard"]) / max(n_solv + counts["hard"], 1)
     elif s is not None:
         comb = s
-    return {"hard": h, "solvable_plus_hard": comb, "solvable": s,
-            "episodes": {"hard": hard["episodes"], "solvable": len(goal_rows)},
-            "weights": {"solvable_demos": n_solv, "hard": counts["hard"]}}
+    return {
+        "hard": h,
+        "solvable_plus_hard": comb,
+        "solvable": s,
+        "episodes": {"hard": hard["episodes"], "solvable": len(goal_rows)},
+        "weights": {"solvable_demos": n_solv, "hard": counts["hard"]},
+    }

@@ -226,8 +226,9 @@ class SceneBuilder:
         return [ox + x, oy + y, self.cfg.table_height_m + z]
 
     def _visual(self, kind: int, rgb: tuple[int, int, int], pos: list[float], dims: dict[str, object]) -> int:
-        return p.createVisualShape(kind, rgbaColor=rgba(rgb), visualFramePosition=pos,
-                                   physicsClientId=self.client, **dims)
+        return p.createVisualShape(
+            kind, rgbaColor=rgba(rgb), visualFramePosition=pos, physicsClientId=self.client, **dims
+        )
 
     @staticmethod
     def _parts(key: str) -> list[Part]:
@@ -273,8 +274,9 @@ class SceneBuilder:
         if key not in self._shapes:
             spec = OBJECTS[key]
             half = [spec.width_m / 2, spec.depth_m / 2, spec.height_m / 2]
-            col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, collisionFramePosition=[0, 0, half[2]],
-                                         physicsClientId=self.client)
+            col = p.createCollisionShape(
+                p.GEOM_BOX, halfExtents=half, collisionFramePosition=[0, 0, half[2]], physicsClientId=self.client
+            )
             # every part is a visual shape placed by its visual frame; the first is the base's (a base
             # without one would be drawn from its collision box), the rest become fixed links
             self._shapes[key] = (col, [self._visual(kind, rgb, pos, dims) for kind, rgb, pos, dims in self._parts(key)])
@@ -313,8 +315,14 @@ class SceneBuilder:
     def clutter_body(self, item: ClutterItem, x: float, y: float, yaw: float) -> int:
         """A pybullet_data model standing on the table at workspace (x, y), fixed in place."""
         quat = p.getQuaternionFromEuler([0, 0, yaw])
-        body = p.loadURDF(item.urdf, self.table_pos(x, y, 0.0), quat, useFixedBase=True,
-                          globalScaling=item.scale, physicsClientId=self.client)
+        body = p.loadURDF(
+            item.urdf,
+            self.table_pos(x, y, 0.0),
+            quat,
+            useFixedBase=True,
+            globalScaling=item.scale,
+            physicsClientId=self.client,
+        )
         # rest it on the table: shift so the lowest point of its box is at the table top
         lo, _ = p.getAABB(body, -1, physicsClientId=self.client)
         pos = self.table_pos(x, y, 0.0)

@@ -91,8 +91,9 @@ def hidden(client: int, bodies: Sequence[int]) -> Iterator[None]:
 class TopDownCamera:
     """Looks straight down at the workspace centre from ``camera_height_m`` above the table."""
 
-    def __init__(self, world_cfg: WorldConfig | None = None, franka_cfg: FrankaConfig | None = None,
-                 px: int | None = None) -> None:
+    def __init__(
+        self, world_cfg: WorldConfig | None = None, franka_cfg: FrankaConfig | None = None, px: int | None = None
+    ) -> None:
         self.world_cfg = world_cfg or WorldConfig()
         self.cfg = franka_cfg or FrankaConfig()
         self.px = px or self.world_cfg.image_px

@@ -57,7 +57,9 @@ class FrankaWorld:
         self.kin = PandaKinematics(self.franka_cfg)
         self.camera = TopDownCamera(self.config, self.franka_cfg)
         self.substeps = max(1, round(self.config.dt * self.franka_cfg.physics_hz))
-        self.origin = np.array([*self.franka_cfg.table_origin, self.franka_cfg.table_height_m + self.franka_cfg.hand_height_m])
+        self.origin = np.array(
+            [*self.franka_cfg.table_origin, self.franka_cfg.table_height_m + self.franka_cfg.hand_height_m]
+        )
         self.clients: list[int] = []
         self.bodies: list[SceneBodies] = []
         self._builders: list[SceneBuilder] = []
@@ -85,8 +87,11 @@ class FrankaWorld:
 
     @staticmethod
     def _finger_indices(robot: int, client: int) -> list[int]:
-        return [j for j in range(p.getNumJoints(robot, physicsClientId=client))
-                if p.getJointInfo(robot, j, physicsClientId=client)[1].decode().startswith("panda_finger_joint")]
+        return [
+            j
+            for j in range(p.getNumJoints(robot, physicsClientId=client))
+            if p.getJointInfo(robot, j, physicsClientId=client)[1].decode().startswith("panda_finger_joint")
+        ]
 
     def to_base(self, xy: np.ndarray) -> np.ndarray:
         """Workspace xy (2,) -> hand target (3,) in the base frame at the planning height."""
@@ -117,7 +122,9 @@ class FrankaWorld:
         idx = np.arange(self.n) if env_ids is None else np.asarray(env_ids)
         xy = np.asarray(xy, np.float64).reshape(len(idx), 2)
         for i, target in zip(idx, xy, strict=True):
-            res = self.kin.solve(self.kin.home, self.to_base(target), DOWN, iterations=self.franka_cfg.ik_reset_iterations)
+            res = self.kin.solve(
+                self.kin.home, self.to_base(target), DOWN, iterations=self.franka_cfg.ik_reset_iterations
+            )
             self._reset_joints(int(i), res.q)
             self.q_ref[i] = res.q
             self.targets[i] = target
@@ -132,8 +139,11 @@ class FrankaWorld:
             p.resetJointState(robot, j, FINGER_OPENING_M, 0.0, physicsClientId=client)
         # motor targets persist in pybullet: the fingers' is set here once, the arm's every substep
         p.setJointMotorControlArray(
-            robot, self.finger_joints, p.POSITION_CONTROL,
-            targetPositions=[FINGER_OPENING_M] * len(self.finger_joints), physicsClientId=client,
+            robot,
+            self.finger_joints,
+            p.POSITION_CONTROL,
+            targetPositions=[FINGER_OPENING_M] * len(self.finger_joints),
+            physicsClientId=client,
         )
         self._command(env, q, np.zeros(self.kin.nq))
 
@@ -141,9 +151,14 @@ class FrankaWorld:
         client, robot = self.clients[env], self.bodies[env].robot
         cfg = self.franka_cfg
         p.setJointMotorControlArray(
-            robot, self.arm_joints, p.POSITION_CONTROL,
-            targetPositions=q.tolist(), targetVelocities=dq.tolist(), forces=self.max_forces,
-            positionGains=[cfg.position_gain] * self.kin.nq, velocityGains=[cfg.velocity_gain] * self.kin.nq,
+            robot,
+            self.arm_joints,
+            p.POSITION_CONTROL,
+            targetPositions=q.tolist(),
+            targetVelocities=dq.tolist(),
+            forces=self.max_forces,
+            positionGains=[cfg.position_gain] * self.kin.nq,
+            velocityGains=[cfg.velocity_gain] * self.kin.nq,
             physicsClientId=client,
         )
 

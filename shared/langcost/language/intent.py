@@ -56,7 +56,7 @@ MAX_TOKENS = 40  # longer texts are read from their first 40 word pieces
 
 
 class IntentNet(nn.Module):
-    """Token embeddings (B, T, D) with their mask (B, T) -> (type logits over INTENT_TYPES, referent logits over REFERENTS)."""
+    """Token embeddings (B, T, D) and their mask (B, T) -> type logits (INTENT_TYPES), referent logits (REFERENTS)."""
 
     def __init__(self, token_dim: int, hidden: int = 256, heads: int = 4, dropout: float = 0.1) -> None:
         super().__init__()
@@ -75,20 +75,22 @@ class IntentNet(nn.Module):
         return self.type_head(z), self.referent_head(z)
 
 
-def token_batch(encoder: CachedEncoder, texts: list[str], chunk: int = 512, progress: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
+def token_batch(
+    encoder: CachedEncoder, texts: list[str], chunk: int = 512, progress: bool = False
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Texts -> padded token embeddings (N, MAX_TOKENS, D) in float16 and their mask (N, MAX_TOKENS)."""
     from tqdm import tqdm
 
     toks: list[np.ndarray] = []
     for i in tqdm(range(0, len(texts), chunk), desc="token embeddings", disable=not progress):
-        toks += encoder.encode_tokens(texts[i:i + chunk])
+        toks += encoder.encode_tokens(texts[i : i + chunk])
     dim = toks[0].shape[1] if toks else encoder.text_dim
     x = np.zeros((len(texts), MAX_TOKENS, dim), np.float16)
     m = np.zeros((len(texts), MAX_TOKENS), bool)
     for i, t in enumerate(toks):
         t = t[:MAX_TOKENS]
-        x[i, :len(t)] = t
-        m[i, :len(t)] = True
+        x[i, : len(t)] = t
+        m[i, : len(t)] = True
     return torch.from_numpy(x), torch.from_numpy(m)
 
 
@@ -111,7 +113,6 @@ class Intent:
     def object(self) -> str | None:
         """The known object the correction is about, or None."""
         return self.referent if self.referent not in (NO_OBJECT, UNKNOWN_OBJECT) else None
-
 
 
 @dataclass(frozen=True)
@@ -189,9 +190,12 @@ class IntentReader:
 # training, saving, loading
 # ---------------------------------------------------------------------------
 
+
 def _labels(utts: list) -> tuple[np.ndarray, np.ndarray]:
-    return (np.array([INTENT_TYPES.index(u.type) for u in utts], np.int64),
-            np.array([REFERENTS.index(u.referent) for u in utts], np.int64))
+    return (
+        np.array([INTENT_TYPES.index(u.type) for u in utts], np.int64),
+        np.array([REFERENTS.index(u.referent) for u in utts], np.int64),
+    )
 
 
 def phrasing_utterances(ph: Phrasings) -> list:
@@ -221,8 +225,13 @@ def accuracy(reader: IntentReader, utts: list, probs: tuple[np.ndarray, np.ndarr
     refused_right = [not g.ok and not s for g, s in zip(got, should, strict=True)]
     n_should = max(1, sum(should))
     n_not = max(1, len(utts) - sum(should))
-    return {"texts": len(utts), "type": sum(type_ok) / n, "referent": sum(ref_ok) / n,
-            "applied_right": sum(right) / n_should, "refused_right": sum(refused_right) / n_not}
+    return {
+        "texts": len(utts),
+        "type": sum(type_ok) / n,
+        "referent": sum(ref_ok) / n,
+        "applied_right": sum(right) / n_should,
+        "refused_right": sum(refused_right) / n_not,
+    }
 
 
 THRESHOLD_GRID = (0.3, 0.4, 0.5, 0.6, 0.7)
@@ -244,9 +253,17 @@ def choose_thresholds(reader: IntentReader, dev: list, min_refused: float = 0.95
     return best
 
 
-def train_intent(encoder: CachedEncoder, n: int = 30_000, seed: int = 0, epochs: int = 20, lr: float = 2e-3,
-                 hidden: int = 256, parts: str = "train", thresholds: IntentThresholds | None = None,
-                 progress: bool = True) -> IntentReader:
+def train_intent(
+    encoder: CachedEncoder,
+    n: int = 30_000,
+    seed: int = 0,
+    epochs: int = 20,
+    lr: float = 2e-3,
+    hidden: int = 256,
+    parts: str = "train",
+    thresholds: IntentThresholds | None = None,
+    progress: bool = True,
+) -> IntentReader:
     """Train on ``n`` grammar sentences from ``parts`` (train, or all for a final reader) and the cost network's
     own phrasings; thresholds are chosen on the dev parts unless given. Dev figures are held out only with
     ``parts="train"``."""
@@ -270,7 +287,7 @@ def train_intent(encoder: CachedEncoder, n: int = 30_000, seed: int = 0, epochs:
         net.train()
         perm = torch.randperm(len(x))
         for i in range(0, len(x), bs):
-            b = perm[i:i + bs]
+            b = perm[i : i + bs]
             xb = x[b].float()
             xb = xb + 0.02 * torch.randn_like(xb)  # a little noise: new wording lands near, not on, the old
             lt, lr_ = net(xb, mask[b])
@@ -285,9 +302,19 @@ def train_intent(encoder: CachedEncoder, n: int = 30_000, seed: int = 0, epochs:
         choose_thresholds(reader, dev)
     else:
         reader.thresholds = thresholds
-    meta = {"parts": parts, "thresholds": dataclasses.asdict(reader.thresholds),"encoder_id": encoder.id, "train_sentences": len(train), "train_distinct": len({u.text for u in train}),
-            "seed": seed, "epochs": epochs, "hidden": hidden, "minutes": (time.time() - t0) / 60,
-            "dev": accuracy(reader, dev), "train_phrasings": accuracy(reader, phrasing_utterances(load_phrasings(None)))}
+    meta = {
+        "parts": parts,
+        "thresholds": dataclasses.asdict(reader.thresholds),
+        "encoder_id": encoder.id,
+        "train_sentences": len(train),
+        "train_distinct": len({u.text for u in train}),
+        "seed": seed,
+        "epochs": epochs,
+        "hidden": hidden,
+        "minutes": (time.time() - t0) / 60,
+        "dev": accuracy(reader, dev),
+        "train_phrasings": accuracy(reader, phrasing_utterances(load_phrasings(None))),
+    }
     reader.meta = meta
     return reader
 
@@ -296,9 +323,16 @@ def save_intent(reader: IntentReader, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.half() for k, v in reader.net.state_dict().items()}
-    blob = {"format": FORMAT, "state_dict": state, "token_dim": reader.net.token_dim, "hidden": reader.net.hidden,
-            "thresholds": {"type_p": reader.thresholds.type_p, "referent_p": reader.thresholds.referent_p},
-            "types": list(INTENT_TYPES), "referents": list(REFERENTS), "meta": reader.meta}
+    blob = {
+        "format": FORMAT,
+        "state_dict": state,
+        "token_dim": reader.net.token_dim,
+        "hidden": reader.net.hidden,
+        "thresholds": {"type_p": reader.thresholds.type_p, "referent_p": reader.thresholds.referent_p},
+        "types": list(INTENT_TYPES),
+        "referents": list(REFERENTS),
+        "meta": reader.meta,
+    }
     tmp = path.with_suffix(path.suffix + ".tmp")
     torch.save(blob, tmp)
     tmp.replace(path)

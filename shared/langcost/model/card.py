@@ -39,23 +39,43 @@ def model_card(checkpoint: str | Path, command: str, eval_json: str | Path | Non
     ]
     for h in meta["history"]:
         v = h["val"]
-        lines.append(f"| {h['epoch']} | {h['minutes']:.1f} | {h['train']['loss']:.4f} | {v['cost_error_on_path']:.4f} | "
-                     f"{v['velocity_error']:.4f} | {v['mask_iou']:.3f} | {v.get('path_iou', float('nan')):.3f} |")
+        lines.append(
+            f"| {h['epoch']} | {h['minutes']:.1f} | {h['train']['loss']:.4f} | {v['cost_error_on_path']:.4f} | "
+            f"{v['velocity_error']:.4f} | {v['mask_iou']:.3f} | {v.get('path_iou', float('nan')):.3f} |"
+        )
     cal = meta.get("mask_calibration")
     if meta.get("mask_reading") and cal:
         low, high = meta["mask_reading"]
-        lines += ["", f"## Mask reading (`langcost calibrate`, {cal['split']} split, {cal['episodes']} goal directives, seed {cal['seed']})",
-                  "", f"Chosen: low {low:.2f}, high {high:.2f} (a state under low is ruled out, over high keeps C, "
-                  "in between C blends to the off-mask cost).", "", "| low | high | success |", "|---|---|---|"]
+        lines += [
+            "",
+            f"## Mask reading (`langcost calibrate`, {cal['split']} split, {cal['episodes']} goal directives, "
+            f"seed {cal['seed']})",
+            "",
+            f"Chosen: low {low:.2f}, high {high:.2f} (a state under low is ruled out, over high keeps C, "
+            "in between C blends to the off-mask cost).",
+            "",
+            "| low | high | success |",
+            "|---|---|---|",
+        ]
         lines += [f"| {r['low']:.2f} | {r['high']:.2f} | {r['success_rate']:.1%} |" for r in cal["readings"]]
     if eval_json:
         res = json.loads(Path(eval_json).read_text())
-        lines += ["", f"## Goal-as-language, {res['suite']} {res['split']} split (seed {res['seed']})", "",
-                  f"Success {res['success_rate']:.1%} over {res['episodes']} episodes.", "",
-                  "| type | episodes | success | short | medium | long |", "|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            f"## Goal-as-language, {res['suite']} {res['split']} split (seed {res['seed']})",
+            "",
+            f"Success {res['success_rate']:.1%} over {res['episodes']} episodes.",
+            "",
+            "| type | episodes | success | short | medium | long |",
+            "|---|---|---|---|---|---|",
+        ]
         for t, v in res["by_type"].items():
+
             def cell(x: dict) -> str:
                 return "-" if x["success_rate"] is None else f"{x['success_rate']:.0%} ({x['episodes']})"
 
-            lines.append(f"| {t} | {v['episodes']} | {v['success_rate']:.0%} | {cell(v['short'])} | {cell(v['medium'])} | {cell(v['long'])} |")
+            lines.append(
+                f"| {t} | {v['episodes']} | {v['success_rate']:.0%} | {cell(v['short'])} | {cell(v['medium'])} "
+                f"| {cell(v['long'])} |"
+            )
     return "\n".join(lines) + "\n"

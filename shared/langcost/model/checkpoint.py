@@ -26,7 +26,9 @@ def default_checkpoint() -> Path:
     return Path(str(resources.files("langcost").joinpath("weights/default.pt")))
 
 
-def save_checkpoint(path: str | Path, model: LanguageCostModel, meta: dict[str, Any], extra: dict[str, Any] | None = None) -> Path:
+def save_checkpoint(
+    path: str | Path, model: LanguageCostModel, meta: dict[str, Any], extra: dict[str, Any] | None = None
+) -> Path:
     path = Path(path)
     state = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
     blob = {"format": FORMAT, "model_config": dataclasses.asdict(model.cfg), "state_dict": state, "meta": meta}
@@ -61,7 +63,9 @@ def load_checkpoint(path: str | Path | None = None, device: str = "cpu") -> tupl
         raise FileNotFoundError(f"checkpoint {path} does not exist")
     blob = torch.load(path, map_location=device, weights_only=False)
     if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise ValueError(f"{path}: not a langcost checkpoint (format {blob.get('format') if isinstance(blob, dict) else type(blob)})")
+        raise ValueError(
+            f"{path}: not a langcost checkpoint (format {blob.get('format') if isinstance(blob, dict) else type(blob)})"
+        )
     cfg = ModelConfig(**blob["model_config"])
     model = LanguageCostModel(cfg)
     model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in blob["state_dict"].items()})

@@ -54,7 +54,9 @@ class TrainConfig:
     mask_pos_weight: float = 10.0  # trajectory pixels are rare: weight them up in the mask's BCE
     threads: int = 2
     max_minutes: float = 0.0  # stop after this many minutes (0: no limit)
-    precision: str = "auto"  # "bf16" where the CPU has native bfloat16 (`langcost bench train`), else "fp32"; see precision.py
+    precision: str = (
+        "auto"  # "bf16" where the CPU has native bfloat16 (`langcost bench train`), else "fp32"; see precision.py
+    )
 
     def __post_init__(self) -> None:
         if self.epochs < 1:

@@ -53,7 +53,9 @@ class Prediction:
             position = self.reading.cost(position, prob)
         else:
             mask = np.ones((px, px), np.float32)
-        return LanguageCost(id=id, text=text, position=position, velocity=rs(self.velocity), mask=mask, assigned_kind=self.kind)
+        return LanguageCost(
+            id=id, text=text, position=position, velocity=rs(self.velocity), mask=mask, assigned_kind=self.kind
+        )
 
 
 def validate_text(text: object) -> str:
@@ -83,9 +85,16 @@ class CostPredictor:
     trained, and refuses nothing (for comparisons).
     """
 
-    def __init__(self, checkpoint: str | Path | None = None, device: str = "cpu", encoder: CachedEncoder | None = None,
-                 algo: Algorithm1Config | None = None, precision: str = "auto", text_reading: str = "intent",
-                 intent_path: str | Path | None = None) -> None:
+    def __init__(
+        self,
+        checkpoint: str | Path | None = None,
+        device: str = "cpu",
+        encoder: CachedEncoder | None = None,
+        algo: Algorithm1Config | None = None,
+        precision: str = "auto",
+        text_reading: str = "intent",
+        intent_path: str | Path | None = None,
+    ) -> None:
         self.model, self.blob = load_checkpoint(checkpoint, device)
         self.cfg = self.model.cfg
         self.device = torch.device(device)
@@ -140,8 +149,14 @@ class CostPredictor:
         return self.intents.canonical_text(intent)
 
     @torch.no_grad()
-    def predict(self, text: str, images: np.ndarray | list[np.ndarray], robot_xy: np.ndarray, size_m: float = 0.5,
-                intent: Intent | None = None) -> list[Prediction]:
+    def predict(
+        self,
+        text: str,
+        images: np.ndarray | list[np.ndarray],
+        robot_xy: np.ndarray,
+        size_m: float = 0.5,
+        intent: Intent | None = None,
+    ) -> list[Prediction]:
         """text, images (N, H, W, 3) uint8, robot_xy (N, 2) metres -> N predictions, one forward pass.
 
         Grounding per environment is the caller's (it knows what each camera sees); a text the intent reader
@@ -159,8 +174,12 @@ class CostPredictor:
         state = torch.from_numpy(robot_state_map(xy, PixelMap(size_m, self.px)))[:, None]
         fmt = torch.channels_last if self.precision == "bf16" else torch.contiguous_format
         with self._lock, autocast(self.precision, self.device):
-            cost, logits = self.model(image.to(self.device, memory_format=fmt), state.to(self.device, memory_format=fmt),
-                                      t_emb.to(self.device), v_emb.to(self.device) if v_emb is not None else None)
+            cost, logits = self.model(
+                image.to(self.device, memory_format=fmt),
+                state.to(self.device, memory_format=fmt),
+                t_emb.to(self.device),
+                v_emb.to(self.device) if v_emb is not None else None,
+            )
         cost = cost.float().cpu().numpy()
         prob = torch.sigmoid(logits.float()).cpu().numpy()[:, 0]
         out = []

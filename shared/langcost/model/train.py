@@ -30,8 +30,10 @@ from langcost.model.precision import autocast, resolve_precision
 from langcost.model.unet import LanguageCostModel
 
 
-def losses(model: LanguageCostModel, batch: dict[str, torch.Tensor], mask_pos_weight: float, precision: str = "fp32") -> dict[str, torch.Tensor]:
-    """Negative log-likelihoods (up to constants) of one batch; the network runs at ``precision``, the losses in float32."""
+def losses(
+    model: LanguageCostModel, batch: dict[str, torch.Tensor], mask_pos_weight: float, precision: str = "fp32"
+) -> dict[str, torch.Tensor]:
+    """Negative log-likelihoods (up to constants) of one batch; the network runs at ``precision``, losses in float32."""
     with autocast(precision):
         cost, mask_logits = model(batch["image"], batch["state"], batch["text"], batch["vision"])
     cost, mask_logits = cost.float(), mask_logits.float()
@@ -48,7 +50,9 @@ def losses(model: LanguageCostModel, batch: dict[str, torch.Tensor], mask_pos_we
 
 
 @torch.no_grad()
-def validate(model: LanguageCostModel, ds: LoadedDataset, idx: np.ndarray, batch_size: int = 64, precision: str = "fp32") -> dict[str, float]:
+def validate(
+    model: LanguageCostModel, ds: LoadedDataset, idx: np.ndarray, batch_size: int = 64, precision: str = "fp32"
+) -> dict[str, float]:
     """Cost error on the path (demos), velocity error, and mask IoU (the network at ``precision``)."""
     model.eval()
     err_sum = err_n = 0.0
@@ -98,7 +102,9 @@ def train(
     torch.set_num_threads(tc.threads)
     precision = resolve_precision(tc.precision)
     mc = model_cfg or ModelConfig()
-    encoder = make_encoder(mc.encoder, mc.encoder_model, mc.encoder_pretrained, cache=Path(data_dir) / f"embeddings-{mc.encoder}.npz")
+    encoder = make_encoder(
+        mc.encoder, mc.encoder_model, mc.encoder_pretrained, cache=Path(data_dir) / f"embeddings-{mc.encoder}.npz"
+    )
     ds = load_dataset(data_dir, encoder)
     mc = ModelConfig(**{**asdict(mc), "px": ds.px, "text_dim": encoder.text_dim, "image_dim": encoder.image_dim})
     model = LanguageCostModel(mc)
@@ -112,7 +118,9 @@ def train(
         train_idx = train_idx[:limit_samples]
         val_idx = val_idx[: max(limit_samples // 4, 8)]
     steps_per_epoch = max(1, len(train_idx) // tc.batch_size)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=tc.lr, total_steps=tc.epochs * steps_per_epoch, pct_start=0.15)
+    sched = torch.optim.lr_scheduler.OneCycleLR(
+        opt, max_lr=tc.lr, total_steps=tc.epochs * steps_per_epoch, pct_start=0.15
+    )
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     state_path = out.with_suffix(out.suffix + ".state")
@@ -150,7 +158,14 @@ def train(
         if progress:
             print(json.dumps(history[-1]), flush=True)
         torch.save(
-            {"model": model.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(), "epoch": epoch + 1, "history": history, "elapsed": time.time() - t0},
+            {
+                "model": model.state_dict(),
+                "opt": opt.state_dict(),
+                "sched": sched.state_dict(),
+                "epoch": epoch + 1,
+                "history": history,
+                "elapsed": time.time() - t0,
+            },
             state_path,
         )
         if tc.max_minutes and (time.time() - t0) / 60 > tc.max_minutes:
@@ -172,4 +187,3 @@ def train(
     }
     save_checkpoint(out, model, meta)
     return meta
-

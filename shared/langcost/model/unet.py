@@ -12,8 +12,9 @@ tiled over the bottleneck, concatenated with it, and decoded with skip
 connections. With ``ModelConfig.film`` the projected embedding also scales
 and shifts the features of every encoder and decoder block (FiLM): joined at
 the bottleneck alone, the language reached the full-resolution path only
-through a 4x4 map, and the networks learned the start blob but no paths. ``LanguageCostModel`` holds the cost network (2 output maps:
-position cost, velocity map) and the mask network (1 map of logits).
+through a 4x4 map, and the networks learned the start blob but no paths.
+``LanguageCostModel`` holds the cost network (2 output maps: position cost,
+velocity map) and the mask network (1 map of logits).
 """
 
 from __future__ import annotations
@@ -52,7 +53,9 @@ class LanguageUNet(nn.Module):
         self.pool = nn.MaxPool2d(2)
         self.bottleneck = _block(c_prev, widths[-1])
         emb_in = cfg.text_dim + cfg.image_dim
-        self.embed = nn.Sequential(nn.Linear(emb_in, 2 * cfg.embed_channels), nn.SiLU(), nn.Linear(2 * cfg.embed_channels, cfg.embed_channels))
+        self.embed = nn.Sequential(
+            nn.Linear(emb_in, 2 * cfg.embed_channels), nn.SiLU(), nn.Linear(2 * cfg.embed_channels, cfg.embed_channels)
+        )
         self.fuse = _block(widths[-1] + cfg.embed_channels, widths[-1])
         self.ups = nn.ModuleList()
         self.up_blocks = nn.ModuleList()
@@ -75,7 +78,9 @@ class LanguageUNet(nn.Module):
         gamma, beta = self.films[i](e).chunk(2, dim=1)
         return x * (1 + gamma[:, :, None, None]) + beta[:, :, None, None]
 
-    def forward(self, image: torch.Tensor, state: torch.Tensor, text: torch.Tensor, vision: torch.Tensor | None) -> torch.Tensor:
+    def forward(
+        self, image: torch.Tensor, state: torch.Tensor, text: torch.Tensor, vision: torch.Tensor | None
+    ) -> torch.Tensor:
         cfg = self.cfg
         b, _, p, _ = image.shape
         if cfg.ablation == "no-vision":
@@ -84,7 +89,11 @@ class LanguageUNet(nn.Module):
             vision = None
         if cfg.ablation == "no-language":
             text = torch.zeros_like(text)
-        emb = text if cfg.image_dim == 0 else torch.cat([text, vision if vision is not None else text.new_zeros(b, cfg.image_dim)], 1)
+        emb = (
+            text
+            if cfg.image_dim == 0
+            else torch.cat([text, vision if vision is not None else text.new_zeros(b, cfg.image_dim)], 1)
+        )
         e = self.embed(emb)
         side = p // 2**cfg.depth
         e_map = e[:, :, None, None].expand(-1, -1, side, side)

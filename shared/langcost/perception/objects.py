@@ -49,10 +49,14 @@ def _chroma(rgb: np.ndarray) -> np.ndarray:
     return (rgb / s)[:, :2]
 
 
-_CATALOGUE = {k: (spec.height_m, spec.width_m * spec.depth_m, _chroma(np.array(spec.body_rgb))[0]) for k, spec in OBJECTS.items()}
+_CATALOGUE = {
+    k: (spec.height_m, spec.width_m * spec.depth_m, _chroma(np.array(spec.body_rgb))[0]) for k, spec in OBJECTS.items()
+}
 
 
-def detect_objects(rgb: np.ndarray, height: np.ndarray, size_m: float, cfg: DetectorConfig | None = None) -> list[Detection]:
+def detect_objects(
+    rgb: np.ndarray, height: np.ndarray, size_m: float, cfg: DetectorConfig | None = None
+) -> list[Detection]:
     """Blobs of the frame with the catalogue object each one is, or None."""
     cfg = cfg or DetectorConfig()
     rgb = np.asarray(rgb)
@@ -66,7 +70,9 @@ def detect_objects(rgb: np.ndarray, height: np.ndarray, size_m: float, cfg: Dete
     out: list[Detection] = []
     for level in np.unique(levels[levels > 0]):
         # anti-aliased rims round to lower levels and fall under min_area as thin rings
-        n, labels, stats, centroids = cv2.connectedComponentsWithStats((levels == level).astype(np.uint8), connectivity=8)
+        n, labels, stats, centroids = cv2.connectedComponentsWithStats(
+            (levels == level).astype(np.uint8), connectivity=8
+        )
         for i in range(1, n):
             area = float(stats[i, cv2.CC_STAT_AREA]) * pix_area
             if area < min_area:
@@ -76,8 +82,11 @@ def detect_objects(rgb: np.ndarray, height: np.ndarray, size_m: float, cfg: Dete
             chroma = np.median(_chroma(rgb[sel]), axis=0)
             best, best_d = None, np.inf
             for key, (h, a, c) in _CATALOGUE.items():
-                d = np.sqrt(((top - h) / cfg.height_tol_m) ** 2 + float(np.sum((chroma - c) ** 2)) / cfg.chroma_tol ** 2
-                            + (np.log(area / a) / cfg.log_area_tol) ** 2)
+                d = np.sqrt(
+                    ((top - h) / cfg.height_tol_m) ** 2
+                    + float(np.sum((chroma - c) ** 2)) / cfg.chroma_tol**2
+                    + (np.log(area / a) / cfg.log_area_tol) ** 2
+                )
                 if d < best_d:
                     best, best_d = key, float(d)
             col, row = centroids[i]
@@ -86,6 +95,8 @@ def detect_objects(rgb: np.ndarray, height: np.ndarray, size_m: float, cfg: Dete
     return out
 
 
-def objects_in_view(rgb: np.ndarray, height: np.ndarray, size_m: float, cfg: DetectorConfig | None = None) -> tuple[str, ...]:
+def objects_in_view(
+    rgb: np.ndarray, height: np.ndarray, size_m: float, cfg: DetectorConfig | None = None
+) -> tuple[str, ...]:
     """The catalogue objects the frame shows, sorted, each once."""
     return tuple(sorted({d.key for d in detect_objects(rgb, height, size_m, cfg) if d.key is not None}))

@@ -89,13 +89,14 @@ class MaskReading:
         return np.clip((prob - self.low) / (self.high - self.low), 0.0, 1.0).astype(np.float32)
 
     def cost(self, position: np.ndarray, prob: np.ndarray) -> np.ndarray:
-        """The position cost C as the planner reads it: C where the mask is sure, the off-mask cost where it rules a state out."""
+        """C as the planner reads it: C where the mask is sure, the off-mask cost where it rules a state out."""
         w = self.weight(prob)
         return (position * w + self.off_cost * (1 - w)).astype(np.float32)
 
 
-def geodesic_goal_cost(directive: LanguageCost, collision: np.ndarray, off_factor: float,
-                       fallback: Algorithm1Config | None = None) -> np.ndarray:
+def geodesic_goal_cost(
+    directive: LanguageCost, collision: np.ndarray, off_factor: float, fallback: Algorithm1Config | None = None
+) -> np.ndarray:
     """A goal directive's C rebuilt from its corridor and goal as its training target is made.
 
     A training target is sqrt(r / diagonal) with r the path length still to go to the goal. A predicted
@@ -118,7 +119,9 @@ def geodesic_goal_cost(directive: LanguageCost, collision: np.ndarray, off_facto
     goal = np.unravel_index(int(np.argmin(np.where(on, cost, np.inf))), cost.shape)
     if not free[goal]:  # a goal drawn a pixel into an object: the nearest free cell, on the mask where it can
         pool = free & on if (free & on).any() else free
-        goal = np.unravel_index(int(np.argmin(np.where(pool, np.hypot(rr - goal[0], cc - goal[1]), np.inf))), cost.shape)
+        goal = np.unravel_index(
+            int(np.argmin(np.where(pool, np.hypot(rr - goal[0], cc - goal[1]), np.inf))), cost.shape
+        )
     r = grid_distances(free, np.where(on, 1.0, off_factor), (int(goal[0]), int(goal[1])))
     # the goal between pixel centres: r corrected by the straight-line difference from the cell to the soft
     # minimum, so the planner settles where C's smooth minimum is, not on a cell centre

@@ -106,8 +106,9 @@ class RunningCost:
         if used > CH["constraint"]:
             push = w.constraint * looked[:, CH["constraint"]]
             if w.constraint_fade_m > 0:  # "stay away" on the way: the task goal itself stays reachable
-                push = push * torch.where(s.task_on[:, None, None] > 0, (dist / w.constraint_fade_m).clamp(max=1.0),
-                                          torch.ones_like(dist))
+                push = push * torch.where(
+                    s.task_on[:, None, None] > 0, (dist / w.constraint_fade_m).clamp(max=1.0), torch.ones_like(dist)
+                )
             cost += push
         if w.smooth > 0:
             cost += w.smooth * roll.actions.square().sum(0)

@@ -94,7 +94,9 @@ class Grid:
     def of(cls, scene: Scene, px: int) -> Grid:
         blocked = collision_mask(scene, px) > 0.5
         free = (~blocked).astype(np.uint8)
-        clearance = cv2.distanceTransform(free, cv2.DIST_L2, 5) if blocked.any() else np.full(blocked.shape, 1e3, np.float32)
+        clearance = (
+            cv2.distanceTransform(free, cv2.DIST_L2, 5) if blocked.any() else np.full(blocked.shape, 1e3, np.float32)
+        )
         return cls(blocked=blocked, clearance_px=clearance.astype(np.float64), pm=PixelMap(scene.config.size_m, px))
 
     @property
@@ -125,8 +127,9 @@ class Grid:
         return not (dr and dc and (self.blocked[r + dr, c] or self.blocked[r, c + dc]))
 
 
-def astar(grid: Grid, start: tuple[int, int], goal: tuple[int, int], clearance_px: float = 0.0,
-          clearance_weight: float = 0.0) -> list[tuple[int, int]] | None:
+def astar(
+    grid: Grid, start: tuple[int, int], goal: tuple[int, int], clearance_px: float = 0.0, clearance_weight: float = 0.0
+) -> list[tuple[int, int]] | None:
     """Shortest 8-connected path of free cells from start to goal (inclusive), or None.
 
     A step costs its length times ``1 + w * max(0, 1 - clearance / clearance_px)``,
@@ -215,8 +218,9 @@ def route(grid: Grid, robot: tuple[float, float], goal: tuple[float, float], cfg
     The straight segment when no free path exists. This is the ground truth of a goal directive said from
     anywhere (the oracle's maps, and the demos datagen adds from where the planner stalled).
     """
-    cells = astar(grid, grid.cell(robot), grid.cell(goal), cfg.clearance_m / grid.pm.size_m * grid.px,
-                  cfg.clearance_weight)
+    cells = astar(
+        grid, grid.cell(robot), grid.cell(goal), cfg.clearance_m / grid.pm.size_m * grid.px, cfg.clearance_weight
+    )
     path = np.array([robot, goal], np.float64) if cells is None else path_to_world(grid, cells)
     path[0], path[-1] = robot, goal
     return path
@@ -251,8 +255,13 @@ def candidate_goals(scene: Scene, robot: tuple[float, float], types: tuple[str, 
     return [g for g in goals if g.type in types]
 
 
-def find_waypoint(grid: Grid, robot: tuple[float, float], goal: tuple[float, float], cfg: CorrectorConfig,
-                  basin: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+def find_waypoint(
+    grid: Grid,
+    robot: tuple[float, float],
+    goal: tuple[float, float],
+    cfg: CorrectorConfig,
+    basin: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray] | None:
     """(waypoint, path) from the robot toward the goal, or None when no free path exists."""
     g_cell = grid.nearest_free(grid.cell(goal))
     cells = astar(grid, grid.cell(robot), g_cell, cfg.clearance_m / grid.pm.size_m * grid.px, cfg.clearance_weight)
@@ -270,9 +279,14 @@ def find_waypoint(grid: Grid, robot: tuple[float, float], goal: tuple[float, flo
     return wp, path
 
 
-def choose_instruction(scene: Scene, robot: tuple[float, float], goal: tuple[float, float],
-                       cfg: CorrectorConfig | None = None, grid: Grid | None = None,
-                       exclude: list[tuple[float, float]] | None = None) -> Choice | None:
+def choose_instruction(
+    scene: Scene,
+    robot: tuple[float, float],
+    goal: tuple[float, float],
+    cfg: CorrectorConfig | None = None,
+    grid: Grid | None = None,
+    exclude: list[tuple[float, float]] | None = None,
+) -> Choice | None:
     """The templated instruction whose goal is nearest the waypoint home (see the module docstring).
 
     Goals in ``exclude`` (said before, from about here, to no effect) are not said again
@@ -292,7 +306,11 @@ def choose_instruction(scene: Scene, robot: tuple[float, float], goal: tuple[flo
     finishes = [bool(basin[grid.nearest_free(grid.cell((g.x, g.y)))]) for g in cands]
     pool = [i for i, f in enumerate(finishes) if f] or list(range(len(cands)))
     if cfg.basin_margin_m > 0:
-        safe = [i for i in pool if finishes[i] and basin_share(grid, basin, (cands[i].x, cands[i].y), cfg.basin_margin_m) >= 0.95]
+        safe = [
+            i
+            for i in pool
+            if finishes[i] and basin_share(grid, basin, (cands[i].x, cands[i].y), cfg.basin_margin_m) >= 0.95
+        ]
         pool = safe or pool
 
     def key(i: int) -> tuple[float, int]:
@@ -300,8 +318,13 @@ def choose_instruction(scene: Scene, robot: tuple[float, float], goal: tuple[flo
         return round(math.hypot(g.x - wp[0], g.y - wp[1]), 4), TYPE_PREFERENCE.index(g.type)
 
     best = min(pool, key=key)
-    return Choice(goal=cands[best], waypoint=(float(wp[0]), float(wp[1])), path=path, finishes=finishes[best],
-                  candidates=len(cands))
+    return Choice(
+        goal=cands[best],
+        waypoint=(float(wp[0]), float(wp[1])),
+        path=path,
+        finishes=finishes[best],
+        candidates=len(cands),
+    )
 
 
 # ---- the users ---------------------------------------------------------------------------
@@ -359,8 +382,15 @@ class Corrector:
     it returns an :class:`Utterance` when the user speaks, else None.
     """
 
-    def __init__(self, scene: Scene, goal: tuple[float, float], phrasings: Phrasings, rng: np.random.Generator,
-                 cfg: CorrectorConfig | None = None, base_steps: int | None = None) -> None:
+    def __init__(
+        self,
+        scene: Scene,
+        goal: tuple[float, float],
+        phrasings: Phrasings,
+        rng: np.random.Generator,
+        cfg: CorrectorConfig | None = None,
+        base_steps: int | None = None,
+    ) -> None:
         self.scene = scene
         self.goal = (float(goal[0]), float(goal[1]))
         self.phrasings = phrasings
@@ -397,7 +427,9 @@ class Corrector:
         if choice is None:
             return None
         ins = self.phrasings.make(choice.goal.type, choice.goal.object, self.rng)
-        utt = Utterance(t=t, instruction=ins, goal=(choice.goal.x, choice.goal.y), robot=robot, waypoint=choice.waypoint)
+        utt = Utterance(
+            t=t, instruction=ins, goal=(choice.goal.x, choice.goal.y), robot=robot, waypoint=choice.waypoint
+        )
         self.said.append(utt)
         self.choices.append(choice)
         return utt
@@ -412,8 +444,9 @@ class RouteUser:
     directive, the step it was reached at (None: missed).
     """
 
-    def __init__(self, directives: list[Goal], phrasings: Phrasings, rng: np.random.Generator,
-                 cfg: CorrectorConfig | None = None) -> None:
+    def __init__(
+        self, directives: list[Goal], phrasings: Phrasings, rng: np.random.Generator, cfg: CorrectorConfig | None = None
+    ) -> None:
         if not directives:
             raise ValueError("directives: need at least one")
         self.directives = directives

@@ -153,7 +153,9 @@ def run_episodes(
             paths[slot].append(pos)
             modes[slot].append(ctl.corrections[slot].mode)
             t_in[slot] += 1
-            stop = bool(on_step(slot, sp, ctl.corrections[slot], pos, int(t_in[slot]))) if on_step is not None else False
+            stop = (
+                bool(on_step(slot, sp, ctl.corrections[slot], pos, int(t_in[slot]))) if on_step is not None else False
+            )
             reached = segment_distance(paths[slot][-2], pos, np.asarray(sp.target)) < radius
             if reached and sp.stop_on_success:
                 finish(slot, True)

@@ -33,8 +33,9 @@ def scene_seed(dataset_seed: int, index: int) -> int:
     return dataset_seed * 100_003 + index
 
 
-def split_of_scenes(n: int, seed: int, fractions: tuple[float, float, float] = (0.8, 0.1, 0.1),
-                    block: int = 10) -> dict[int, str]:
+def split_of_scenes(
+    n: int, seed: int, fractions: tuple[float, float, float] = (0.8, 0.1, 0.1), block: int = 10
+) -> dict[int, str]:
     """Scene index -> split: each block of ``block`` consecutive scenes is a seeded permutation cut by ``fractions``.
 
     Per block, so a scene keeps its split when more scenes are generated: a model trained on a smaller
@@ -163,7 +164,9 @@ def save_trajectories(ev: PlannerEvaluation, out_dir: Path) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     arrays = {f"ep{i:05d}": r.trajectory.astype(np.float32) for i, r in enumerate(ev.results)}
     np.savez_compressed(out_dir / "trajectories.npz", **arrays)
-    rows = [{"episode": i, **r.summary(), "split": ev.split[r.spec.meta["scene_index"]]} for i, r in enumerate(ev.results)]
+    rows = [
+        {"episode": i, **r.summary(), "split": ev.split[r.spec.meta["scene_index"]]} for i, r in enumerate(ev.results)
+    ]
     (out_dir / "episodes.json").write_text(json.dumps(rows))
     (out_dir / "scenes.json").write_text(json.dumps([s.to_dict() for s in ev.scenes]))
     (out_dir / "split.json").write_text(json.dumps({str(k): v for k, v in ev.split.items()}))

@@ -35,8 +35,15 @@ class EnvResult:
     reading: str = ""  # how inference read the text: "left_of bleach", "slower"
 
     def as_dict(self) -> dict[str, Any]:
-        return {"env": self.env, "kind": self.kind, "ok": self.ok, "error": self.error, "reading": self.reading,
-                "latency_ms": round(self.latency_ms, 3), "applied_ms": None if self.applied_ms is None else round(self.applied_ms, 3)}
+        return {
+            "env": self.env,
+            "kind": self.kind,
+            "ok": self.ok,
+            "error": self.error,
+            "reading": self.reading,
+            "latency_ms": round(self.latency_ms, 3),
+            "applied_ms": None if self.applied_ms is None else round(self.applied_ms, 3),
+        }
 
 
 @dataclass
@@ -65,7 +72,7 @@ class SayResult:
             if not a.ok:
                 why = a.error or "no reason given"
                 prefix = f"env {a.env}: "
-                out.setdefault(why[len(prefix):] if why.startswith(prefix) else why, []).append(a.env)
+                out.setdefault(why[len(prefix) :] if why.startswith(prefix) else why, []).append(a.env)
         return out
 
     def summary(self) -> str:
@@ -75,10 +82,17 @@ class SayResult:
         return ", ".join(parts)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"id": self.id, "text": self.text, "ok": self.ok, "applied": self.applied,
-                "refused": len(self.acks) - self.applied, "summary": self.summary(), "elapsed_ms": round(self.elapsed_ms, 3),
-                "inference_ms": round(self.reply.inference_ms, 3) if self.reply else None,
-                "acks": [a.as_dict() for a in self.acks]}
+        return {
+            "id": self.id,
+            "text": self.text,
+            "ok": self.ok,
+            "applied": self.applied,
+            "refused": len(self.acks) - self.applied,
+            "summary": self.summary(),
+            "elapsed_ms": round(self.elapsed_ms, 3),
+            "inference_ms": round(self.reply.inference_ms, 3) if self.reply else None,
+            "acks": [a.as_dict() for a in self.acks],
+        }
 
 
 def new_id() -> str:
@@ -107,12 +121,21 @@ class Client:
             return list(dict.fromkeys(envs))
         live = self.envs()
         if not live:
-            raise StackError("no live environments (lc/alive/env/*): is the simulator running? start the stack with `langcost up`")
+            raise StackError(
+                "no live environments (lc/alive/env/*): is the simulator running? start the stack with `langcost up`"
+            )
         return live
 
     # ---- corrections ----------------------------------------------------------
-    def say(self, text: str, envs: list[int] | None = None, timeout: float = 10.0, wait_applied: bool = True,
-            preview: bool = False, cid: str | None = None) -> SayResult:
+    def say(
+        self,
+        text: str,
+        envs: list[int] | None = None,
+        timeout: float = 10.0,
+        wait_applied: bool = True,
+        preview: bool = False,
+        cid: str | None = None,
+    ) -> SayResult:
         """Send a correction and wait for its acks (and, unless ``wait_applied`` is False, for control to apply it)."""
         t0 = time.monotonic()
         deadline = t0 + timeout
@@ -142,11 +165,16 @@ class Client:
 
         sub = self.s.declare_subscriber(P.pattern("status"), on_status) if wait_applied and not preview else None
         try:
-            replies = list(self.s.get(P.key("correct"), payload=req.encode(), timeout=max(0.05, deadline - time.monotonic())))
+            replies = list(
+                self.s.get(P.key("correct"), payload=req.encode(), timeout=max(0.05, deadline - time.monotonic()))
+            )
             waited = time.monotonic() - t0
             if not replies:
-                why = (f"inference stopped before answering (after {waited:.1f} s)" if waited < 0.95 * timeout
-                       else f"inference did not answer within {timeout:g} s")
+                why = (
+                    f"inference stopped before answering (after {waited:.1f} s)"
+                    if waited < 0.95 * timeout
+                    else f"inference did not answer within {timeout:g} s"
+                )
                 res.acks = [EnvResult(e, False, error=why) for e in targets]
                 return res
             r = replies[0]
@@ -188,8 +216,15 @@ class Client:
                 sub.undeclare()
             res.elapsed_ms = (time.monotonic() - t0) * 1e3
 
-    def _poll_applied(self, cid: str, want: set[int], seen: dict[int, P.CorrectionInfo], lock: threading.Lock,
-                      done: threading.Event, res: SayResult) -> None:
+    def _poll_applied(
+        self,
+        cid: str,
+        want: set[int],
+        seen: dict[int, P.CorrectionInfo],
+        lock: threading.Lock,
+        done: threading.Event,
+        res: SayResult,
+    ) -> None:
         """Ask control directly, in case a status publication was missed."""
         with lock:
             missing = sorted(want - set(seen))

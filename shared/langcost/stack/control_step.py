@@ -34,9 +34,15 @@ def resize_map(m: np.ndarray, px: int, nearest: bool = False) -> np.ndarray:
 class ControlCore:
     """Algorithm 1 plus batched MPPI for a fixed list of env ids."""
 
-    def __init__(self, env_ids: list[int], cfg: ControlConfig, planner: PlannerConfig | None = None,
-                 world: WorldConfig | None = None, algo: Algorithm1Config | None = None,
-                 clock: Callable[[], float] = time.time) -> None:
+    def __init__(
+        self,
+        env_ids: list[int],
+        cfg: ControlConfig,
+        planner: PlannerConfig | None = None,
+        world: WorldConfig | None = None,
+        algo: Algorithm1Config | None = None,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
         if not env_ids:
             raise ValueError("envs: control needs at least one env")
         self.envs = list(env_ids)
@@ -94,15 +100,25 @@ class ControlCore:
         r = self._row(msg.env)
         corr = self.ctrl.corrections[r]
         px = self.cfg.map_px
-        lc = LanguageCost(id=msg.id, text=msg.text, position=resize_map(msg.position, px),
-                          velocity=resize_map(msg.velocity, px), mask=(resize_map(msg.mask, px, nearest=True) > 0.5).astype(np.float32),
-                          assigned_kind=msg.kind)  # inference classified at the model's resolution; do not redo it here
+        lc = LanguageCost(
+            id=msg.id,
+            text=msg.text,
+            position=resize_map(msg.position, px),
+            velocity=resize_map(msg.velocity, px),
+            mask=(resize_map(msg.mask, px, nearest=True) > 0.5).astype(np.float32),
+            assigned_kind=msg.kind,
+        )  # inference classified at the model's resolution; do not redo it here
         if msg.id in corr.applied_ids:
             return lc.kind(corr.cfg), False
         received = self.clock() if received is None else received
         kind = self.ctrl.apply(r, lc)
-        self.meta[r][msg.id] = {"said": msg.said_stamp, "received": received, "applied": self.clock(),
-                                "inference_ms": msg.inference_ms, "published": msg.published_stamp}
+        self.meta[r][msg.id] = {
+            "said": msg.said_stamp,
+            "received": received,
+            "applied": self.clock(),
+            "inference_ms": msg.inference_ms,
+            "published": msg.published_stamp,
+        }
         self.changed.add(msg.env)
         return kind, True
 
@@ -181,19 +197,43 @@ class ControlCore:
         for h in corr.history:
             m = self.meta[r].get(h["id"], {})
             state = "replaced" if h["state"] == "active" and h["id"] not in live else h["state"]
-            infos.append(P.CorrectionInfo(id=h["id"], text=h["text"], kind=h["kind"], state=state,
-                                          said_stamp=m.get("said", 0.0), received_stamp=m.get("received", 0.0),
-                                          applied_stamp=m.get("applied", 0.0), inference_ms=m.get("inference_ms", 0.0),
-                                          published_stamp=m.get("published", 0.0)))
+            infos.append(
+                P.CorrectionInfo(
+                    id=h["id"],
+                    text=h["text"],
+                    kind=h["kind"],
+                    state=state,
+                    said_stamp=m.get("said", 0.0),
+                    received_stamp=m.get("received", 0.0),
+                    applied_stamp=m.get("applied", 0.0),
+                    inference_ms=m.get("inference_ms", 0.0),
+                    published_stamp=m.get("published", 0.0),
+                )
+            )
         lang = float(self.language_cost[r]) if corr.directive is not None else 1.0
-        return P.Status(env=env, tick=st.tick if st is not None else 0, stamp=self.clock() if now is None else now, mode=corr.mode,
-                        goal=None if goal is None else (float(goal[0]), float(goal[1])), position=pos, distance_to_goal=dist,
-                        reached=reached, language_cost=lang, active=tuple(i.id for i in infos if i.state == "active"),
-                        corrections=tuple(infos[-1024:]), observed=bool(self.observed[r]))
+        return P.Status(
+            env=env,
+            tick=st.tick if st is not None else 0,
+            stamp=self.clock() if now is None else now,
+            mode=corr.mode,
+            goal=None if goal is None else (float(goal[0]), float(goal[1])),
+            position=pos,
+            distance_to_goal=dist,
+            reached=reached,
+            language_cost=lang,
+            active=tuple(i.id for i in infos if i.state == "active"),
+            corrections=tuple(infos[-1024:]),
+            observed=bool(self.observed[r]),
+        )
 
     def costmaps(self, env: int) -> P.CostMaps:
         r = self._row(env)
         maps = self.ctrl.corrections[r].composed_maps(self.ctrl.collision[r])
         directive = self.ctrl.corrections[r].directive is not None
-        return P.CostMaps(env=env, size_m=self.world.size_m, goal=maps[1] if directive else np.zeros_like(maps[1]),
-                          constraint=maps[2], collision=(self.ctrl.collision[r] > 0.5).astype(np.uint8))
+        return P.CostMaps(
+            env=env,
+            size_m=self.world.size_m,
+            goal=maps[1] if directive else np.zeros_like(maps[1]),
+            constraint=maps[2],
+            collision=(self.ctrl.collision[r] > 0.5).astype(np.uint8),
+        )

@@ -32,8 +32,9 @@ class PredictorLike(Protocol):
 
     def read(self, text: str) -> Intent | None: ...
 
-    def predict(self, text: str, images: np.ndarray, robot_xy: np.ndarray, size_m: float = 0.5,
-                intent: Intent | None = None) -> list[Prediction]: ...
+    def predict(
+        self, text: str, images: np.ndarray, robot_xy: np.ndarray, size_m: float = 0.5, intent: Intent | None = None
+    ) -> list[Prediction]: ...
 
 
 @dataclass
@@ -118,14 +119,18 @@ class InferenceCore:
             except Exception as exc:  # the reader must not take the service down either
                 texts.append(None)
                 for e in self.targets(p.request):
-                    acks[i][e] = P.Ack(env=e, ok=False, error=f"reading the text failed: {type(exc).__name__}: {exc}"[:1000])
+                    acks[i][e] = P.Ack(
+                        env=e, ok=False, error=f"reading the text failed: {type(exc).__name__}: {exc}"[:1000]
+                    )
                 continue
             texts.append(text)
             intent = intents[text]
             if intent is not None and not intent.ok:
                 texts[-1] = None
                 for e in self.targets(p.request):
-                    acks[i][e] = P.Ack(env=e, ok=False, error=f"{intent.error}: {text[:80]!r}", reading=describe(intent))
+                    acks[i][e] = P.Ack(
+                        env=e, ok=False, error=f"{intent.error}: {text[:80]!r}", reading=describe(intent)
+                    )
                 continue
             for e in self.targets(p.request):
                 if e not in self.observations:
@@ -158,12 +163,31 @@ class InferenceCore:
             self.model_calls += 1
         answers = []
         for i, p in enumerate(batch):
-            answers.append(self._answer_one(p, texts[i], acks[i], preds, failures, model_ms, len(batch),
-                                            intents.get(texts[i]) if texts[i] is not None else None))
+            answers.append(
+                self._answer_one(
+                    p,
+                    texts[i],
+                    acks[i],
+                    preds,
+                    failures,
+                    model_ms,
+                    len(batch),
+                    intents.get(texts[i]) if texts[i] is not None else None,
+                )
+            )
         return answers
 
-    def _answer_one(self, p: Pending, text: str | None, acks: dict[int, P.Ack], preds: dict[tuple[str, float, int], Prediction],
-                    failures: dict[tuple[str, float], str], model_ms: float, batch: int, intent: Intent | None = None) -> Answer:
+    def _answer_one(
+        self,
+        p: Pending,
+        text: str | None,
+        acks: dict[int, P.Ack],
+        preds: dict[tuple[str, float, int], Prediction],
+        failures: dict[tuple[str, float], str],
+        model_ms: float,
+        batch: int,
+        intent: Intent | None = None,
+    ) -> Answer:
         req = p.request
         reading = describe(intent) if intent is not None else ""
         lcosts: list[P.LanguageCostMsg] = []
@@ -183,22 +207,51 @@ class InferenceCore:
                 latency = max(0.0, (now - p.received) * 1e3)
                 if req.preview:
                     if len(previews) < self.cfg.max_preview_envs:
-                        previews.append(P.Preview(env=e, size_m=obs.size_m, robot_xy=self.robot_xy(e), image=obs.image,
-                                                  position=pr.position.astype(np.float32), velocity=pr.velocity.astype(np.float32),
-                                                  mask=np.clip(pr.mask, 0, 1).astype(np.float32),
-                                                  mask_low=pr.reading.low, mask_high=pr.reading.high))
+                        previews.append(
+                            P.Preview(
+                                env=e,
+                                size_m=obs.size_m,
+                                robot_xy=self.robot_xy(e),
+                                image=obs.image,
+                                position=pr.position.astype(np.float32),
+                                velocity=pr.velocity.astype(np.float32),
+                                mask=np.clip(pr.mask, 0, 1).astype(np.float32),
+                                mask_low=pr.reading.low,
+                                mask_high=pr.reading.high,
+                            )
+                        )
                         acks[e] = P.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency, reading=reading)
                     else:
-                        acks[e] = P.Ack(env=e, ok=False, error=f"preview is limited to {self.cfg.max_preview_envs} envs")
+                        acks[e] = P.Ack(
+                            env=e, ok=False, error=f"preview is limited to {self.cfg.max_preview_envs} envs"
+                        )
                     continue
                 lc = pr.language_cost(req.id, text, px)
-                lcosts.append(P.LanguageCostMsg(
-                    env=e, id=req.id, text=text, kind=pr.kind, position=lc.position.astype(np.float32),
-                    velocity=lc.velocity.astype(np.float32), mask=(lc.mask > 0.5).astype(np.uint8),
-                    said_stamp=req.stamp, received_stamp=p.received, published_stamp=now, inference_ms=latency))
+                lcosts.append(
+                    P.LanguageCostMsg(
+                        env=e,
+                        id=req.id,
+                        text=text,
+                        kind=pr.kind,
+                        position=lc.position.astype(np.float32),
+                        velocity=lc.velocity.astype(np.float32),
+                        mask=(lc.mask > 0.5).astype(np.uint8),
+                        said_stamp=req.stamp,
+                        received_stamp=p.received,
+                        published_stamp=now,
+                        inference_ms=latency,
+                    )
+                )
                 acks[e] = P.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency, reading=reading)
         ack_list = tuple(acks[e] for e in self.targets(req) if e in acks)
         published = self.clock()
-        reply = P.CorrectReply(id=req.id, acks=ack_list, inference_ms=model_ms, received_stamp=p.received,
-                               published_stamp=published, batch=max(1, batch), previews=tuple(previews))
+        reply = P.CorrectReply(
+            id=req.id,
+            acks=ack_list,
+            inference_ms=model_ms,
+            received_stamp=p.received,
+            published_stamp=published,
+            batch=max(1, batch),
+            previews=tuple(previews),
+        )
         return Answer(request=req, reply=reply, lcosts=lcosts)

@@ -70,8 +70,12 @@ def load_compose(path: str | Path) -> list[ServiceSpec]:
         deps = list(deps) if isinstance(deps, (list, dict)) else None
         if deps is None:
             raise ValueError(f"{path}: services.{name}.depends_on must be a list or a mapping")
-        specs[name] = ServiceSpec(str(name), [str(c) for c in cmd], {str(k): "" if v is None else str(v) for k, v in env.items()},
-                                  [str(d) for d in deps])
+        specs[name] = ServiceSpec(
+            str(name),
+            [str(c) for c in cmd],
+            {str(k): "" if v is None else str(v) for k, v in env.items()},
+            [str(d) for d in deps],
+        )
     for s in specs.values():
         for d in s.depends_on:
             if d not in specs:
@@ -142,8 +146,20 @@ def free_port() -> int:
 
 
 def gate_argv(after: list[str], connect: str, timeout: float, command: list[str]) -> list[str]:
-    return [sys.executable, "-m", "langcost.stack.launch", "gate", "--after", ",".join(after), "--connect", connect,
-            "--timeout", str(timeout), "--", *command]
+    return [
+        sys.executable,
+        "-m",
+        "langcost.stack.launch",
+        "gate",
+        "--after",
+        ",".join(after),
+        "--connect",
+        connect,
+        "--timeout",
+        str(timeout),
+        "--",
+        *command,
+    ]
 
 
 def gate_main(argv: list[str]) -> int:
@@ -177,8 +193,11 @@ def gate_main(argv: list[str]) -> int:
                 if not waiting:
                     break
                 if time.monotonic() > deadline:
-                    print(f"gave up after {a.timeout:.0f} s waiting for {', '.join(waiting)} (no lc/alive/<service>/* token)",
-                          file=sys.stderr)
+                    print(
+                        f"gave up after {a.timeout:.0f} s waiting for {', '.join(waiting)} "
+                        "(no lc/alive/<service>/* token)",
+                        file=sys.stderr,
+                    )
                     return 3
                 time.sleep(0.2)
         except NoRouterError as e:
@@ -209,8 +228,15 @@ class LocalStack:
 
     SERVICES = P.SERVICES
 
-    def __init__(self, workdir: str | Path, envs: int = 3, port: int | None = None, world: str = "2d",
-                 env: dict[str, str] | None = None, service_env: dict[str, dict[str, str]] | None = None) -> None:
+    def __init__(
+        self,
+        workdir: str | Path,
+        envs: int = 3,
+        port: int | None = None,
+        world: str = "2d",
+        env: dict[str, str] | None = None,
+        service_env: dict[str, dict[str, str]] | None = None,
+    ) -> None:
         self.workdir = Path(workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
         self.port = port or free_port()
@@ -228,8 +254,15 @@ class LocalStack:
 
     def _env(self, name: str) -> dict[str, str]:
         env = {k: v for k, v in os.environ.items() if not k.startswith("LC_")}
-        env.update({"LC_ZENOH_CONNECT": self.endpoint, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1",
-                    "TOKENIZERS_PARALLELISM": "false", "TQDM_DISABLE": "1"})
+        env.update(
+            {
+                "LC_ZENOH_CONNECT": self.endpoint,
+                "PYTHONUNBUFFERED": "1",
+                "OMP_NUM_THREADS": "1",
+                "TOKENIZERS_PARALLELISM": "false",
+                "TQDM_DISABLE": "1",
+            }
+        )
         if name == "router":
             env["LC_ZENOH_LISTEN"] = self.endpoint
         if name == "sim":
@@ -250,8 +283,14 @@ class LocalStack:
         with open(proc.log_path, "ab") as log:
             log.write(f"---- start {self._starts[name]}: {shlex.join(argv)}\n".encode())
             log.flush()
-            proc.popen = subprocess.Popen(argv, env=proc.env, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                          start_new_session=True)
+            proc.popen = subprocess.Popen(
+                argv,
+                env=proc.env,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
+            )
         self.procs[name] = proc
         return proc
 
@@ -294,7 +333,9 @@ class LocalStack:
             if not waiting:
                 return
             if time.monotonic() > deadline:
-                raise TimeoutError(f"not live within {timeout:.0f} s: {waiting}\n" + "\n".join(self.log_tail(n) for n in waiting))
+                raise TimeoutError(
+                    f"not live within {timeout:.0f} s: {waiting}\n" + "\n".join(self.log_tail(n) for n in waiting)
+                )
             time.sleep(0.2)
 
     def check_running(self, names: list[str] | tuple[str, ...] | None = None) -> None:

@@ -21,9 +21,17 @@ def observe(frame: P.CameraFrame, cfg: PerceptionConfig, robot_xy: tuple[float, 
     """One frame -> the model's image, the collision mask, the known objects in view and the pixel map (size_m, px)."""
     height = np.asarray(frame.height)
     mask = mask_from_height(height, cfg.height_threshold_m).astype(np.uint8)
-    return P.Observation(env=frame.env, tick=frame.tick, stamp=frame.stamp, scene_seed=frame.scene_seed, size_m=frame.size_m,
-                         robot_xy=robot_xy if robot_xy is not None else frame.robot_xy, image=frame.rgb, collision=mask,
-                         objects=objects_in_view(np.asarray(frame.rgb), height, frame.size_m))
+    return P.Observation(
+        env=frame.env,
+        tick=frame.tick,
+        stamp=frame.stamp,
+        scene_seed=frame.scene_seed,
+        size_m=frame.size_m,
+        robot_xy=robot_xy if robot_xy is not None else frame.robot_xy,
+        image=frame.rgb,
+        collision=mask,
+        objects=objects_in_view(np.asarray(frame.rgb), height, frame.size_m),
+    )
 
 
 def pixel_map(obs: P.Observation) -> PixelMap:

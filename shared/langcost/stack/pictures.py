@@ -27,14 +27,20 @@ def preview_png(pv: P.Preview, text: str, kind: str, out: str | Path) -> Path:
         viz.caption(scene, f"env {pv.env}: {text}"[:48]),
         _panel(viz.colorize(c), "C (position cost)"),
         _panel(viz.colorize(m), f"M (mask), kind: {kind}"),
-        _panel(viz.colorize(MaskReading(low=pv.mask_low, high=pv.mask_high).cost(c, m) if kind == "goal" else c), "C*M"),
+        _panel(
+            viz.colorize(MaskReading(low=pv.mask_low, high=pv.mask_high).cost(c, m) if kind == "goal" else c), "C*M"
+        ),
     ]
     return viz.save_png(viz.grid(panels, 4), out)
 
 
 def scene_of(info: P.SceneInfo) -> Scene:
-    d = {"seed": info.scene_seed, "size_m": info.size_m, "starts": [list(info.start)],
-         "objects": [{"key": o.key, "x": o.x, "y": o.y, "yaw_deg": o.yaw_deg} for o in info.objects]}
+    d = {
+        "seed": info.scene_seed,
+        "size_m": info.size_m,
+        "starts": [list(info.start)],
+        "objects": [{"key": o.key, "x": o.x, "y": o.y, "yaw_deg": o.yaw_deg} for o in info.objects],
+    }
     return Scene.from_dict(d)
 
 
@@ -53,11 +59,18 @@ def snapshot_png(info: P.SceneInfo, status: P.Status | None, maps: P.CostMaps | 
     panels = [viz.caption(img, f"env {info.env} seed {info.scene_seed}: {mode}")]
     if maps is not None:
         mpm = PixelMap(maps.size_m, maps.goal.shape[0])
-        panels.append(viz.caption(viz.draw_path(viz.upscale(viz.colorize(np.asarray(maps.goal))), traj, mpm),
-                                  f"directive cost {active}"[:48]))
+        panels.append(
+            viz.caption(
+                viz.draw_path(viz.upscale(viz.colorize(np.asarray(maps.goal))), traj, mpm),
+                f"directive cost {active}"[:48],
+            )
+        )
         cons = np.asarray(maps.constraint)
-        panels.append(viz.caption(viz.draw_path(viz.upscale(viz.colorize(cons, 0, max(1.0, float(cons.max())))), traj, mpm),
-                                  "constraints"))
+        panels.append(
+            viz.caption(
+                viz.draw_path(viz.upscale(viz.colorize(cons, 0, max(1.0, float(cons.max())))), traj, mpm), "constraints"
+            )
+        )
         panels.append(_panel(viz.colorize(np.asarray(maps.collision, np.float32)), "collision mask (perception)"))
     else:
         blank = np.full((viz.PANEL_PX, viz.PANEL_PX, 3), 230, np.uint8)

@@ -28,8 +28,11 @@ CLOSE_GRACE_S = 5.0  # a session close that takes longer than this ends the proc
 
 def setup_logging(name: str, level: str | None = None) -> logging.Logger:
     level = (level or os.environ.get("LC_LOG_LEVEL", "INFO")).upper()
-    logging.basicConfig(level=getattr(logging, level, logging.INFO), stream=sys.stderr,
-                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logging.basicConfig(
+        level=getattr(logging, level, logging.INFO),
+        stream=sys.stderr,
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
     return logging.getLogger(f"langcost.{name}")
 
 
@@ -98,7 +101,7 @@ class Inbox:
         self.max_keys, self.max_queries = max_keys, max_queries
 
     def sample_callback(self, tag: str, depth: int, lossless: bool = False) -> Any:
-        """A subscriber callback keeping the last ``depth`` samples per key; ``lossless`` counts overflow as an error."""
+        """A subscriber callback keeping the last ``depth`` samples per key; ``lossless``: overflow is an error."""
 
         def cb(sample: Any) -> None:
             key = str(sample.key_expr)
@@ -187,8 +190,11 @@ class Service:
         signal.signal(signal.SIGTERM, self._on_signal)
         signal.signal(signal.SIGINT, self._on_signal)
         self.session = open_session(self.zc, self.mode)
-        self._decls.append(self.session.declare_queryable(
-            P.key("stats", entity=self.entity, instance=self.instance), self._serve_stats))
+        self._decls.append(
+            self.session.declare_queryable(
+                P.key("stats", entity=self.entity, instance=self.instance), self._serve_stats
+            )
+        )
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -222,7 +228,9 @@ class Service:
 
     # ---- wiring -----------------------------------------------------------
     def subscribe(self, name: str, depth: int = 1, lossless: bool = False) -> None:
-        self._decls.append(self.session.declare_subscriber(P.pattern(name), self.inbox.sample_callback(name, depth, lossless)))
+        self._decls.append(
+            self.session.declare_subscriber(P.pattern(name), self.inbox.sample_callback(name, depth, lossless))
+        )
 
     def serve(self, name: str, key_expr: str | None = None) -> None:
         self._decls.append(self.session.declare_queryable(key_expr or P.pattern(name), self.inbox.query_callback(name)))
@@ -258,8 +266,12 @@ class Service:
 
     def _serve_stats(self, query: Any) -> None:
         with query:
-            s = P.Stats(entity=self.entity, instance=self.instance, uptime_s=max(0.0, time.time() - self.started),
-                        counters=tuple(self.counters.snapshot()))
+            s = P.Stats(
+                entity=self.entity,
+                instance=self.instance,
+                uptime_s=max(0.0, time.time() - self.started),
+                counters=tuple(self.counters.snapshot()),
+            )
             query.reply(P.key("stats", entity=self.entity, instance=self.instance), s.encode())
 
     def wait(self, seconds: float) -> bool:
@@ -284,7 +296,7 @@ def run_main(log: logging.Logger, body: Any) -> int:
 
 
 def query_envs(name: str, key_expr: str, known: list[int]) -> list[int]:
-    """Env ids a query on template ``name`` asks for: the one in a concrete key, or every known env a wildcard matches."""
+    """Env ids a query on template ``name`` asks for: a concrete key's one, or every known env a wildcard matches."""
     try:
         return [P.env_of(name, key_expr)]
     except P.ProtocolError:
@@ -306,8 +318,16 @@ def check_env_matches(what: str, key_env: int, payload_env: int) -> None:
 
 def add_common_args(p: Any) -> None:
     """Flags every service takes; each overrides its LC_* variable."""
-    p.add_argument("--connect", default=None, help="router endpoint(s), comma-separated (LC_ZENOH_CONNECT; default tcp/127.0.0.1:7447)")
-    p.add_argument("--instance", default=None, help="instance name in the liveliness token lc/alive/<service>/<instance> (default 0)")
+    p.add_argument(
+        "--connect",
+        default=None,
+        help="router endpoint(s), comma-separated (LC_ZENOH_CONNECT; default tcp/127.0.0.1:7447)",
+    )
+    p.add_argument(
+        "--instance",
+        default=None,
+        help="instance name in the liveliness token lc/alive/<service>/<instance> (default 0)",
+    )
     p.add_argument("--log-level", default=None, help="DEBUG, INFO, WARNING, ERROR (LC_LOG_LEVEL; default INFO)")
 
 

@@ -82,7 +82,8 @@ def open_session(zc: ZenohConfig, mode: str = "client") -> Any:
     except zenoh.ZError as exc:
         if mode == "client" and "Unable to connect" in str(exc):
             raise NoRouterError(
-                f"no langcost router at {where(zc)} — start one with `langcost up` (or `langcost router`)") from None
+                f"no langcost router at {where(zc)} — start one with `langcost up` (or `langcost router`)"
+            ) from None
         raise
 
 

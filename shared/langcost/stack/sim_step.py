@@ -88,9 +88,16 @@ class SimCore:
         now = time.time() if now is None else now
         st = self.world.states
         return [
-            P.EnvState(env=i, tick=self.tick, stamp=now, position=(float(st[i, 0]), float(st[i, 1])),
-                       velocity=(float(st[i, 2]), float(st[i, 3])), blocked=bool(self.blocked[i]),
-                       braked=bool(self.braked[i]), scene_seed=self.scene_seed(i))
+            P.EnvState(
+                env=i,
+                tick=self.tick,
+                stamp=now,
+                position=(float(st[i, 0]), float(st[i, 1])),
+                velocity=(float(st[i, 2]), float(st[i, 3])),
+                blocked=bool(self.blocked[i]),
+                braked=bool(self.braked[i]),
+                scene_seed=self.scene_seed(i),
+            )
             for i in range(self.n)
         ]
 
@@ -105,9 +112,16 @@ class SimCore:
         self.check_env(env)
         f = self.frame(env)
         st = self.world.states[env]
-        return P.CameraFrame(env=env, tick=self.tick, stamp=time.time() if now is None else now, scene_seed=self.scene_seed(env),
-                             size_m=float(f.pixel_map.size_m), robot_xy=(float(st[0]), float(st[1])),
-                             rgb=np.ascontiguousarray(f.rgb, np.uint8), height=np.ascontiguousarray(f.height, np.float32))
+        return P.CameraFrame(
+            env=env,
+            tick=self.tick,
+            stamp=time.time() if now is None else now,
+            scene_seed=self.scene_seed(env),
+            size_m=float(f.pixel_map.size_m),
+            robot_xy=(float(st[0]), float(st[1])),
+            rgb=np.ascontiguousarray(f.rgb, np.uint8),
+            height=np.ascontiguousarray(f.height, np.float32),
+        )
 
     def camera_due(self) -> bool:
         return self.cfg.camera_every > 0 and self.tick % self.cfg.camera_every == 0
@@ -140,9 +154,16 @@ class SimCore:
         s = self.world.scenes[env]
         traj = np.asarray(self.trajectories[env], np.float32).reshape(-1, 2)
         return P.SceneInfo(
-            env=env, tick=self.tick, scene_seed=int(s.seed), size_m=float(s.config.size_m),
-            objects=tuple(P.SceneObject(key=o.key, x=float(o.x), y=float(o.y), yaw_deg=int(o.yaw_deg)) for o in s.objects),
-            start=(float(self.starts[env, 0]), float(self.starts[env, 1])), trajectory=traj)
+            env=env,
+            tick=self.tick,
+            scene_seed=int(s.seed),
+            size_m=float(s.config.size_m),
+            objects=tuple(
+                P.SceneObject(key=o.key, x=float(o.x), y=float(o.y), yaw_deg=int(o.yaw_deg)) for o in s.objects
+            ),
+            start=(float(self.starts[env, 0]), float(self.starts[env, 1])),
+            trajectory=traj,
+        )
 
 
 class Ticker:

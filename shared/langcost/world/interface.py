@@ -43,8 +43,13 @@ def check_world(kind: str) -> str:
     return kind
 
 
-def make_world(kind: str, scenes: list[Scene], world: WorldConfig | None = None, franka: FrankaConfig | None = None,
-               image_px: int | None = None) -> World:
+def make_world(
+    kind: str,
+    scenes: list[Scene],
+    world: WorldConfig | None = None,
+    franka: FrankaConfig | None = None,
+    image_px: int | None = None,
+) -> World:
     """The 2-D world or the pybullet Franka world over ``scenes``.
 
     ``franka`` carries the Franka world's clutter and pose options; ``image_px`` the 2-D camera's

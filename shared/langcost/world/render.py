@@ -51,7 +51,9 @@ class Frame:
 
 def _corners(obj: PlacedObject, scale: float, size_m: float) -> np.ndarray:
     hx, hy = obj.half_extents
-    pts = np.array([[obj.x - hx, obj.y - hy], [obj.x + hx, obj.y - hy], [obj.x + hx, obj.y + hy], [obj.x - hx, obj.y + hy]])
+    pts = np.array(
+        [[obj.x - hx, obj.y - hy], [obj.x + hx, obj.y - hy], [obj.x + hx, obj.y + hy], [obj.x - hx, obj.y + hy]]
+    )
     return np.stack([pts[:, 0] * scale, (size_m - pts[:, 1]) * scale], axis=-1)
 
 
@@ -66,8 +68,18 @@ def _draw_object(rgb: np.ndarray, height: np.ndarray, obj: PlacedObject, scale: 
     f = 1 << shift
     layer = np.zeros(rgb.shape[:2], np.uint8)
     if spec.shape == "ellipse":
-        cv2.ellipse(layer, (int(centre[0] * f), int(centre[1] * f)), (int(w / 2 * f), int(h / 2 * f)), 0, 0, 360, 255, -1,
-                    cv2.LINE_8, shift)
+        cv2.ellipse(
+            layer,
+            (int(centre[0] * f), int(centre[1] * f)),
+            (int(w / 2 * f), int(h / 2 * f)),
+            0,
+            0,
+            360,
+            255,
+            -1,
+            cv2.LINE_8,
+            shift,
+        )
         # an ellipse inside the footprint: fill the corners partly so the collision box stays visible as a base
         cv2.rectangle(layer, (int(x0 + 0.15 * w), int(y0)), (int(x1 - 0.15 * w), int(y1)), 255, -1)
     elif spec.shape == "rounded":
@@ -84,9 +96,13 @@ def _draw_object(rgb: np.ndarray, height: np.ndarray, obj: PlacedObject, scale: 
     # label stripe across the long axis, and an accent (cap / logo) at the object's "front" (+x in its frame)
     long_x = w >= h
     if long_x:
-        cv2.rectangle(rgb, (int(x0 + 0.25 * w), int(y0 + 0.2 * h)), (int(x1 - 0.25 * w), int(y1 - 0.2 * h)), spec.label_rgb, -1)
+        cv2.rectangle(
+            rgb, (int(x0 + 0.25 * w), int(y0 + 0.2 * h)), (int(x1 - 0.25 * w), int(y1 - 0.2 * h)), spec.label_rgb, -1
+        )
     else:
-        cv2.rectangle(rgb, (int(x0 + 0.2 * w), int(y0 + 0.25 * h)), (int(x1 - 0.2 * w), int(y1 - 0.25 * h)), spec.label_rgb, -1)
+        cv2.rectangle(
+            rgb, (int(x0 + 0.2 * w), int(y0 + 0.25 * h)), (int(x1 - 0.2 * w), int(y1 - 0.25 * h)), spec.label_rgb, -1
+        )
     yaw = obj.yaw_deg % 360
     fx, fy = {0: (1, 0), 90: (0, -1), 180: (-1, 0), 270: (0, 1)}[yaw]  # image axes: row grows downward
     ax = centre[0] + fx * 0.38 * w

@@ -77,8 +77,11 @@ class Int(Spec):
 class Float(Spec):
     def __init__(self, lo: float | None = None, hi: float | None = None, lo_open: bool = False) -> None:
         self.lo, self.hi, self.lo_open = lo, hi, lo_open
-        self.doc = "finite float" + (f" {'>' if lo_open else '>='} {lo}" if lo is not None else "") + (
-            f" <= {hi}" if hi is not None else "")
+        self.doc = (
+            "finite float"
+            + (f" {'>' if lo_open else '>='} {lo}" if lo is not None else "")
+            + (f" <= {hi}" if hi is not None else "")
+        )
 
     def check(self, v: Any, path: str) -> float:
         if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
@@ -103,8 +106,9 @@ class Bool(Spec):
 
 
 class Str(Spec):
-    def __init__(self, max_len: int = 256, min_len: int = 0, choices: Sequence[str] | None = None,
-                 regex: str | None = None) -> None:
+    def __init__(
+        self, max_len: int = 256, min_len: int = 0, choices: Sequence[str] | None = None, regex: str | None = None
+    ) -> None:
         self.max_len, self.min_len = max_len, min_len
         self.choices = tuple(choices) if choices else None
         self.regex = re.compile(regex) if regex else None
@@ -134,8 +138,11 @@ class Vec(Spec):
         if isinstance(v, np.ndarray):
             v = v.tolist()
         if not isinstance(v, (list, tuple)) or len(v) != self.n:
-            raise ProtocolError(path, f"expected a list of {self.n} numbers, got {_tname(v)}"
-                                      + (f" of length {len(v)}" if isinstance(v, (list, tuple)) else ""))
+            raise ProtocolError(
+                path,
+                f"expected a list of {self.n} numbers, got {_tname(v)}"
+                + (f" of length {len(v)}" if isinstance(v, (list, tuple)) else ""),
+            )
         return tuple(self.item.check(x, f"{path}[{i}]") for i, x in enumerate(v))
 
     def to_wire(self, v: Any) -> Any:
@@ -182,17 +189,26 @@ class List(Spec):
 class Arr(Spec):
     """A numpy array: allowed dtypes, number of dims, optional fixed trailing dims, bounded sides."""
 
-    def __init__(self, dtypes: Sequence[str], ndim: int, fixed: dict[int, int] | None = None,
-                 square: bool = False, max_side: int = MAX_ARRAY_SIDE, min_side: int = 1,
-                 max_rows: int | None = None) -> None:
+    def __init__(
+        self,
+        dtypes: Sequence[str],
+        ndim: int,
+        fixed: dict[int, int] | None = None,
+        square: bool = False,
+        max_side: int = MAX_ARRAY_SIDE,
+        min_side: int = 1,
+        max_rows: int | None = None,
+    ) -> None:
         self.dtypes = tuple(dtypes)
         self.ndim = ndim
         self.fixed = fixed or {}
         self.square = square
         self.max_side, self.min_side = max_side, min_side
         self.max_rows = max_rows
-        dims = [str(self.fixed[i]) if i in self.fixed else ("M" if max_rows is not None else "H") if i == 0 else "W"
-                for i in range(ndim)]
+        dims = [
+            str(self.fixed[i]) if i in self.fixed else ("M" if max_rows is not None else "H") if i == 0 else "W"
+            for i in range(ndim)
+        ]
         self.doc = f"ndarray {'|'.join(self.dtypes)} ({', '.join(dims)})"
 
     def _shape_ok(self, shape: tuple[int, ...], path: str) -> None:
@@ -230,7 +246,9 @@ class Arr(Spec):
         dtype, shape, data = v["dtype"], v["shape"], v["data"]
         if not isinstance(dtype, str) or dtype not in self.dtypes:
             raise ProtocolError(f"{path}.dtype", f"{dtype!r}, expected {'|'.join(self.dtypes)}")
-        if not isinstance(shape, list) or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in shape):
+        if not isinstance(shape, list) or not all(
+            isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in shape
+        ):
             raise ProtocolError(f"{path}.shape", "expected a list of non-negative integers")
         self._shape_ok(tuple(shape), path)
         if not isinstance(data, bytes):
@@ -262,8 +280,9 @@ class Nested(Spec):
         return self.cls.from_wire(v, path)
 
 
-def fld(spec: Spec, default: Any = dataclasses.MISSING, default_factory: Any = dataclasses.MISSING,
-        doc: str = "") -> Any:
+def fld(
+    spec: Spec, default: Any = dataclasses.MISSING, default_factory: Any = dataclasses.MISSING, doc: str = ""
+) -> Any:
     """A dataclass field carrying its wire spec (and a one-line description for the docs)."""
     kw: dict[str, Any] = {"metadata": {"spec": spec, "doc": doc}}
     if default is not dataclasses.MISSING:
@@ -271,7 +290,6 @@ def fld(spec: Spec, default: Any = dataclasses.MISSING, default_factory: Any = d
     if default_factory is not dataclasses.MISSING:
         kw["default_factory"] = default_factory
     return field(**kw)
-
 
 
 _UNPACK_LIMITS = {
@@ -371,4 +389,3 @@ def _same_square(path: str, *arrays: tuple[str, np.ndarray]) -> None:
     first = next(iter(shapes.values()))
     if first[0] != first[1]:
         raise ProtocolError(path, f"maps must be square, got {list(first)}")
-

@@ -45,7 +45,6 @@ MAP_F32 = Arr(("float32",), 2, square=True)
 MAP_U8 = Arr(("uint8",), 2, square=True)
 
 
-
 @dataclass(frozen=True, eq=False, kw_only=True)
 class EnvState(Message):
     """One environment's robot after a simulator step (published every step)."""
@@ -92,8 +91,11 @@ class Observation(Message):
     robot_xy: tuple[float, float] = fld(Vec(2), doc="robot xy (latest state perception heard)")
     image: np.ndarray = fld(RGB, doc="RGB given to the model")
     collision: np.ndarray = fld(MAP_U8, doc="1 where the height channel shows an object")
-    objects: tuple[str, ...] = fld(List(Str(64, 1), 16), default=(),
-                                   doc="known objects perception recognises in the frame (grounds corrections that name one)")
+    objects: tuple[str, ...] = fld(
+        List(Str(64, 1), 16),
+        default=(),
+        doc="known objects perception recognises in the frame (grounds corrections that name one)",
+    )
 
     def validate(self) -> None:
         if self.collision.size and int(self.collision.max()) > 1:
@@ -146,7 +148,10 @@ class CorrectionInfo(Message):
     id: str = fld(CORRECTION_ID)
     text: str = fld(Str(MAX_TEXT_CHARS))
     kind: str = fld(Str(choices=KINDS))
-    state: str = fld(Str(choices=CORRECTION_STATES), doc="active, done (directive reached), replaced (by a newer directive) or cleared")
+    state: str = fld(
+        Str(choices=CORRECTION_STATES),
+        doc="active, done (directive reached), replaced (by a newer directive) or cleared",
+    )
     said_stamp: float = fld(STAMP, default=0.0)
     received_stamp: float = fld(STAMP, default=0.0, doc="control clock when the lcost arrived")
     applied_stamp: float = fld(STAMP, default=0.0, doc="control clock when Algorithm 1 took it")
@@ -160,7 +165,7 @@ class Status(Message):
 
     TYPE: ClassVar[str] = "status"
     env: int = fld(ENV)
-    tick: int = fld(TICK, doc="last state tick control planned for")
+    tick: int = fld(TICK, doc="tick of the latest state control received")
     stamp: float = fld(STAMP)
     mode: str = fld(Str(choices=MODES))
     goal: tuple[float, float] | None = fld(Opt(Vec(2)), default=None, doc="task goal, or null")
@@ -169,8 +174,9 @@ class Status(Message):
     reached: bool = fld(Bool(), default=False, doc="task goal within the success radius, or directive reached")
     language_cost: float = fld(Float(), default=1.0, doc="directive's L at the robot (1 without one)")
     active: tuple[str, ...] = fld(List(CORRECTION_ID), default=(), doc="ids of active corrections, in order")
-    corrections: tuple[CorrectionInfo, ...] = fld(List(Nested(CorrectionInfo), 1024), default=(),
-                                                  doc="every correction since start or reset, in order")
+    corrections: tuple[CorrectionInfo, ...] = fld(
+        List(Nested(CorrectionInfo), 1024), default=(), doc="every correction applied here, in order"
+    )
     observed: bool = fld(Bool(), default=False, doc="control has a collision mask from perception")
 
     @property
@@ -191,7 +197,7 @@ class Status(Message):
 
 @dataclass(frozen=True, eq=False, kw_only=True)
 class CorrectRequest(Message):
-    """``lc/correct``: a correction for a list of environments (empty: every env inference knows)."""
+    """``lc/correct``: a correction for a list of environments (empty: every env inference holds an observation for)."""
 
     TYPE: ClassVar[str] = "correct"
     id: str = fld(CORRECTION_ID)
@@ -271,7 +277,9 @@ class SceneInfo(Message):
     size_m: float = fld(SIZE_M)
     objects: tuple[SceneObject, ...] = fld(List(Nested(SceneObject), 16))
     start: tuple[float, float] = fld(Vec(2))
-    trajectory: np.ndarray = fld(Arr(("float32",), 2, fixed={1: 2}, max_rows=100_000), doc="(M, 2) positions since reset")
+    trajectory: np.ndarray = fld(
+        Arr(("float32",), 2, fixed={1: 2}, max_rows=100_000), doc="(M, 2) positions since reset"
+    )
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -380,9 +388,31 @@ KEY_MESSAGES: dict[str, tuple[type[Message] | None, type[Message] | None]] = {
 
 MESSAGES: dict[str, type[Message]] = {
     cls.TYPE: cls
-    for cls in (EnvState, CameraFrame, Observation, Command, LanguageCostMsg, CorrectionInfo, Status, CorrectRequest, Ack,
-                Preview, CorrectReply, ErrorReply, SceneObject, SceneInfo, ResetRequest, ResetReply, CaptureRequest, EnvList,
-                GoalRequest, ClearRequest, CostMaps, Counter, Stats)
+    for cls in (
+        EnvState,
+        CameraFrame,
+        Observation,
+        Command,
+        LanguageCostMsg,
+        CorrectionInfo,
+        Status,
+        CorrectRequest,
+        Ack,
+        Preview,
+        CorrectReply,
+        ErrorReply,
+        SceneObject,
+        SceneInfo,
+        ResetRequest,
+        ResetReply,
+        CaptureRequest,
+        EnvList,
+        GoalRequest,
+        ClearRequest,
+        CostMaps,
+        Counter,
+        Stats,
+    )
 }
 
 
