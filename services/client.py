@@ -33,7 +33,7 @@ import sys
 import time
 from typing import Any
 
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.clientlib import Client, SayResult, StackError
 from langcost.stack.configs import ZenohConfig, load
 from langcost.stack.session import NoRouterError, QueryFailed, open_session
@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true")
 
     a = sub.add_parser("alive", help="live services and envs; with ENTITY, exit 0 only if one is live")
-    a.add_argument("entity", nargs="?", choices=list(P.ENTITIES))
+    a.add_argument("entity", nargs="?", choices=list(protocol.ENTITIES))
     a.add_argument("--json", action="store_true")
 
     st = sub.add_parser("status", help="control's status of each env: mode, corrections, goal distance")
@@ -88,12 +88,12 @@ def build_parser() -> argparse.ArgumentParser:
     sn.add_argument("--out", required=True)
 
     sa = sub.add_parser("stats", help="services' counters (bad input per key, work done)")
-    sa.add_argument("entity", nargs="?", choices=list(P.SERVICES))
+    sa.add_argument("entity", nargs="?", choices=list(protocol.SERVICES))
     sa.add_argument("--json", action="store_true")
     return p
 
 
-def fmt_status(st: P.Status) -> str:
+def fmt_status(st: protocol.Status) -> str:
     goal = "-" if st.goal is None else f"({st.goal[0]:.3f}, {st.goal[1]:.3f})"
     dist = "-" if st.distance_to_goal is None else f"{st.distance_to_goal:.3f} m"
     active = [c for c in st.corrections if c.state == "active"]
@@ -128,7 +128,7 @@ def cmd_say(cl: Client, a: argparse.Namespace) -> int:
         if res.reply is None or not res.reply.previews:
             print_say(res, a.json)
             return 1
-        from langcost.stack.pictures import preview_png
+        from langcost.stack.snapshots import preview_png
 
         pv = res.reply.previews[0]
         path = preview_png(pv, text, res.acks[0].kind or "?", a.preview)
@@ -149,8 +149,8 @@ def cmd_watch(cl: Client, a: argparse.Namespace) -> int:
 
     def on(sample: Any) -> None:
         try:
-            st = P.Status.decode(sample.payload.to_bytes())
-        except P.ProtocolError as e:
+            st = protocol.Status.decode(sample.payload.to_bytes())
+        except protocol.ProtocolError as e:
             print(f"{sample.key_expr}: bad status: {e}", file=sys.stderr)
             return
         if want and st.env not in want:
@@ -162,7 +162,7 @@ def cmd_watch(cl: Client, a: argparse.Namespace) -> int:
             last[st.env] = (sig, now)
             print(time.strftime("%H:%M:%S"), fmt_status(st), flush=True)
 
-    sub = cl.s.declare_subscriber(P.pattern("status"), on)
+    sub = cl.s.declare_subscriber(protocol.pattern("status"), on)
     try:
         end = time.monotonic() + a.seconds if a.seconds else None
         while end is None or time.monotonic() < end:
@@ -187,12 +187,12 @@ def run(cl: Client, a: argparse.Namespace) -> int:
             print(json.dumps([{"entity": e, "instance": i} for e, i in live]))
         else:
             for e, i in live:
-                print(P.key("alive", entity=e, instance=i))
+                print(protocol.key("alive", entity=e, instance=i))
         return 0 if live or a.entity is None else 1
     if a.cmd == "status":
         sts = cl.statuses(a.env)
         if a.json:
-            print(json.dumps([P.to_plain(s) for s in sts], indent=2))
+            print(json.dumps([protocol.to_plain(s) for s in sts], indent=2))
         else:
             for s in sts:
                 print(fmt_status(s))
@@ -219,7 +219,7 @@ def run(cl: Client, a: argparse.Namespace) -> int:
     if a.cmd == "watch":
         return cmd_watch(cl, a)
     if a.cmd == "snapshot":
-        from langcost.stack.pictures import snapshot_png
+        from langcost.stack.snapshots import snapshot_png
 
         info = cl.scene(a.env)
         maps = cl.costmaps(a.env)
@@ -233,7 +233,7 @@ def run(cl: Client, a: argparse.Namespace) -> int:
     if a.cmd == "stats":
         stats = cl.stats(a.entity)
         if a.json:
-            print(json.dumps([P.to_plain(s) for s in stats], indent=2))
+            print(json.dumps([protocol.to_plain(s) for s in stats], indent=2))
         else:
             for s in stats:
                 print(
@@ -256,7 +256,7 @@ def main(argv: list[str] | None = None) -> int:
     except StackError as e:
         print(f"lc-client: {e}", file=sys.stderr)
         return 3
-    except (QueryFailed, P.ProtocolError, ValueError, OSError) as e:
+    except (QueryFailed, protocol.ProtocolError, ValueError, OSError) as e:
         print(f"lc-client {a.cmd}: {e}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

@@ -17,7 +17,7 @@ import sys
 import time
 
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.configs import ControlConfig, load, parse_env_list
 from langcost.stack.control_step import ControlCore
 from langcost.stack.runtime import (
@@ -67,50 +67,50 @@ class ControlService:
     def publish_status(self, envs: list[int]) -> None:
         now = time.time()
         for e in envs:
-            self.svc.publish(P.key("status", env=e), self.core.status(e, now))
+            self.svc.publish(protocol.key("status", env=e), self.core.status(e, now))
 
     def handle(self, item: Item) -> None:
         svc, core = self.svc, self.core
         try:
             if item.tag == "state":
-                env = P.env_of("state", item.key)
-                st = P.EnvState.decode(item.payload)
+                env = protocol.env_of("state", item.key)
+                st = protocol.EnvState.decode(item.payload)
                 check_env_matches("state", env, st.env)
                 core.on_state(st, item.received)
             elif item.tag == "observation":
-                env = P.env_of("observation", item.key)
-                obs = P.Observation.decode(item.payload)
+                env = protocol.env_of("observation", item.key)
+                obs = protocol.Observation.decode(item.payload)
                 check_env_matches("observation", env, obs.env)
                 core.on_observation(obs)
             elif item.tag == "lcost":
-                env = P.env_of("lcost", item.key)
-                lc = P.LanguageCostMsg.decode(item.payload)
+                env = protocol.env_of("lcost", item.key)
+                lc = protocol.LanguageCostMsg.decode(item.payload)
                 check_env_matches("lcost", env, lc.env)
                 kind, new = core.on_lcost(lc, item.received)
                 if new:
                     svc.counters.inc("applied")
                     svc.log.info("env %d: applied %s %s %r", env, kind, lc.id, lc.text[:80])
             elif item.tag == "goal":
-                env = P.env_of("goal", item.key)
-                req = P.GoalRequest.decode(item.payload)
+                env = protocol.env_of("goal", item.key)
+                req = protocol.GoalRequest.decode(item.payload)
                 core.set_goal(env, req.goal)
                 svc.log.info("env %d: task goal %s", env, req.goal)
-                svc.reply(item, P.key("goal", env=env), core.status(env))
+                svc.reply(item, protocol.key("goal", env=env), core.status(env))
             elif item.tag == "clear":
-                req = P.ClearRequest.decode(item.payload)
+                req = protocol.ClearRequest.decode(item.payload)
                 envs = core.clear(req.envs)
                 svc.log.info("cleared corrections of envs %s", envs)
-                svc.reply(item, P.key("clear"), P.EnvList(envs=tuple(envs)))
+                svc.reply(item, protocol.key("clear"), protocol.EnvList(envs=tuple(envs)))
             elif item.tag in ("status", "costmap"):
-                P.expect_empty(item.payload, P.KEY_TEMPLATES[item.tag])
+                protocol.expect_empty(item.payload, protocol.KEY_TEMPLATES[item.tag])
                 envs = query_envs(item.tag, item.key, core.envs)
                 for e in envs:
                     core._row(e)
                 if not envs:
                     raise StepError(f"no env of this control matches {item.key}")
                 make = core.status if item.tag == "status" else core.costmaps
-                svc.reply_many(item, [(P.key(item.tag, env=e), make(e)) for e in envs])
-        except (P.ProtocolError, StepError) as e:
+                svc.reply_many(item, [(protocol.key(item.tag, env=e), make(e)) for e in envs])
+        except (protocol.ProtocolError, StepError) as e:
             svc.reject(item, e)
 
     def run(self) -> None:
@@ -124,7 +124,7 @@ class ControlService:
                 core.changed.clear()
             if core.due():
                 for cmd in core.step():
-                    svc.publish(P.key("cmd", env=cmd.env), cmd)
+                    svc.publish(protocol.key("cmd", env=cmd.env), cmd)
                 svc.counters.inc("steps")
                 self.publish_status(core.status_due())
 
@@ -157,10 +157,10 @@ def main(argv: list[str] | None = None) -> int:
             for name in ("goal", "clear", "status", "costmap"):
                 svc.serve(name)
             try:
-                for obs in query(svc.session, P.pattern("latest"), None, P.Observation, timeout=2.0):
+                for obs in query(svc.session, protocol.pattern("latest"), None, protocol.Observation, timeout=2.0):
                     if obs.env in core.row:
                         core.on_observation(obs)
-            except (QueryFailed, P.ProtocolError) as e:
+            except (QueryFailed, protocol.ProtocolError) as e:
                 log.info("no observations from perception yet (%s)", e)
             svc.announce()
             log.info(

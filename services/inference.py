@@ -15,7 +15,7 @@ import argparse
 import sys
 import time
 
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.configs import InferenceConfig, load
 from langcost.stack.inference_step import InferenceCore, Pending
 from langcost.stack.runtime import (
@@ -53,29 +53,29 @@ class InferenceService:
         svc, core = self.svc, self.core
         try:
             if item.tag == "observation":
-                env = P.env_of("observation", item.key)
-                obs = P.Observation.decode(item.payload)
+                env = protocol.env_of("observation", item.key)
+                obs = protocol.Observation.decode(item.payload)
                 check_env_matches("observation", env, obs.env)
                 core.on_observation(obs)
             elif item.tag == "state":
-                env = P.env_of("state", item.key)
-                st = P.EnvState.decode(item.payload)
+                env = protocol.env_of("state", item.key)
+                st = protocol.EnvState.decode(item.payload)
                 check_env_matches("state", env, st.env)
                 core.on_state(st)
             elif item.tag == "correct":
-                req = P.CorrectRequest.decode(item.payload)
+                req = protocol.CorrectRequest.decode(item.payload)
                 pending.append((Pending(req, item.received), item))
-        except P.ProtocolError as e:
+        except protocol.ProtocolError as e:
             svc.reject(item, e)
 
     def fetch(self, envs: list[int]) -> None:
         """Ask perception for observations this service has not received yet."""
-        sels = [P.pattern("latest")] if len(envs) > 4 else [P.key("latest", env=e) for e in envs]
+        sels = [protocol.pattern("latest")] if len(envs) > 4 else [protocol.key("latest", env=e) for e in envs]
         for sel in sels:
             try:
-                for obs in query(self.svc.session, sel, None, P.Observation, timeout=self.cfg.fetch_timeout_s):
+                for obs in query(self.svc.session, sel, None, protocol.Observation, timeout=self.cfg.fetch_timeout_s):
                     self.core.on_observation(obs)
-            except (QueryFailed, P.ProtocolError) as e:
+            except (QueryFailed, protocol.ProtocolError) as e:
                 self.svc.log.debug("perception has no %s: %s", sel, e)
 
     def serve_batch(self, pending: list[tuple[Pending, Item]]) -> None:
@@ -86,8 +86,8 @@ class InferenceService:
         answers = core.answer([p for p, _ in pending])
         for ans, (_, item) in zip(answers, pending, strict=True):
             for lc in ans.lcosts:  # maps first, so control may already hold them when the ack arrives
-                svc.publish(P.key("lcost", env=lc.env), lc, block=True)
-            svc.reply(item, P.key("correct"), ans.reply)
+                svc.publish(protocol.key("lcost", env=lc.env), lc, block=True)
+            svc.reply(item, protocol.key("correct"), ans.reply)
             ok = sum(a.ok for a in ans.reply.acks)
             svc.counters.inc("corrections")
             svc.counters.inc("acks_ok", ok)

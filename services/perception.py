@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.configs import PerceptionConfig, load
 from langcost.stack.perception_step import PerceptionCore
 from langcost.stack.runtime import (
@@ -41,27 +41,27 @@ def build_parser() -> argparse.ArgumentParser:
 def handle(svc: Service, core: PerceptionCore, item: Item) -> None:
     try:
         if item.tag == "camera":
-            env = P.env_of("camera", item.key)
-            frame = P.CameraFrame.decode(item.payload)
+            env = protocol.env_of("camera", item.key)
+            frame = protocol.CameraFrame.decode(item.payload)
             check_env_matches("camera", env, frame.env)
             obs = core.on_frame(frame)
-            svc.publish(P.key("observation", env=env), obs, block=True)
+            svc.publish(protocol.key("observation", env=env), obs, block=True)
             svc.counters.inc("observations")
         elif item.tag == "state":
-            env = P.env_of("state", item.key)
-            st = P.EnvState.decode(item.payload)
+            env = protocol.env_of("state", item.key)
+            st = protocol.EnvState.decode(item.payload)
             check_env_matches("state", env, st.env)
             core.on_state(st)
         elif item.tag == "latest":
-            P.expect_empty(item.payload, P.KEY_TEMPLATES["latest"])
+            protocol.expect_empty(item.payload, protocol.KEY_TEMPLATES["latest"])
             envs = query_envs("latest", item.key, sorted(core.observations))
             obs = [(e, core.latest(e)) for e in envs]
             missing = [e for e, o in obs if o is None]
             if missing or not obs:
                 svc.reply_error(item, f"no observation for env {missing[0]} yet" if missing else "no observations yet")
                 return
-            svc.reply_many(item, [(P.key("latest", env=e), o) for e, o in obs if o is not None])
-    except P.ProtocolError as e:
+            svc.reply_many(item, [(protocol.key("latest", env=e), o) for e, o in obs if o is not None])
+    except protocol.ProtocolError as e:
         svc.reject(item, e)
 
 
@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
             svc.serve("latest")
             svc.announce()
             try:  # frames now rather than at the simulator's next camera step
-                query(svc.session, P.key("capture"), P.CaptureRequest(), P.EnvList, timeout=2.0)
+                query(svc.session, protocol.key("capture"), protocol.CaptureRequest(), protocol.EnvList, timeout=2.0)
             except QueryFailed as e:
                 log.warning("capture request failed: %s", e)
             while not svc.stop.is_set():

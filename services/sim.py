@@ -16,7 +16,7 @@ import sys
 import time
 
 from langcost.config import FrankaConfig, WorldConfig
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.configs import SimConfig, load
 from langcost.stack.runtime import (
     Item,
@@ -57,39 +57,39 @@ class SimService:
 
     def publish_cameras(self, envs: list[int]) -> None:
         for e in envs:
-            self.svc.publish(P.key("camera", env=e), self.core.camera(e), block=True)
+            self.svc.publish(protocol.key("camera", env=e), self.core.camera(e), block=True)
 
     def publish_states(self) -> None:
         for st in self.core.states():
-            self.svc.publish(P.key("state", env=st.env), st)
+            self.svc.publish(protocol.key("state", env=st.env), st)
 
     def handle(self, item: Item) -> None:
         core, svc = self.core, self.svc
         try:
             if item.tag == "cmd":
-                env = P.env_of("cmd", item.key)
-                cmd = P.Command.decode(item.payload)
+                env = protocol.env_of("cmd", item.key)
+                cmd = protocol.Command.decode(item.payload)
                 check_env_matches("cmd", env, cmd.env)
                 core.command(cmd)
             elif item.tag == "scene":
-                P.expect_empty(item.payload, P.KEY_TEMPLATES["scene"])
+                protocol.expect_empty(item.payload, protocol.KEY_TEMPLATES["scene"])
                 envs = query_envs("scene", item.key, list(range(core.n)))
                 for e in envs:
                     core.check_env(e)
-                svc.reply_many(item, [(P.key("scene", env=e), core.scene_info(e)) for e in envs])
+                svc.reply_many(item, [(protocol.key("scene", env=e), core.scene_info(e)) for e in envs])
             elif item.tag == "reset":
-                req = P.ResetRequest.decode(item.payload)
+                req = protocol.ResetRequest.decode(item.payload)
                 rep = core.reset(req)
                 svc.log.info("reset envs %s to seeds %s", list(rep.envs), list(rep.seeds))
                 self.publish_states()
                 self.publish_cameras(list(rep.envs))
-                svc.reply(item, P.key("reset"), rep)
+                svc.reply(item, protocol.key("reset"), rep)
             elif item.tag == "capture":
-                req = P.CaptureRequest.decode(item.payload)
+                req = protocol.CaptureRequest.decode(item.payload)
                 envs = core.targets(req.envs)
                 self.publish_cameras(envs)
-                svc.reply(item, P.key("capture"), P.EnvList(envs=tuple(envs)))
-        except (P.ProtocolError, StepError) as e:
+                svc.reply(item, protocol.key("capture"), protocol.EnvList(envs=tuple(envs)))
+        except (protocol.ProtocolError, StepError) as e:
             svc.reject(item, e)
 
     def run(self, rate_hz: float, max_ticks: int) -> None:

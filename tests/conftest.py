@@ -1,4 +1,4 @@
-"""Shared fixtures: seeded scenes, a tiny dataset written by datagen, a tiny checkpoint."""
+"""Shared fixtures: a tiny dataset written by the real datagen (planner runs included)."""
 
 from __future__ import annotations
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from langcost import instructions as I
+from langcost import instructions
 from langcost.data.targets import VELOCITY_FASTER, VELOCITY_NONE, VELOCITY_SLOWER, velocity_code
 from langcost.evaluation.report import TABLE3_TYPES
 from langcost.language import grammar
@@ -15,32 +15,34 @@ from langcost.world.scene import generate_scene
 
 
 def test_the_views_are_derived_from_the_declarations() -> None:
-    assert tuple(I.TYPES) == I.INSTRUCTION_TYPES and len(set(I.INSTRUCTION_TYPES)) == 13
-    assert set(I.GOAL_TYPES) | set(I.CONSTRAINT_TYPES) == set(I.TYPES)
-    assert not set(I.GOAL_TYPES) & set(I.CONSTRAINT_TYPES)
-    assert I.CONSTRAINT_TYPES == ("faster", "slower", "stay_away")
-    assert I.OBJECT_TYPES == ("above", "below", "left_of", "right_of", "behind", "in_front_of", "stay_away")
-    for name, (dx, dy) in {**I.EDGE_TYPES, **I.DIRECTIONAL_TYPES}.items():
+    assert (
+        tuple(instructions.TYPES) == instructions.INSTRUCTION_TYPES and len(set(instructions.INSTRUCTION_TYPES)) == 13
+    )
+    assert set(instructions.GOAL_TYPES) | set(instructions.CONSTRAINT_TYPES) == set(instructions.TYPES)
+    assert not set(instructions.GOAL_TYPES) & set(instructions.CONSTRAINT_TYPES)
+    assert instructions.CONSTRAINT_TYPES == ("faster", "slower", "stay_away")
+    assert instructions.OBJECT_TYPES == ("above", "below", "left_of", "right_of", "behind", "in_front_of", "stay_away")
+    for name, (dx, dy) in {**instructions.EDGE_TYPES, **instructions.DIRECTIONAL_TYPES}.items():
         assert abs(dx) + abs(dy) == 1.0, name
 
 
 def test_a_bad_declaration_is_refused() -> None:
     with pytest.raises(ValueError, match="family"):
-        I.InstructionType("go_around", "orbit")
+        instructions.InstructionType("go_around", "orbit")
     with pytest.raises(ValueError, match="direction"):
-        I.InstructionType("go_far", "directional")
+        instructions.InstructionType("go_far", "directional")
     with pytest.raises(ValueError, match="unknown instruction type"):
-        I.instruction_type("teleport")
+        instructions.instruction_type("teleport")
 
 
 def test_every_type_is_said_scored_and_reported() -> None:
     """A type is usable end to end: phrasings in every shipped set, wording in the grammar, a Table III row."""
     for name in ("default", "heldout", "unseen"):
-        assert set(load_phrasings(name).templates) == set(I.TYPES), name
+        assert set(load_phrasings(name).templates) == set(instructions.TYPES), name
     worded = set(grammar.RELATIONS) | set(grammar.DIRECTIONS) | set(grammar.VELOCITY) | {"stay_away"}
-    assert worded == set(I.TYPES)
-    assert {t for group in TABLE3_TYPES.values() for t in group} == set(I.TYPES)
-    assert INTENT_TYPES[: len(I.TYPES)] == I.INSTRUCTION_TYPES
+    assert worded == set(instructions.TYPES)
+    assert {t for group in TABLE3_TYPES.values() for t in group} == set(instructions.TYPES)
+    assert INTENT_TYPES[: len(instructions.TYPES)] == instructions.INSTRUCTION_TYPES
     shipped = torch.load(default_intent_path(), map_location="cpu", weights_only=False)
     assert tuple(shipped["types"]) == INTENT_TYPES  # the shipped reader's outputs keep their order
 
@@ -51,4 +53,8 @@ def test_velocity_codes_and_goals_follow_the_family() -> None:
     scene = generate_scene(3)
     start = scene.starts[0]
     made = {g.type for g in scene.goals_for_start(start)}
-    assert made <= set(I.GOAL_TYPES) and made & set(I.EDGE_TYPES) and made & set(I.DIRECTIONAL_TYPES)
+    assert (
+        made <= set(instructions.GOAL_TYPES)
+        and made & set(instructions.EDGE_TYPES)
+        and made & set(instructions.DIRECTIONAL_TYPES)
+    )

@@ -304,7 +304,7 @@ def cmd_bench(a: argparse.Namespace) -> int:
 
 
 def cmd_render(a: argparse.Namespace) -> int:
-    from langcost.pictures import hard_cases_png, render_scene_png
+    from langcost.figures import hard_cases_png, render_scene_png
 
     if a.hard_from:
         path = hard_cases_png(a.hard_from, a.out)
@@ -315,7 +315,7 @@ def cmd_render(a: argparse.Namespace) -> int:
 
 
 def cmd_predict(a: argparse.Namespace) -> int:
-    from langcost.pictures import franka_strip_png, predict_png
+    from langcost.figures import franka_strip_png, predict_png
 
     if a.world == "franka":
         path, info = franka_strip_png(_predictor(a.model), a.seed, a.start, a.text, a.out, steps=a.steps)

@@ -14,7 +14,7 @@ from typing import Any
 
 import pytest
 
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.clientlib import Client
 from langcost.stack.launch import LocalStack
 
@@ -56,7 +56,7 @@ def franka_stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LocalStac
 @pytest.fixture
 def stack(stack_module: LocalStack) -> LocalStack:
     """The module's stack with every service running (a test that killed one gets it back)."""
-    dead = [n for n in P.SERVICES if not stack_module.running(n)]
+    dead = [n for n in protocol.SERVICES if not stack_module.running(n)]
     for n in dead:
         stack_module.start(n)
     if dead:
@@ -90,27 +90,27 @@ def say_json(stack: LocalStack, text: str, *extra: str, timeout: float = 20) -> 
         raise AssertionError(f"lc-client say printed no JSON (rc {r.returncode}):\n{r.stdout}\n{r.stderr}") from None
 
 
-def states_now(stack: LocalStack, seconds: float = 0.5) -> dict[int, P.EnvState]:
+def states_now(stack: LocalStack, seconds: float = 0.5) -> dict[int, protocol.EnvState]:
     """The latest state of each env heard within ``seconds``."""
-    got: dict[int, P.EnvState] = {}
+    got: dict[int, protocol.EnvState] = {}
 
     def on(sample: Any) -> None:
-        st = P.EnvState.decode(sample.payload.to_bytes())
+        st = protocol.EnvState.decode(sample.payload.to_bytes())
         got[st.env] = st
 
-    sub = stack.session().declare_subscriber(P.pattern("state"), on)
+    sub = stack.session().declare_subscriber(protocol.pattern("state"), on)
     time.sleep(seconds)
     sub.undeclare()
     return dict(got)
 
 
-def collect(stack: LocalStack, name: str, cls: type[P.M], seconds: float) -> list[P.M]:
-    got: list[P.M] = []
+def collect(stack: LocalStack, name: str, cls: type[protocol.M], seconds: float) -> list[protocol.M]:
+    got: list[protocol.M] = []
 
     def on(sample: Any) -> None:
         got.append(cls.decode(sample.payload.to_bytes()))
 
-    sub = stack.session().declare_subscriber(P.pattern(name), on)
+    sub = stack.session().declare_subscriber(protocol.pattern(name), on)
     time.sleep(seconds)
     sub.undeclare()
     return got

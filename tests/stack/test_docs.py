@@ -12,8 +12,7 @@ from pathlib import Path
 import msgpack
 import pytest
 
-from langcost.stack import configs as C
-from langcost.stack import protocol as P
+from langcost.stack import configs, protocol
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
 TEXT = DOC.read_text()
@@ -26,22 +25,22 @@ def sections() -> dict[str, str]:
 
 def test_every_key_has_a_section_with_its_template_and_a_parsing_example() -> None:
     secs = sections()
-    assert set(secs) == set(P.KEY_TEMPLATES)
+    assert set(secs) == set(protocol.KEY_TEMPLATES)
     for name, body in secs.items():
         tmpl = re.search(r"^\* template: `([^`]+)`", body, re.M)
         ex = re.search(r"^\* example key: `([^`]+)`", body, re.M)
-        assert tmpl and tmpl.group(1) == P.KEY_TEMPLATES[name], name
+        assert tmpl and tmpl.group(1) == protocol.KEY_TEMPLATES[name], name
         assert ex, name
-        P.parse_key(name, ex.group(1))
-        assert P.which_key(ex.group(1)) == name
+        protocol.parse_key(name, ex.group(1))
+        assert protocol.which_key(ex.group(1)) == name
 
 
 def test_the_key_table_matches_the_templates() -> None:
     rows = re.findall(r"^\| (\w+) \| `([^`]+)` \| `([^`]+)` \|", TEXT, re.M)
-    assert {r[0] for r in rows} == set(P.KEY_TEMPLATES)
+    assert {r[0] for r in rows} == set(protocol.KEY_TEMPLATES)
     for name, tmpl, example in rows:
-        assert tmpl == P.KEY_TEMPLATES[name]
-        P.parse_key(name, example)
+        assert tmpl == protocol.KEY_TEMPLATES[name]
+        protocol.parse_key(name, example)
 
 
 def _bytes(v: object) -> object:
@@ -59,7 +58,7 @@ EXAMPLES = re.findall(r"^```json (payload|reply) (\w+)\n(.*?)^```", TEXT, re.M |
 
 def test_there_are_examples_for_the_keys_with_payloads() -> None:
     covered = {name for _, name, _ in EXAMPLES}
-    want = {n for n, (req, rep) in P.KEY_MESSAGES.items() if (req or rep) and n not in ("latest",)}
+    want = {n for n, (req, rep) in protocol.KEY_MESSAGES.items() if (req or rep) and n not in ("latest",)}
     assert want <= covered | {"error"}, want - covered
 
 
@@ -67,9 +66,9 @@ def test_there_are_examples_for_the_keys_with_payloads() -> None:
 def test_documented_examples_decode(label: str, name: str, body: str) -> None:
     obj = _bytes(json.loads(body))
     if name == "error":
-        cls = P.ErrorReply
+        cls = protocol.ErrorReply
     else:
-        req, rep = P.KEY_MESSAGES[name]
+        req, rep = protocol.KEY_MESSAGES[name]
         cls = req if label == "payload" else rep
     assert cls is not None and obj["t"] == cls.TYPE
     data = msgpack.packb(obj, use_bin_type=True)
@@ -80,32 +79,34 @@ def test_documented_examples_decode(label: str, name: str, body: str) -> None:
 def test_field_tables_list_exactly_the_fields() -> None:
     for m in re.finditer(r"\*\*(\w+)\*\*(?: \(`t` = `(\w+)`\))?[.:]?[^\n]*\n\n(\| field \|.*?)\n\n", TEXT, re.S):
         cls_name, table = m.group(1), m.group(3)
-        cls = next(c for c in P.MESSAGES.values() if c.__name__ == cls_name)
+        cls = next(c for c in protocol.MESSAGES.values() if c.__name__ == cls_name)
         listed = re.findall(r"^\| `(\w+)` \|", table, re.M)
         assert listed == [f.name for f in dataclasses.fields(cls)], cls_name
     documented = set(re.findall(r"\*\*(\w+)\*\*", TEXT))
-    assert {c.__name__ for c in P.MESSAGES.values()} <= documented
+    assert {c.__name__ for c in protocol.MESSAGES.values()} <= documented
 
 
 def test_variable_table_matches_the_configs() -> None:
     rows = dict(re.findall(r"^\| `(LC_[A-Z0-9_]+)` \| ([^|]+) \|", TEXT, re.M))
     want = {}
     for sec, cls in (
-        ("zenoh", C.ZenohConfig),
-        ("router", C.RouterConfig),
-        ("sim", C.SimConfig),
-        ("perception", C.PerceptionConfig),
-        ("inference", C.InferenceConfig),
-        ("control", C.ControlConfig),
+        ("zenoh", configs.ZenohConfig),
+        ("router", configs.RouterConfig),
+        ("sim", configs.SimConfig),
+        ("perception", configs.PerceptionConfig),
+        ("inference", configs.InferenceConfig),
+        ("control", configs.ControlConfig),
     ):
         for f in dataclasses.fields(cls):
             d = f.default
-            want[C.env_var(sec, f.name)] = "(empty)" if d == "" else str(d).lower() if isinstance(d, bool) else str(d)
+            want[configs.env_var(sec, f.name)] = (
+                "(empty)" if d == "" else str(d).lower() if isinstance(d, bool) else str(d)
+            )
     assert {k: v.strip() for k, v in rows.items()} == want
 
 
 def test_entity_codes_are_documented() -> None:
-    for e in P.ENTITIES:
+    for e in protocol.ENTITIES:
         assert f"| `{e}` |" in TEXT
 
 
@@ -116,35 +117,35 @@ FIELD_TABLES = re.findall(r"^\| field \| type \| meaning \|\n\| --- \| --- \| --
 
 def test_every_field_row_has_a_meaning() -> None:
     rows = [r for table in FIELD_TABLES for r in table.splitlines()]
-    assert len(rows) >= sum(len(dataclasses.fields(c)) for c in P.MESSAGES.values())
+    assert len(rows) >= sum(len(dataclasses.fields(c)) for c in protocol.MESSAGES.values())
     for row in rows:
         cells = [c.strip() for c in row.strip().strip("|").split(" | ")]
         assert len(cells) == 3 and re.fullmatch(r"`\w+`", cells[0]), row
         assert cells[1] and cells[2], f"a field row without a type or a meaning: {row}"
 
 
-def doc_type(spec: P.Spec) -> str:
+def doc_type(spec: protocol.Spec) -> str:
     """The type column as the doc's *Types* section writes it for a spec."""
-    if isinstance(spec, P.Opt):
+    if isinstance(spec, protocol.Opt):
         return f"null or {doc_type(spec.inner)}"
-    if isinstance(spec, P.List):
+    if isinstance(spec, protocol.List):
         return f"list (at most {spec.max_len}) of {doc_type(spec.inner)}"
-    if isinstance(spec, P.Nested):
+    if isinstance(spec, protocol.Nested):
         return spec.cls.__name__
-    if isinstance(spec, P.Vec):
+    if isinstance(spec, protocol.Vec):
         return f"[{spec.n} numbers (int or float), finite]"
-    if isinstance(spec, P.Bool):
+    if isinstance(spec, protocol.Bool):
         return "bool"
-    if isinstance(spec, P.Int):
+    if isinstance(spec, protocol.Int):
         return f"int in [{spec.lo}, {spec.hi}]"
-    if isinstance(spec, P.Float):
+    if isinstance(spec, protocol.Float):
         out = "number (int or float), finite"
         if spec.lo is not None and spec.hi is not None:
             return out + f", in {'(' if spec.lo_open else '['}{spec.lo}, {spec.hi}]"
         if spec.lo is not None:
             return out + f", {'>' if spec.lo_open else '>='} {spec.lo}"
         return out + (f", <= {spec.hi}" if spec.hi is not None else "")
-    if isinstance(spec, P.Str):
+    if isinstance(spec, protocol.Str):
         if spec.choices:
             return "one of " + ", ".join(f'"{c}"' for c in spec.choices)
         out = f"str, {spec.min_len}-{spec.max_len} chars"
@@ -152,7 +153,7 @@ def doc_type(spec: P.Spec) -> str:
             m = re.fullmatch(r"\^(\[[^\]]+\])\+\$", spec.regex.pattern)
             out += f" of `{m.group(1)}`" if m else f" matching `{spec.regex.pattern}`"
         return out
-    if isinstance(spec, P.Arr):
+    if isinstance(spec, protocol.Arr):
         first = "M" if spec.max_rows is not None else "H"
         dims = [str(spec.fixed[i]) if i in spec.fixed else first if i == 0 else "W" for i in range(spec.ndim)]
         return f"array {'|'.join(spec.dtypes)} ({', '.join(dims)})"
@@ -161,16 +162,16 @@ def doc_type(spec: P.Spec) -> str:
 
 def test_field_types_are_what_the_codec_checks() -> None:
     for m in re.finditer(r"\*\*(\w+)\*\*(?: \(`t` = `(\w+)`\))?[.:]?[^\n]*\n\n(\| field \|.*?)\n\n", TEXT, re.S):
-        cls = next(c for c in P.MESSAGES.values() if c.__name__ == m.group(1))
+        cls = next(c for c in protocol.MESSAGES.values() if c.__name__ == m.group(1))
         specs = cls.specs()
         for name, typ in re.findall(r"^\| `(\w+)` \| ([^|]+) \|", m.group(3), re.M):
             assert typ.strip() == doc_type(specs[name]), f"{cls.__name__}.{name}"
 
 
-def _example_cases() -> list[tuple[type[P.Message], dict, str, P.Spec]]:
+def _example_cases() -> list[tuple[type[protocol.Message], dict, str, protocol.Spec]]:
     out = []
     for label, name, body in EXAMPLES:
-        cls = P.ErrorReply if name == "error" else P.KEY_MESSAGES[name][0 if label == "payload" else 1]
+        cls = protocol.ErrorReply if name == "error" else protocol.KEY_MESSAGES[name][0 if label == "payload" else 1]
         assert cls is not None
         obj = _bytes(json.loads(body))
         for f, spec in cls.specs().items():
@@ -178,14 +179,14 @@ def _example_cases() -> list[tuple[type[P.Message], dict, str, P.Spec]]:
     return out
 
 
-def _decode(cls: type[P.Message], obj: dict, **changes: object) -> P.Message:
+def _decode(cls: type[protocol.Message], obj: dict, **changes: object) -> protocol.Message:
     return cls.decode(msgpack.packb({**obj, **changes}, use_bin_type=True))
 
 
-SCALAR_CASES = [c for c in _example_cases() if isinstance(c[3], (P.Int, P.Float, P.Bool))]
+SCALAR_CASES = [c for c in _example_cases() if isinstance(c[3], (protocol.Int, protocol.Float, protocol.Bool))]
 
 
-def _an_int_in(spec: P.Float, v: float) -> int:
+def _an_int_in(spec: protocol.Float, v: float) -> int:
     for i in (int(v), math.ceil(v), math.floor(v)):
         if (spec.lo is None or (i > spec.lo if spec.lo_open else i >= spec.lo)) and (spec.hi is None or i <= spec.hi):
             return i
@@ -196,26 +197,26 @@ def _an_int_in(spec: P.Float, v: float) -> int:
     "cls,obj,name,spec", SCALAR_CASES, ids=[f"{c[1]['t']}.{c[2]}-{i}" for i, c in enumerate(SCALAR_CASES)]
 )
 def test_numbers_take_ints_ints_refuse_floats_and_nothing_takes_bools(
-    cls: type[P.Message], obj: dict, name: str, spec: P.Spec
+    cls: type[protocol.Message], obj: dict, name: str, spec: protocol.Spec
 ) -> None:
     """The *Types* rows: a number may be sent as an int, an int never as a float, and a bool is neither."""
     v = obj[name]
-    if isinstance(spec, P.Float):
+    if isinstance(spec, protocol.Float):
         i = _an_int_in(spec, v)
         got = getattr(_decode(cls, obj, **{name: i}), name)
         assert isinstance(got, float) and got == i
-        with pytest.raises(P.ProtocolError) as e:
+        with pytest.raises(protocol.ProtocolError) as e:
             _decode(cls, obj, **{name: float("inf")})
         assert e.value.field == f"{cls.TYPE}.{name}"
-    if isinstance(spec, P.Int):
-        with pytest.raises(P.ProtocolError) as e:
+    if isinstance(spec, protocol.Int):
+        with pytest.raises(protocol.ProtocolError) as e:
             _decode(cls, obj, **{name: float(v)})
         assert e.value.field == f"{cls.TYPE}.{name}"
-    if isinstance(spec, P.Bool):
-        with pytest.raises(P.ProtocolError) as e:
+    if isinstance(spec, protocol.Bool):
+        with pytest.raises(protocol.ProtocolError) as e:
             _decode(cls, obj, **{name: int(v)})
     else:
-        with pytest.raises(P.ProtocolError) as e:
+        with pytest.raises(protocol.ProtocolError) as e:
             _decode(cls, obj, **{name: True})
     assert e.value.field == f"{cls.TYPE}.{name}"
 
@@ -250,8 +251,10 @@ def test_the_session_snippet_is_what_the_project_uses() -> None:
     from langcost.stack.session import config_dict
 
     ns = run_block("session")
-    assert ns["client_config"]() == config_dict(C.ZenohConfig(), "client")
-    assert ns["client_config"]("tcp/10.0.0.2:7447") == config_dict(C.ZenohConfig(connect="tcp/10.0.0.2:7447"), "client")
+    assert ns["client_config"]() == config_dict(configs.ZenohConfig(), "client")
+    assert ns["client_config"]("tcp/10.0.0.2:7447") == config_dict(
+        configs.ZenohConfig(connect="tcp/10.0.0.2:7447"), "client"
+    )
     conf = zenoh.Config()  # every path and value is one zenoh 1.x takes
     for path, value in ns["client_config"]().items():
         conf.insert_json5(path, json.dumps(value))
@@ -261,7 +264,7 @@ def test_the_documented_msgpack_options_decode_the_documented_examples() -> None
     assert "use_bin_type=True" in CODE["codec"] and "raw=False" in CODE["codec"]
     ns = run_block("codec")
     for label, name, body in EXAMPLES:
-        cls = P.ErrorReply if name == "error" else P.KEY_MESSAGES[name][0 if label == "payload" else 1]
+        cls = protocol.ErrorReply if name == "error" else protocol.KEY_MESSAGES[name][0 if label == "payload" else 1]
         assert cls is not None
         fields = _bytes(json.loads(body))
         t = fields.pop("v") and fields.pop("t")
@@ -276,21 +279,21 @@ def test_the_array_helpers_match_the_codec() -> None:
 
     ns = run_block("codec")
     cam = next(_bytes(json.loads(b)) for label, n, b in EXAMPLES if n == "camera")
-    real = P.CameraFrame.decode(msgpack.packb(cam, use_bin_type=True))
+    real = protocol.CameraFrame.decode(msgpack.packb(cam, use_bin_type=True))
     assert np.array_equal(ns["from_array"](cam["rgb"]), real.rgb)
     assert np.array_equal(ns["from_array"](cam["height"]), real.height)
     big = real.height.astype(">f4")  # any byte order goes out little-endian
     cam2 = {**cam, "height": ns["to_array"](big)}
     assert cam2["height"]["data"] == real.height.tobytes()
-    assert np.array_equal(P.CameraFrame.decode(msgpack.packb(cam2, use_bin_type=True)).height, real.height)
+    assert np.array_equal(protocol.CameraFrame.decode(msgpack.packb(cam2, use_bin_type=True)).height, real.height)
 
 
 def test_without_the_msgpack_options_messages_do_not_get_through() -> None:
     cam = next(_bytes(json.loads(b)) for label, n, b in EXAMPLES if n == "camera")
-    with pytest.raises(P.ProtocolError) as e:
-        P.CameraFrame.decode(msgpack.packb(cam, use_bin_type=False))
+    with pytest.raises(protocol.ProtocolError) as e:
+        protocol.CameraFrame.decode(msgpack.packb(cam, use_bin_type=False))
     assert e.value.field in ("payload", "camera.rgb.data")
-    raw = msgpack.unpackb(P.CameraFrame.decode(msgpack.packb(cam, use_bin_type=True)).encode(), raw=True)
+    raw = msgpack.unpackb(protocol.CameraFrame.decode(msgpack.packb(cam, use_bin_type=True)).encode(), raw=True)
     assert b"t" in raw and "t" not in raw
 
 
@@ -317,7 +320,7 @@ class _Query:
         self.err = payload
 
 
-def _error_reply_bytes(err: P.ProtocolError) -> bytes:
+def _error_reply_bytes(err: protocol.ProtocolError) -> bytes:
     from langcost.stack.runtime import Item, Service
 
     q = _Query()
@@ -328,10 +331,10 @@ def _error_reply_bytes(err: P.ProtocolError) -> bytes:
 
 def test_the_error_example_is_what_inference_sends_for_that_text() -> None:
     req = _example("payload", "correct")
-    with pytest.raises(P.ProtocolError) as e:
-        _decode(P.CorrectRequest, req, text="x" * 1048576)
-    sent = P.ErrorReply.decode(_error_reply_bytes(e.value))
-    documented = P.ErrorReply.decode(msgpack.packb(_example("reply", "error"), use_bin_type=True))
+    with pytest.raises(protocol.ProtocolError) as e:
+        _decode(protocol.CorrectRequest, req, text="x" * 1048576)
+    sent = protocol.ErrorReply.decode(_error_reply_bytes(e.value))
+    documented = protocol.ErrorReply.decode(msgpack.packb(_example("reply", "error"), use_bin_type=True))
     assert (sent.error, sent.field) == (documented.error, documented.field)
     assert msgpack.unpackb(_error_reply_bytes(e.value), raw=False) == _example("reply", "error")
 
@@ -363,15 +366,15 @@ def test_the_error_examples_are_what_the_codec_reports() -> None:
     req = _example("payload", "correct")
     for change, field, error in rows:
         bad = ERROR_CHANGES[change](req)
-        with pytest.raises(P.ProtocolError) as e:
-            P.CorrectRequest.decode(bad if isinstance(bad, bytes) else msgpack.packb(bad, use_bin_type=True))
-        sent = P.ErrorReply.decode(_error_reply_bytes(e.value))
+        with pytest.raises(protocol.ProtocolError) as e:
+            protocol.CorrectRequest.decode(bad if isinstance(bad, bytes) else msgpack.packb(bad, use_bin_type=True))
+        sent = protocol.ErrorReply.decode(_error_reply_bytes(e.value))
         assert (sent.field, sent.error) == (field, error), change
 
 
 def test_the_no_payload_error_is_documented_as_sent() -> None:
-    with pytest.raises(P.ProtocolError) as e:
-        P.expect_empty(b"abc", P.KEY_TEMPLATES["status"])
+    with pytest.raises(protocol.ProtocolError) as e:
+        protocol.expect_empty(b"abc", protocol.KEY_TEMPLATES["status"])
     assert e.value.field == "payload"
     assert f"`{str(e.value).replace('3 bytes', 'N bytes')}`" in sections()["status"]
 
@@ -424,9 +427,9 @@ def test_the_stats_example_counts_as_a_service_does() -> None:
 
 def test_the_key_table_says_what_each_get_sends() -> None:
     rows = re.findall(r"^\| (\w+) \| `[^`]+` \| `[^`]+` \| ([^|]+) \| ([^|]+) \| ([^|]+) \|", TEXT, re.M)
-    assert {r[0] for r in rows} == set(P.KEY_TEMPLATES)
+    assert {r[0] for r in rows} == set(protocol.KEY_TEMPLATES)
     for name, kind, payload, reply in rows:
-        req, rep = P.KEY_MESSAGES[name]
+        req, rep = protocol.KEY_MESSAGES[name]
         if "get" in kind or "queryable" in kind:
             want = "none" if req is None else req.__name__
             assert want in payload, f"{name}: a get sends {want}"

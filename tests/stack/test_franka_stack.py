@@ -13,7 +13,7 @@ import pytest
 from conftest import states_now
 
 from langcost.checks.acceptance import true_goal
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.clientlib import Client
 from langcost.stack.launch import LocalStack
 from langcost.stack.session import query
@@ -39,7 +39,7 @@ def test_both_envs_are_live_and_observed_from_the_pybullet_camera(franka_stack: 
     assert [s.env for s in sts] == ENVS and all(s.observed for s in sts), sts
     for e in ENVS:
         assert cl.scene(e).scene_seed == e
-        obs = query(franka_stack.session(), P.key("latest", env=e), None, P.Observation, 5.0)[0]
+        obs = query(franka_stack.session(), protocol.key("latest", env=e), None, protocol.Observation, 5.0)[0]
         assert obs.scene_seed == e and obs.collision.any()
         # the mask comes from the rendered height channel; it must cover the scene's objects where they are
         truth = collision_mask(generate_scene(e), obs.px)

@@ -11,7 +11,7 @@ import msgpack
 import numpy as np
 import pytest
 
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -30,9 +30,9 @@ def umap(px: int = 8) -> np.ndarray:
     return m
 
 
-def examples() -> list[P.Message]:
+def examples() -> list[protocol.Message]:
     """One valid instance of every message type."""
-    info = P.CorrectionInfo(
+    info = protocol.CorrectionInfo(
         id="abc123",
         text="go slower",
         kind="constraint",
@@ -43,12 +43,12 @@ def examples() -> list[P.Message]:
         inference_ms=20.0,
         published_stamp=1.05,
     )
-    ack = P.Ack(env=2, ok=False, error="unknown env 2 (known envs: 0-1)")
-    pv = P.Preview(
+    ack = protocol.Ack(env=2, ok=False, error="unknown env 2 (known envs: 0-1)")
+    pv = protocol.Preview(
         env=0, size_m=0.5, robot_xy=(0.1, 0.2), image=img(), position=fmap(), velocity=fmap(v=1.0), mask=fmap(v=0.9)
     )
     return [
-        P.EnvState(
+        protocol.EnvState(
             env=3,
             tick=10,
             stamp=1.5,
@@ -58,14 +58,14 @@ def examples() -> list[P.Message]:
             braked=False,
             scene_seed=3,
         ),
-        P.CameraFrame(
+        protocol.CameraFrame(
             env=0, tick=1, stamp=2.0, scene_seed=0, size_m=0.5, robot_xy=(0.25, 0.25), rgb=img(), height=fmap(v=0.03)
         ),
-        P.Observation(
+        protocol.Observation(
             env=0, tick=1, stamp=2.0, scene_seed=0, size_m=0.5, robot_xy=(0.25, 0.25), image=img(), collision=umap()
         ),
-        P.Command(env=1, tick=5, stamp=3.0, accel=(0.3, -0.3)),
-        P.LanguageCostMsg(
+        protocol.Command(env=1, tick=5, stamp=3.0, accel=(0.3, -0.3)),
+        protocol.LanguageCostMsg(
             env=0,
             id="abc123",
             text="go left",
@@ -79,7 +79,7 @@ def examples() -> list[P.Message]:
             inference_ms=29.0,
         ),
         info,
-        P.Status(
+        protocol.Status(
             env=0,
             tick=9,
             stamp=4.0,
@@ -93,37 +93,37 @@ def examples() -> list[P.Message]:
             corrections=(info,),
             observed=True,
         ),
-        P.CorrectRequest(id="abc123", text="go to the left of the bleach", envs=(0, 1), stamp=1.0),
+        protocol.CorrectRequest(id="abc123", text="go to the left of the bleach", envs=(0, 1), stamp=1.0),
         ack,
         pv,
-        P.CorrectReply(
+        protocol.CorrectReply(
             id="abc123", acks=(ack,), inference_ms=5.0, received_stamp=1.0, published_stamp=1.1, batch=2, previews=(pv,)
         ),
-        P.ErrorReply(error="payload: empty", field="payload"),
-        P.SceneObject(key="bleach", x=0.1, y=0.2, yaw_deg=90),
-        P.SceneInfo(
+        protocol.ErrorReply(error="payload: empty", field="payload"),
+        protocol.SceneObject(key="bleach", x=0.1, y=0.2, yaw_deg=90),
+        protocol.SceneInfo(
             env=0,
             tick=3,
             scene_seed=0,
             size_m=0.5,
-            objects=(P.SceneObject(key="mug", x=0.3, y=0.3, yaw_deg=0),),
+            objects=(protocol.SceneObject(key="mug", x=0.3, y=0.3, yaw_deg=0),),
             start=(0.1, 0.1),
             trajectory=np.zeros((4, 2), np.float32),
         ),
-        P.ResetRequest(seed=7, envs=()),
-        P.ResetReply(envs=(0, 1), seeds=(7, 8)),
-        P.CaptureRequest(envs=(1,)),
-        P.EnvList(envs=(0, 1, 2)),
-        P.GoalRequest(goal=None),
-        P.ClearRequest(envs=()),
-        P.CostMaps(env=0, size_m=0.5, goal=fmap(), constraint=fmap(v=0.0), collision=umap()),
-        P.Counter(name="bad_input:cmd", value=3),
-        P.Stats(entity="sim", instance="0", uptime_s=1.0, counters=(P.Counter(name="steps", value=10),)),
+        protocol.ResetRequest(seed=7, envs=()),
+        protocol.ResetReply(envs=(0, 1), seeds=(7, 8)),
+        protocol.CaptureRequest(envs=(1,)),
+        protocol.EnvList(envs=(0, 1, 2)),
+        protocol.GoalRequest(goal=None),
+        protocol.ClearRequest(envs=()),
+        protocol.CostMaps(env=0, size_m=0.5, goal=fmap(), constraint=fmap(v=0.0), collision=umap()),
+        protocol.Counter(name="bad_input:cmd", value=3),
+        protocol.Stats(entity="sim", instance="0", uptime_s=1.0, counters=(protocol.Counter(name="steps", value=10),)),
     ]
 
 
 def same(a: object, b: object) -> bool:
-    if isinstance(a, P.Message):
+    if isinstance(a, protocol.Message):
         return type(a) is type(b) and all(same(getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a))
     if isinstance(a, np.ndarray):
         return isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
@@ -132,7 +132,7 @@ def same(a: object, b: object) -> bool:
     return a == b
 
 
-def wire(msg: P.Message) -> dict:
+def wire(msg: protocol.Message) -> dict:
     return msgpack.unpackb(msg.encode(), raw=False)
 
 
@@ -141,42 +141,42 @@ def pack(d: object) -> bytes:
 
 
 def test_every_message_type_has_an_example() -> None:
-    assert {type(m).TYPE for m in examples()} == set(P.MESSAGES)
+    assert {type(m).TYPE for m in examples()} == set(protocol.MESSAGES)
 
 
 @pytest.mark.parametrize("msg", examples(), ids=lambda m: type(m).TYPE)
-def test_round_trip(msg: P.Message) -> None:
+def test_round_trip(msg: protocol.Message) -> None:
     data = msg.encode()
     back = type(msg).decode(data)
     assert same(msg, back)
-    assert same(P.decode_any(data), msg)
+    assert same(protocol.decode_any(data), msg)
     d = wire(msg)
-    assert d["v"] == P.SCHEMA_VERSION and d["t"] == type(msg).TYPE
+    assert d["v"] == protocol.SCHEMA_VERSION and d["t"] == type(msg).TYPE
 
 
 @pytest.mark.parametrize("msg", examples(), ids=lambda m: type(m).TYPE)
-def test_unknown_and_missing_fields_are_rejected_by_name(msg: P.Message) -> None:
+def test_unknown_and_missing_fields_are_rejected_by_name(msg: protocol.Message) -> None:
     d = wire(msg)
-    with pytest.raises(P.ProtocolError) as e:
+    with pytest.raises(protocol.ProtocolError) as e:
         type(msg).decode(pack({**d, "surprise": 1}))
     assert e.value.field.endswith("surprise") and "unknown field" in str(e.value)
     name = next(iter(k for k in d if k not in ("v", "t")))
     d2 = {k: v for k, v in d.items() if k != name}
-    with pytest.raises(P.ProtocolError) as e:
+    with pytest.raises(protocol.ProtocolError) as e:
         type(msg).decode(pack(d2))
     assert e.value.field.endswith(name) and "missing" in str(e.value)
 
 
 def test_version_and_type_tag() -> None:
     d = wire(examples()[0])
-    with pytest.raises(P.ProtocolError, match="schema version 2"):
-        P.EnvState.decode(pack({**d, "v": 2}))
-    with pytest.raises(P.ProtocolError, match="missing schema version"):
-        P.EnvState.decode(pack({k: v for k, v in d.items() if k != "v"}))
-    with pytest.raises(P.ProtocolError, match="expected 'state'"):
-        P.EnvState.decode(pack({**d, "t": "cmd"}))
-    with pytest.raises(P.ProtocolError, match="unknown message type"):
-        P.decode_any(pack({**d, "t": "nope"}))
+    with pytest.raises(protocol.ProtocolError, match="schema version 2"):
+        protocol.EnvState.decode(pack({**d, "v": 2}))
+    with pytest.raises(protocol.ProtocolError, match="missing schema version"):
+        protocol.EnvState.decode(pack({k: v for k, v in d.items() if k != "v"}))
+    with pytest.raises(protocol.ProtocolError, match="expected 'state'"):
+        protocol.EnvState.decode(pack({**d, "t": "cmd"}))
+    with pytest.raises(protocol.ProtocolError, match="unknown message type"):
+        protocol.decode_any(pack({**d, "t": "nope"}))
 
 
 @pytest.mark.parametrize(
@@ -191,8 +191,8 @@ def test_version_and_type_tag() -> None:
     ],
 )
 def test_malformed_bytes(payload: bytes, field: str) -> None:
-    with pytest.raises(P.ProtocolError) as e:
-        P.Command.decode(payload)
+    with pytest.raises(protocol.ProtocolError) as e:
+        protocol.Command.decode(payload)
     assert e.value.field == field
 
 
@@ -219,8 +219,8 @@ def state_wire(**changes: object) -> bytes:
     ],
 )
 def test_wrong_types_and_values(changes: dict, field: str, problem: str) -> None:
-    with pytest.raises(P.ProtocolError) as e:
-        P.EnvState.decode(state_wire(**changes))
+    with pytest.raises(protocol.ProtocolError) as e:
+        protocol.EnvState.decode(state_wire(**changes))
     assert e.value.field == field and problem in str(e.value)
 
 
@@ -245,87 +245,87 @@ def frame_wire(**rgb_changes: object) -> bytes:
     ],
 )
 def test_bad_arrays(changes: dict, field: str, problem: str) -> None:
-    with pytest.raises(P.ProtocolError) as e:
-        P.CameraFrame.decode(frame_wire(**changes))
+    with pytest.raises(protocol.ProtocolError) as e:
+        protocol.CameraFrame.decode(frame_wire(**changes))
     assert e.value.field == field and problem in str(e.value)
 
 
 def test_array_map_shape_and_nonfinite() -> None:
     d = wire(examples()[1])
     d["rgb"] = [1, 2, 3]
-    with pytest.raises(P.ProtocolError, match="camera.rgb: expected an array map"):
-        P.CameraFrame.decode(pack(d))
+    with pytest.raises(protocol.ProtocolError, match="camera.rgb: expected an array map"):
+        protocol.CameraFrame.decode(pack(d))
     d = wire(examples()[1])
     h = np.full((8, 8), np.nan, np.float32)
     d["height"] = {"dtype": "float32", "shape": [8, 8], "data": h.tobytes()}
-    with pytest.raises(P.ProtocolError, match="camera.height: contains non-finite"):
-        P.CameraFrame.decode(pack(d))
+    with pytest.raises(protocol.ProtocolError, match="camera.height: contains non-finite"):
+        protocol.CameraFrame.decode(pack(d))
     d = wire(examples()[1])
     d["height"] = {"dtype": "float32", "shape": [4, 4], "data": np.zeros((4, 4), np.float32).tobytes()}
-    with pytest.raises(P.ProtocolError, match="maps differ in size"):
-        P.CameraFrame.decode(pack(d))
+    with pytest.raises(protocol.ProtocolError, match="maps differ in size"):
+        protocol.CameraFrame.decode(pack(d))
 
 
 def test_mask_values_and_strings() -> None:
-    with pytest.raises(P.ProtocolError, match="values must be 0 or 1"):
-        P.Observation(
+    with pytest.raises(protocol.ProtocolError, match="values must be 0 or 1"):
+        protocol.Observation(
             env=0, tick=0, stamp=0, size_m=0.5, robot_xy=(0, 0), image=img(), collision=np.full((8, 8), 7, np.uint8)
         )
-    with pytest.raises(P.ProtocolError) as e:
-        P.CorrectRequest(id="a", text="x" * (1024 * 1024))
+    with pytest.raises(protocol.ProtocolError) as e:
+        protocol.CorrectRequest(id="a", text="x" * (1024 * 1024))
     assert e.value.field == "correct.text"
-    with pytest.raises(P.ProtocolError) as e:
-        P.CorrectRequest(id="bad id with spaces", text="go")
+    with pytest.raises(protocol.ProtocolError) as e:
+        protocol.CorrectRequest(id="bad id with spaces", text="go")
     assert e.value.field == "correct.id"
-    with pytest.raises(P.ProtocolError) as e:
-        P.LanguageCostMsg.decode(pack({**wire(examples()[4]), "kind": "teleport"}))
+    with pytest.raises(protocol.ProtocolError) as e:
+        protocol.LanguageCostMsg.decode(pack({**wire(examples()[4]), "kind": "teleport"}))
     assert e.value.field == "lcost.kind"
-    with pytest.raises(P.ProtocolError) as e:
-        P.CorrectRequest(id="a", text="go", envs=tuple(range(5000)))
+    with pytest.raises(protocol.ProtocolError) as e:
+        protocol.CorrectRequest(id="a", text="go", envs=tuple(range(5000)))
     assert e.value.field == "correct.envs"
 
 
 def test_nested_errors_name_the_path() -> None:
     d = wire(examples()[6])
     d["corrections"][0]["kind"] = 5
-    with pytest.raises(P.ProtocolError) as e:
-        P.Status.decode(pack(d))
+    with pytest.raises(protocol.ProtocolError) as e:
+        protocol.Status.decode(pack(d))
     assert e.value.field == "status.corrections[0].kind"
 
 
 def test_encode_refuses_bad_python_values() -> None:
-    with pytest.raises(P.ProtocolError, match="not finite"):
-        P.Command(env=0, tick=0, stamp=0, accel=(math.nan, 0.0))
-    with pytest.raises(P.ProtocolError, match="expected a numpy array"):
-        P.CostMaps(env=0, size_m=0.5, goal=[[0.0]], constraint=fmap(), collision=umap())  # type: ignore[arg-type]
+    with pytest.raises(protocol.ProtocolError, match="not finite"):
+        protocol.Command(env=0, tick=0, stamp=0, accel=(math.nan, 0.0))
+    with pytest.raises(protocol.ProtocolError, match="expected a numpy array"):
+        protocol.CostMaps(env=0, size_m=0.5, goal=[[0.0]], constraint=fmap(), collision=umap())  # type: ignore[arg-type]
 
 
 def test_size_limits() -> None:
-    with pytest.raises(P.ProtocolError, match="at most"):
-        P.unpack(b"\x00" * (P.MAX_PAYLOAD_BYTES + 1))
+    with pytest.raises(protocol.ProtocolError, match="at most"):
+        protocol.unpack(b"\x00" * (protocol.MAX_PAYLOAD_BYTES + 1))
     big = pack({"v": 1, "t": "state", "x": "y" * (2 * 1024 * 1024)})
-    with pytest.raises(P.ProtocolError, match="payload"):
-        P.EnvState.decode(big)
+    with pytest.raises(protocol.ProtocolError, match="payload"):
+        protocol.EnvState.decode(big)
 
 
 # ---- keys ----------------------------------------------------------------
 
 
 def test_keys_and_patterns() -> None:
-    assert P.key("state", env=3) == "lc/env/3/state"
-    assert P.key("correct") == "lc/correct"
-    assert P.key("alive", entity="env", instance="12") == "lc/alive/env/12"
-    assert P.pattern("cmd") == "lc/env/*/cmd"
-    assert P.pattern("alive", entity="inference") == "lc/alive/inference/*"
-    assert P.parse_key("latest", "lc/perception/latest/7") == {"env": 7}
-    assert P.env_of("lcost", "lc/env/63/lcost") == 63
-    assert P.which_key("lc/sim/reset") == "reset"
-    assert P.which_key("lc/nothing") is None
-    for name in P.KEY_TEMPLATES:
-        params = {p: {"env": 5, "entity": "sim", "instance": "a-1"}[p] for p in P.placeholders(name)}
-        k = P.key(name, **params)
-        assert P.parse_key(name, k) == params
-        assert P.which_key(k) == name
+    assert protocol.key("state", env=3) == "lc/env/3/state"
+    assert protocol.key("correct") == "lc/correct"
+    assert protocol.key("alive", entity="env", instance="12") == "lc/alive/env/12"
+    assert protocol.pattern("cmd") == "lc/env/*/cmd"
+    assert protocol.pattern("alive", entity="inference") == "lc/alive/inference/*"
+    assert protocol.parse_key("latest", "lc/perception/latest/7") == {"env": 7}
+    assert protocol.env_of("lcost", "lc/env/63/lcost") == 63
+    assert protocol.which_key("lc/sim/reset") == "reset"
+    assert protocol.which_key("lc/nothing") is None
+    for name in protocol.KEY_TEMPLATES:
+        params = {p: {"env": 5, "entity": "sim", "instance": "a-1"}[p] for p in protocol.placeholders(name)}
+        k = protocol.key(name, **params)
+        assert protocol.parse_key(name, k) == params
+        assert protocol.which_key(k) == name
 
 
 @pytest.mark.parametrize(
@@ -341,25 +341,25 @@ def test_keys_and_patterns() -> None:
     ],
 )
 def test_bad_keys(key_expr: str) -> None:
-    with pytest.raises(P.ProtocolError):
-        P.env_of("cmd", key_expr)
+    with pytest.raises(protocol.ProtocolError):
+        protocol.env_of("cmd", key_expr)
 
 
 def test_bad_key_params() -> None:
-    with pytest.raises(P.ProtocolError, match="key.env"):
-        P.key("state", env="3")
-    with pytest.raises(P.ProtocolError, match="key.entity"):
-        P.key("alive", entity="nobody", instance="0")
-    with pytest.raises(P.ProtocolError, match="key.instance"):
-        P.key("alive", entity="sim", instance="a/b")
-    with pytest.raises(P.ProtocolError, match="needs"):
-        P.key("state")
-    with pytest.raises(P.ProtocolError, match="unknown key name"):
-        P.key("nope")
+    with pytest.raises(protocol.ProtocolError, match="key.env"):
+        protocol.key("state", env="3")
+    with pytest.raises(protocol.ProtocolError, match="key.entity"):
+        protocol.key("alive", entity="nobody", instance="0")
+    with pytest.raises(protocol.ProtocolError, match="key.instance"):
+        protocol.key("alive", entity="sim", instance="a/b")
+    with pytest.raises(protocol.ProtocolError, match="needs"):
+        protocol.key("state")
+    with pytest.raises(protocol.ProtocolError, match="unknown key name"):
+        protocol.key("nope")
 
 
 def test_every_key_has_its_messages() -> None:
-    assert set(P.KEY_MESSAGES) == set(P.KEY_TEMPLATES)
+    assert set(protocol.KEY_MESSAGES) == set(protocol.KEY_TEMPLATES)
 
 
 def test_no_key_literals_outside_the_protocol_module() -> None:

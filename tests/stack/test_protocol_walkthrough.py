@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 from test_docs import CODE, TEXT, run_block
 
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.clientlib import Client
 from langcost.stack.configs import ZenohConfig
 from langcost.stack.launch import free_port
@@ -36,20 +36,22 @@ class StandIn:
         self.published: set[int] = set()  # envs whose status goes out at once (and is never answered to a get)
         self.never: set[int] = set()  # envs control never applies the correction in
         self.state = "active"
-        self.applied: dict[int, P.CorrectionInfo] = {}
+        self.applied: dict[int, protocol.CorrectionInfo] = {}
         self.status_gets: list[str] = []
         self.lock = threading.Lock()
         self.decls = [
-            session.declare_queryable(P.key("correct"), self.on_correct),
-            session.declare_queryable(P.pattern("status"), self.on_status),
+            session.declare_queryable(protocol.key("correct"), self.on_correct),
+            session.declare_queryable(protocol.pattern("status"), self.on_status),
         ]
-        self.tokens = [session.liveliness().declare_token(P.key("alive", entity="env", instance=str(e))) for e in envs]
+        self.tokens = [
+            session.liveliness().declare_token(protocol.key("alive", entity="env", instance=str(e))) for e in envs
+        ]
         for entity in ("inference", "control"):
-            self.tokens.append(session.liveliness().declare_token(P.key("alive", entity=entity, instance="0")))
+            self.tokens.append(session.liveliness().declare_token(protocol.key("alive", entity=entity, instance="0")))
 
-    def status(self, env: int) -> P.Status:
+    def status(self, env: int) -> protocol.Status:
         c = self.applied.get(env)
-        return P.Status(
+        return protocol.Status(
             env=env,
             tick=1,
             stamp=time.time(),
@@ -63,20 +65,20 @@ class StandIn:
     def on_correct(self, query: Any) -> None:
         with query:
             try:
-                req = P.CorrectRequest.decode(query.payload.to_bytes() if query.payload is not None else b"")
-            except P.ProtocolError as e:
-                query.reply_err(P.ErrorReply(error=str(e)[:2048], field=e.field).encode())
+                req = protocol.CorrectRequest.decode(query.payload.to_bytes() if query.payload is not None else b"")
+            except protocol.ProtocolError as e:
+                query.reply_err(protocol.ErrorReply(error=str(e)[:2048], field=e.field).encode())
                 return
             acks = []
             for e in dict.fromkeys(req.envs):
                 if e in self.refuse:
-                    acks.append(P.Ack(env=e, ok=False, error=self.refuse[e], reading="left_of bleach"))
+                    acks.append(protocol.Ack(env=e, ok=False, error=self.refuse[e], reading="left_of bleach"))
                     continue
-                acks.append(P.Ack(env=e, ok=True, kind="goal", reading="left_of bleach", latency_ms=1.0))
+                acks.append(protocol.Ack(env=e, ok=True, kind="goal", reading="left_of bleach", latency_ms=1.0))
                 if e in self.never:
                     continue
                 with self.lock:
-                    self.applied[e] = P.CorrectionInfo(
+                    self.applied[e] = protocol.CorrectionInfo(
                         id=req.id,
                         text=req.text.strip(),
                         kind="goal",
@@ -86,9 +88,11 @@ class StandIn:
                         applied_stamp=time.time(),
                     )
                 if e in self.published:  # control publishes the moment it applies, before inference replies
-                    self.s.put(P.key("status", env=e), self.status(e).encode())
-            reply = P.CorrectReply(id=req.id, acks=tuple(acks), received_stamp=time.time(), published_stamp=time.time())
-            query.reply(P.key("correct"), reply.encode())
+                    self.s.put(protocol.key("status", env=e), self.status(e).encode())
+            reply = protocol.CorrectReply(
+                id=req.id, acks=tuple(acks), received_stamp=time.time(), published_stamp=time.time()
+            )
+            query.reply(protocol.key("correct"), reply.encode())
 
     def on_status(self, query: Any) -> None:
         with query:
@@ -97,13 +101,13 @@ class StandIn:
                 self.status_gets.append(key)
             try:
                 payload = query.payload.to_bytes() if query.payload is not None else b""
-                P.expect_empty(payload, P.KEY_TEMPLATES["status"])
-            except P.ProtocolError as e:
-                query.reply_err(P.ErrorReply(error=str(e), field=e.field).encode())
+                protocol.expect_empty(payload, protocol.KEY_TEMPLATES["status"])
+            except protocol.ProtocolError as e:
+                query.reply_err(protocol.ErrorReply(error=str(e), field=e.field).encode())
                 return
             for e in query_envs("status", key, self.envs):
                 if e not in self.published:
-                    query.reply(P.key("status", env=e), self.status(e).encode())
+                    query.reply(protocol.key("status", env=e), self.status(e).encode())
 
     def close(self) -> None:
         for d in self.tokens + self.decls:
@@ -215,9 +219,9 @@ def test_empty_envs_on_correct_means_every_env_with_an_observation() -> None:
     from langcost.stack.inference_step import InferenceCore
 
     core = InferenceCore(None, InferenceConfig())  # type: ignore[arg-type]
-    core.on_state(P.EnvState(env=5, tick=1, stamp=1.0, position=(0.1, 0.1), velocity=(0.0, 0.0)))
+    core.on_state(protocol.EnvState(env=5, tick=1, stamp=1.0, position=(0.1, 0.1), velocity=(0.0, 0.0)))
     core.on_observation(
-        P.Observation(
+        protocol.Observation(
             env=2,
             tick=1,
             stamp=1.0,
@@ -227,5 +231,5 @@ def test_empty_envs_on_correct_means_every_env_with_an_observation() -> None:
             collision=np.zeros((4, 4), np.uint8),
         )
     )
-    assert core.targets(P.CorrectRequest(id="a", text="go slower")) == [2]
+    assert core.targets(protocol.CorrectRequest(id="a", text="go slower")) == [2]
     assert core.known_envs() == {2, 5}

@@ -18,7 +18,7 @@ import pytest
 import zenoh
 from conftest import N_ENVS, collect, run_client, say_json, states_now
 
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.clientlib import Client
 from langcost.stack.launch import LocalStack, free_port
 
@@ -36,7 +36,7 @@ def fresh_scenes(stack: LocalStack, client: Client, seed: int) -> None:
     client.wait_observed(N_ENVS, 30)
 
 
-def mean_accel(cmds: list[P.Command]) -> dict[int, np.ndarray]:
+def mean_accel(cmds: list[protocol.Command]) -> dict[int, np.ndarray]:
     by: dict[int, list[tuple[float, float]]] = {}
     for c in cmds:
         by.setdefault(c.env, []).append(c.accel)
@@ -53,7 +53,7 @@ def test_client_without_a_router_says_how_to_start_one() -> None:
 def test_say_applies_the_directive_and_the_robots_respond(stack: LocalStack, client: Client) -> None:
     fresh_scenes(stack, client, seed=100)
     assert client.envs() == ALL
-    before_cmds = mean_accel(collect(stack, "cmd", P.Command, 1.0))
+    before_cmds = mean_accel(collect(stack, "cmd", protocol.Command, 1.0))
     before = states_now(stack)
     rc, out = say_json(stack, "go left")
     assert rc == 0, out
@@ -72,7 +72,7 @@ def test_say_applies_the_directive_and_the_robots_respond(stack: LocalStack, cli
                 maps is not None and float(np.asarray(maps.goal).max()) > 0
             )  # the directive's cost is what control plans with
     time.sleep(2.0)
-    after_cmds = mean_accel(collect(stack, "cmd", P.Command, 1.0))
+    after_cmds = mean_accel(collect(stack, "cmd", protocol.Command, 1.0))
     after = states_now(stack)
     assert set(after_cmds) == set(ALL)
     changed = [e for e in ALL if np.abs(after_cmds[e] - before_cmds.get(e, np.zeros(2))).max() > 1e-3]
@@ -166,7 +166,7 @@ def test_client_commands(stack: LocalStack, client: Client, tmp_path: Path) -> N
 # ---- bad input ------------------------------------------------------------------------
 
 
-def junk_payloads(rng: random.Random, msg: P.Message | None, n: int) -> list[bytes]:
+def junk_payloads(rng: random.Random, msg: protocol.Message | None, n: int) -> list[bytes]:
     """Random bytes, wrong types, missing fields, huge arrays, invalid UTF-8, 1 MB text, NaN, env mismatches."""
     out: list[bytes] = [
         b"",
@@ -213,7 +213,7 @@ def junk_payloads(rng: random.Random, msg: P.Message | None, n: int) -> list[byt
         for m in mutated:  # keep only what really is malformed (a None may be a valid optional)
             try:
                 type(msg).decode(m)
-            except P.ProtocolError:
+            except protocol.ProtocolError:
                 out.append(m)
         if "env" in good:
             out.append(
@@ -224,16 +224,20 @@ def junk_payloads(rng: random.Random, msg: P.Message | None, n: int) -> list[byt
     return out[:n]
 
 
-def sample_messages() -> dict[str, P.Message]:
+def sample_messages() -> dict[str, protocol.Message]:
     img = np.zeros((16, 16, 3), np.uint8)
     f = np.zeros((16, 16), np.float32)
     u = np.zeros((16, 16), np.uint8)
     return {
-        "cmd": P.Command(env=1, tick=0, stamp=1, accel=(0.0, 0.0)),
-        "state": P.EnvState(env=1, tick=0, stamp=1, position=(0.1, 0.1), velocity=(0, 0), scene_seed=100 + 1),
-        "camera": P.CameraFrame(env=1, tick=0, stamp=1, size_m=0.5, robot_xy=(0, 0), rgb=img, height=f, scene_seed=101),
-        "observation": P.Observation(env=1, tick=0, stamp=1, size_m=0.5, robot_xy=(0, 0), image=img, collision=u),
-        "lcost": P.LanguageCostMsg(
+        "cmd": protocol.Command(env=1, tick=0, stamp=1, accel=(0.0, 0.0)),
+        "state": protocol.EnvState(env=1, tick=0, stamp=1, position=(0.1, 0.1), velocity=(0, 0), scene_seed=100 + 1),
+        "camera": protocol.CameraFrame(
+            env=1, tick=0, stamp=1, size_m=0.5, robot_xy=(0, 0), rgb=img, height=f, scene_seed=101
+        ),
+        "observation": protocol.Observation(
+            env=1, tick=0, stamp=1, size_m=0.5, robot_xy=(0, 0), image=img, collision=u
+        ),
+        "lcost": protocol.LanguageCostMsg(
             env=1,
             id="junk",
             text="x",
@@ -246,11 +250,11 @@ def sample_messages() -> dict[str, P.Message]:
             published_stamp=0,
             inference_ms=0,
         ),
-        "correct": P.CorrectRequest(id="junk", text="go left", envs=(1,)),
-        "reset": P.ResetRequest(seed=1),
-        "capture": P.CaptureRequest(envs=(1,)),
-        "goal": P.GoalRequest(goal=(0.1, 0.1)),
-        "clear": P.ClearRequest(envs=(1,)),
+        "correct": protocol.CorrectRequest(id="junk", text="go left", envs=(1,)),
+        "reset": protocol.ResetRequest(seed=1),
+        "capture": protocol.CaptureRequest(envs=(1,)),
+        "goal": protocol.GoalRequest(goal=(0.1, 0.1)),
+        "clear": protocol.ClearRequest(envs=(1,)),
     }
 
 
@@ -280,7 +284,7 @@ def test_malformed_input_on_every_key_is_rejected_counted_and_survived(stack: Lo
     replies: dict[str, list[bool]] = {}
     lock = threading.Lock()
     for name, _, how in READ_KEYS:
-        k = P.key(name, env=1) if "env" in P.placeholders(name) else P.key(name)
+        k = protocol.key(name, env=1) if "env" in protocol.placeholders(name) else protocol.key(name)
         msg = samples.get(name)
         if how == "sub":
             for payload in junk_payloads(rng, msg, 300):
@@ -312,10 +316,10 @@ def test_malformed_input_on_every_key_is_rejected_counted_and_survived(stack: Lo
             )
             assert all(got), f"{name}: a malformed query got an ok reply"
     time.sleep(1.0)
-    for n in P.SERVICES:
+    for n in protocol.SERVICES:
         assert stack.running(n), f"{n} died on bad input\n{stack.log_tail(n)}"
     live = {e for e, _ in client.alive()}
-    assert set(P.SERVICES) <= live
+    assert set(protocol.SERVICES) <= live
     stats = {s.entity: s for s in client.stats()}
     for name, entities, _ in READ_KEYS:
         for ent in entities:

@@ -8,7 +8,7 @@ import pytest
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.language.intent import Intent
 from langcost.model.inference import Prediction
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.configs import ControlConfig, InferenceConfig, PerceptionConfig, SimConfig, fmt_envs
 from langcost.stack.control_step import ControlCore
 from langcost.stack.inference_step import InferenceCore, Pending
@@ -24,8 +24,8 @@ def sim(n: int = 2, watchdog: int = 3) -> SimCore:
     return SimCore(sim_world(cfg, WORLD), cfg, WORLD)
 
 
-def cmd(env: int, ax: float, ay: float = 0.0, tick: int = 0) -> P.Command:
-    return P.Command(env=env, tick=tick, stamp=1.0, accel=(ax, ay))
+def cmd(env: int, ax: float, ay: float = 0.0, tick: int = 0) -> protocol.Command:
+    return protocol.Command(env=env, tick=tick, stamp=1.0, accel=(ax, ay))
 
 
 # ---- sim ----------------------------------------------------------------------
@@ -65,20 +65,20 @@ def test_sim_rejects_unknown_envs_and_resets() -> None:
     with pytest.raises(StepError, match="unknown env 5"):
         s.command(cmd(5, 0.0))
     seeds = [x.scene_seed for x in s.states()]
-    rep = s.reset(P.ResetRequest(seed=10, envs=(1,)))
+    rep = s.reset(protocol.ResetRequest(seed=10, envs=(1,)))
     assert rep.envs == (1,) and rep.seeds == (11,)
     assert [x.scene_seed for x in s.states()] == [seeds[0], 11]
     info = s.scene_info(1)
     assert info.scene_seed == 11 and len(info.trajectory) == 1
     with pytest.raises(StepError):
-        s.reset(P.ResetRequest(envs=(9,)))
+        s.reset(protocol.ResetRequest(envs=(9,)))
 
 
 def test_camera_frames_and_trajectory() -> None:
     s = sim()
     f = s.camera(0)
     assert f.rgb.shape == (WORLD.image_px, WORLD.image_px, 3) and f.height.max() > 0.02
-    assert P.CameraFrame.decode(f.encode()).env == 0
+    assert protocol.CameraFrame.decode(f.encode()).env == 0
     for _ in range(4):
         s.step()
     assert s.camera_due()
@@ -121,7 +121,7 @@ def test_perception_uses_the_newest_robot_position() -> None:
     frame = s.camera(0)
     obs = core.on_frame(frame)
     assert obs.robot_xy == frame.robot_xy
-    st = P.EnvState(
+    st = protocol.EnvState(
         env=0, tick=frame.tick + 3, stamp=1, position=(0.11, 0.22), velocity=(0, 0), scene_seed=frame.scene_seed
     )
     core.on_state(st)
@@ -175,8 +175,8 @@ class FakePredictor:
         return out
 
 
-def obs(env: int, tick: int = 1, px: int = 32, objects: tuple[str, ...] = ()) -> P.Observation:
-    return P.Observation(
+def obs(env: int, tick: int = 1, px: int = 32, objects: tuple[str, ...] = ()) -> protocol.Observation:
+    return protocol.Observation(
         env=env,
         tick=tick,
         stamp=1.0,
@@ -198,7 +198,7 @@ def inference(n: int = 3, fail: bool = False) -> tuple[InferenceCore, FakePredic
 
 
 def req(cid: str, text: str, envs: tuple[int, ...] = (), preview: bool = False) -> Pending:
-    return Pending(P.CorrectRequest(id=cid, text=text, envs=envs, stamp=99.0, preview=preview), received=99.5)
+    return Pending(protocol.CorrectRequest(id=cid, text=text, envs=envs, stamp=99.0, preview=preview), received=99.5)
 
 
 def test_one_model_call_per_text_over_the_union_of_envs() -> None:
@@ -217,7 +217,7 @@ def test_one_model_call_per_text_over_the_union_of_envs() -> None:
 
 def test_every_targeted_env_gets_an_ack() -> None:
     core, fp = inference(2)
-    core.on_state(P.EnvState(env=5, tick=1, stamp=1, position=(0.1, 0.1), velocity=(0, 0)))
+    core.on_state(protocol.EnvState(env=5, tick=1, stamp=1, position=(0.1, 0.1), velocity=(0, 0)))
     (ans,) = core.answer([req("a", "go left", (0, 99, 5, 0))])
     acks = {a.env: a for a in ans.reply.acks}
     assert list(acks) == [0, 99, 5]  # in order, repeats dropped
@@ -268,7 +268,7 @@ def test_preview_returns_maps_and_publishes_nothing() -> None:
 
 def test_inference_uses_the_freshest_robot_position() -> None:
     core, _ = inference(1)
-    core.on_state(P.EnvState(env=0, tick=5, stamp=1, position=(0.4, 0.3), velocity=(0, 0), scene_seed=0))
+    core.on_state(protocol.EnvState(env=0, tick=5, stamp=1, position=(0.4, 0.3), velocity=(0, 0), scene_seed=0))
     assert core.robot_xy(0) == (0.4, 0.3)
     core.on_observation(obs(0, tick=9))
     assert core.robot_xy(0) == (0.1, 0.1)
@@ -296,13 +296,13 @@ def control(envs: list[int] | None = None) -> ControlCore:
     return core
 
 
-def state(env: int, tick: int = 1, xy: tuple[float, float] = (0.1, 0.1), seed: int = 0) -> P.EnvState:
-    return P.EnvState(env=env, tick=tick, stamp=1.0, position=xy, velocity=(0.05, 0.0), scene_seed=seed)
+def state(env: int, tick: int = 1, xy: tuple[float, float] = (0.1, 0.1), seed: int = 0) -> protocol.EnvState:
+    return protocol.EnvState(env=env, tick=tick, stamp=1.0, position=xy, velocity=(0.05, 0.0), scene_seed=seed)
 
 
-def lcost(env: int, cid: str, kind: str, px: int = 16) -> P.LanguageCostMsg:
+def lcost(env: int, cid: str, kind: str, px: int = 16) -> protocol.LanguageCostMsg:
     mask = np.ones((px, px), np.uint8) if kind == "constraint" else np.eye(px, dtype=np.uint8)
-    return P.LanguageCostMsg(
+    return protocol.LanguageCostMsg(
         env=env,
         id=cid,
         text=f"text {cid}",

@@ -56,9 +56,9 @@ from typing import Any
 
 import numpy as np
 
-from langcost.checks import acceptance as A
+from langcost.checks import acceptance
 from langcost.config import WorldConfig
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.clientlib import Client, SayResult, StackError
 from langcost.stack.launch import LocalStack, workdir_or_temp
 from langcost.stack.session import QueryFailed
@@ -111,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--min-goal-clearance",
         type=float,
-        default=A.MIN_GOAL_CLEARANCE_M,
+        default=acceptance.MIN_GOAL_CLEARANCE_M,
         help="stay-away scenes: the task goal is at least this far from the object, metres (default %(default)s)",
     )
     p.add_argument("--min-success", type=int, default=8, help="exit 1 if fewer directive scenes succeed (default 8)")
@@ -142,14 +142,14 @@ class Watcher:
         self.states: dict[int, list[tuple[float, int, float, float, int]]] = {}  # env -> (stamp, tick, x, y, seed)
         self.observations: dict[int, list[tuple[float, int]]] = {}  # env -> (stamp, seed)
         self.subs = [
-            session.declare_subscriber(P.pattern("state"), self._on_state),
-            session.declare_subscriber(P.pattern("observation"), self._on_obs),
+            session.declare_subscriber(protocol.pattern("state"), self._on_state),
+            session.declare_subscriber(protocol.pattern("observation"), self._on_obs),
         ]
 
     def _on_state(self, sample: Any) -> None:
         try:
-            st = P.EnvState.decode(sample.payload.to_bytes())
-        except P.ProtocolError:
+            st = protocol.EnvState.decode(sample.payload.to_bytes())
+        except protocol.ProtocolError:
             return
         with self.lock:
             self.states.setdefault(st.env, []).append(
@@ -158,8 +158,8 @@ class Watcher:
 
     def _on_obs(self, sample: Any) -> None:
         try:
-            obs = P.Observation.decode(sample.payload.to_bytes())
-        except P.ProtocolError:
+            obs = protocol.Observation.decode(sample.payload.to_bytes())
+        except protocol.ProtocolError:
             return
         with self.lock:
             self.observations.setdefault(obs.env, []).append((obs.stamp, obs.scene_seed))
@@ -209,7 +209,7 @@ def place(
     before, after = {}, {}
     for e, s in placements:
         before[e] = time.time()
-        rep = cl.reset(A.reset_seed(s, e), [e])
+        rep = cl.reset(acceptance.reset_seed(s, e), [e])
         if tuple(rep.seeds) != (s,):
             raise RuntimeError(f"reset gave env {e} scene {list(rep.seeds)}, wanted {s}")
         after[e] = time.time()
@@ -260,10 +260,10 @@ def watch(stack: LocalStack, seconds: float, done: Any) -> float:
 def directive_rounds(
     stack: LocalStack, cl: Client, watcher: Watcher, a: argparse.Namespace, wcfg: WorldConfig, rows: list[dict]
 ) -> None:
-    seeds = A.choose_scenes(a.scenes, a.seed, a.goal_type, a.object, wcfg)
+    seeds = acceptance.choose_scenes(a.scenes, a.seed, a.goal_type, a.object, wcfg)
     print(f"directive {a.text!r}: scenes {seeds} ({a.goal_type} {a.object}), within {a.radius * 100:g} cm", flush=True)
-    goals = {s: A.true_goal(generate_scene(s, wcfg), a.goal_type, a.object) for s in seeds}
-    for rnd in A.assign_rounds(seeds, a.envs):
+    goals = {s: acceptance.true_goal(generate_scene(s, wcfg), a.goal_type, a.object) for s in seeds}
+    for rnd in acceptance.assign_rounds(seeds, a.envs):
         placements = [(e, seeds[j]) for e, j in rnd]
         envs = [e for e, _ in placements]
         after = place(stack, cl, watcher, placements, 60.0)
@@ -276,7 +276,7 @@ def directive_rounds(
             if a.hold <= 0:
                 return False
             return all(
-                A.held_within(*watcher.track(e, s, after[e], said)[:2], goals[s], a.radius, a.hold)
+                acceptance.held_within(*watcher.track(e, s, after[e], said)[:2], goals[s], a.radius, a.hold)
                 for e, s in placements
             )
 
@@ -293,9 +293,9 @@ def directive_rounds(
                 "predicted_goal": p,
                 "predicted_goal_error": None if p is None else round(float(np.hypot(*np.subtract(p, goals[s]))), 4),
                 "round_s": round(watched, 1),
-                **A.summarise_directive(t, xy, goals[s], a.radius, ticks),
+                **acceptance.summarise_directive(t, xy, goals[s], a.radius, ticks),
             }
-            row["track"] = A.compact_track(t[t >= row_start(t)], xy[t >= row_start(t)])
+            row["track"] = acceptance.compact_track(t[t >= row_start(t)], xy[t >= row_start(t)])
             if not row["ack"]["ok"]:  # not applied: whatever the hand did, the text did not do it
                 row["success"] = False
             rows.append(row)
@@ -307,7 +307,7 @@ def predicted_goal(cl: Client, env: int) -> tuple[float, float] | None:
     maps = cl.costmaps(env)
     if maps is None or float(np.asarray(maps.goal).max()) <= 0.0:
         return None
-    return A.cost_minimum_xy(maps.goal, maps.size_m)
+    return acceptance.cost_minimum_xy(maps.goal, maps.size_m)
 
 
 def row_start(t: np.ndarray) -> float:
@@ -339,7 +339,7 @@ def directive_line(r: dict, radius: float) -> str:
 def stay_away_rounds(
     stack: LocalStack, cl: Client, watcher: Watcher, a: argparse.Namespace, wcfg: WorldConfig, rows: list[dict]
 ) -> None:
-    tasks = A.choose_stay_away_scenes(
+    tasks = acceptance.choose_stay_away_scenes(
         a.stay_away_scenes, a.seed, a.stay_away_object, a.max_clearance, wcfg, min_goal_clearance=a.min_goal_clearance
     )
     print(
@@ -349,7 +349,7 @@ def stay_away_rounds(
     )
     jobs = [(t, variant) for t in tasks for variant in ("without", "with")]
     runs: dict[tuple[int, str], dict] = {}
-    for rnd in A.assign_rounds([t.scene_seed for t, _ in jobs], a.envs):
+    for rnd in acceptance.assign_rounds([t.scene_seed for t, _ in jobs], a.envs):
         placements = [(e, jobs[j][0].scene_seed) for e, j in rnd]
         by_env = {e: jobs[j] for e, j in rnd}
         after = place(stack, cl, watcher, placements, 60.0)
@@ -372,15 +372,15 @@ def stay_away_rounds(
             run = {
                 "env": e,
                 "round_s": round(watched, 1),
-                **A.summarise_stay_away(tt, xy, generate_scene(t.scene_seed, wcfg), t.avoid, t.goal, a.radius),
+                **acceptance.summarise_stay_away(tt, xy, generate_scene(t.scene_seed, wcfg), t.avoid, t.goal, a.radius),
             }
-            run["track"] = A.compact_track(tt[tt >= row_start(tt)], xy[tt >= row_start(tt)])
+            run["track"] = acceptance.compact_track(tt[tt >= row_start(tt)], xy[tt >= row_start(tt)])
             if variant == "with" and res is not None:
                 run["ack"] = ack_of(res, e)
             runs[(t.scene_seed, variant)] = run
     for t in tasks:
         wo, wi = runs[(t.scene_seed, "without")], runs[(t.scene_seed, "with")]
-        row = {**t.as_dict(), "without": wo, "with": wi, "comparison": A.compare_stay_away(wo, wi)}
+        row = {**t.as_dict(), "without": wo, "with": wi, "comparison": acceptance.compare_stay_away(wo, wi)}
         if not wi.get("ack", {}).get("ok", False):  # the constraint was not applied: nothing to compare
             row["comparison"]["increased"] = False
         rows.append(row)
@@ -496,7 +496,7 @@ def main(argv: list[str] | None = None) -> int:
         if tmp is not None:
             tmp.cleanup()
     out["seconds"] = round(time.monotonic() - t_start, 1)
-    s = out["summary"] = A.summarise_run(out["directive"]["rows"], out["stay_away"]["rows"], a.min_success)
+    s = out["summary"] = acceptance.summarise_run(out["directive"]["rows"], out["stay_away"]["rows"], a.min_success)
     s["min_increased"] = a.min_increased
     if rc == 0:
         print_summary(s, a)

@@ -252,7 +252,7 @@ def dataset_fingerprint(data_dir: Path) -> str:
 
 def write_sheet(out: Path, arrays: dict, records: list[dict], n: int = 6) -> Path:
     """A PNG of a few samples: image with the robot, C, M, one row each."""
-    from langcost.viz import caption, colorize, draw_point, grid, save_png, upscale
+    from langcost.drawing import caption, colorize, draw_point, grid, save_png, upscale
 
     rng = np.random.default_rng(0)
     kinds = {}

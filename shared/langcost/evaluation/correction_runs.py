@@ -33,7 +33,7 @@ from langcost.world.scene import Scene
 
 
 @dataclass
-class Task:
+class CorrectionTask:
     """One planner episode to correct: where it starts and the task goal it must reach."""
 
     index: int
@@ -47,7 +47,9 @@ class Task:
     planner_steps: int
 
 
-def load_planner_tasks(data_dir: str | Path, split: str = "test", suite: str = "hard") -> tuple[list[Task], dict]:
+def load_planner_tasks(
+    data_dir: str | Path, split: str = "test", suite: str = "hard"
+) -> tuple[list[CorrectionTask], dict]:
     """Planner episodes of a split (``hard``: the failures; ``all``: every one) and the split's counts."""
     data_dir = Path(data_dir)
     scenes = [Scene.from_dict(d) for d in json.loads((data_dir / "planner" / "scenes.json").read_text())]
@@ -64,7 +66,7 @@ def load_planner_tasks(data_dir: str | Path, split: str = "test", suite: str = "
             continue
         k = e["scene_index"]
         tasks.append(
-            Task(
+            CorrectionTask(
                 len(tasks),
                 scenes[k],
                 k,
@@ -91,7 +93,7 @@ def subset(items: list, n: int, seed: int) -> list:
 class CorrectedEpisode:
     """An episode's result with what was said in it and the predictions it got."""
 
-    task: Task
+    task: CorrectionTask
     result: EpisodeResult
     user: Corrector
     spoken: list[Spoken] = field(default_factory=list)
@@ -129,7 +131,7 @@ class CorrectedEpisode:
 
 
 def run_corrections(
-    tasks: list[Task],
+    tasks: list[CorrectionTask],
     speaker: Speaker,
     phrasings: Phrasings,
     max_corrections: int,

@@ -17,7 +17,14 @@ from pathlib import Path
 import numpy as np
 
 from langcost.config import FrankaConfig, PlannerConfig, WorldConfig
-from langcost.evaluation.correction_runs import Task, load_planner_tasks, model_info, rate, run_corrections, subset
+from langcost.evaluation.correction_runs import (
+    CorrectionTask,
+    load_planner_tasks,
+    model_info,
+    rate,
+    run_corrections,
+    subset,
+)
 from langcost.evaluation.speakers import ModelSpeaker, OracleSpeaker
 from langcost.geometry import footprint_distance
 from langcost.language.templates import Phrasings, load_phrasings
@@ -62,7 +69,9 @@ def add_background_object(
     return None
 
 
-def cluttered_tasks(tasks: list[Task], seed: int, cfg: CorrectorConfig | None = None) -> tuple[list[Task], int]:
+def cluttered_tasks(
+    tasks: list[CorrectionTask], seed: int, cfg: CorrectorConfig | None = None
+) -> tuple[list[CorrectionTask], int]:
     """The tasks in scenes with a background object added (off start, goal and the A* path); skipped count."""
     cfg = cfg or CorrectorConfig()
     rng = np.random.default_rng(seed + 23)
@@ -141,7 +150,9 @@ def turned_goal(
     return None
 
 
-def franka_variant_tasks(tasks: list[Task], fcfg: FrankaConfig, margin_m: float = 0.01) -> tuple[list[Task], int]:
+def franka_variant_tasks(
+    tasks: list[CorrectionTask], fcfg: FrankaConfig, margin_m: float = 0.01
+) -> tuple[list[CorrectionTask], int]:
     """The tasks as the Franka scene places clutter and turned objects, with the skipped count.
 
     Clutter goes into free space away from the objects only, and an unseen pose turns an object about its
@@ -149,7 +160,7 @@ def franka_variant_tasks(tasks: list[Task], fcfg: FrankaConfig, margin_m: float 
     under clutter, makes the task unsolvable and it is left out; a goal a turned object covers moves to the
     same side of the turned object (:func:`turned_goal`).
     """
-    out: list[Task] = []
+    out: list[CorrectionTask] = []
     for t in tasks:
         if not _clear_of([t.start], fcfg, t.scene, margin_m):
             continue

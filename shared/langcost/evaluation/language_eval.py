@@ -38,7 +38,7 @@ SPEED_MARGIN = 0.2
 
 
 @dataclasses.dataclass
-class Task:
+class LanguageTask:
     scene: Scene
     start: tuple[float, float]
     type: str
@@ -52,7 +52,7 @@ class SceneCamera:
     """The overhead camera image of a scene in either world, and what perception sees in it (cached per scene)."""
 
     def __init__(self, world_kind: str, wcfg: WorldConfig, franka: FrankaConfig | None = None) -> None:
-        self.kind, self.wcfg, self.franka = check_world(world_kind), wcfg, franka
+        self.world_name, self.wcfg, self.franka = check_world(world_kind), wcfg, franka
         self._cache: dict[int, tuple[np.ndarray, tuple[str, ...]]] = {}
         self._world: World | None = None
 
@@ -60,7 +60,7 @@ class SceneCamera:
         key = id(scene)
         if key not in self._cache:
             if self._world is None:
-                self._world = make_world(self.kind, [scene], self.wcfg, self.franka, image_px=self.wcfg.image_px)
+                self._world = make_world(self.world_name, [scene], self.wcfg, self.franka, image_px=self.wcfg.image_px)
             else:
                 self._world.set_scene(0, scene)
             frame = self._world.frame(0)
@@ -79,10 +79,10 @@ class SceneCamera:
             self._world.close()
 
 
-def load_tasks(data_dir: Path, split: str, suite: str) -> tuple[list[Task], list[Scene]]:
+def load_tasks(data_dir: Path, split: str, suite: str) -> tuple[list[LanguageTask], list[Scene]]:
     """Tasks of one split: solvable demos, hard planner failures, or both."""
     scenes = [Scene.from_dict(d) for d in json.loads((data_dir / "planner" / "scenes.json").read_text())]
-    tasks: list[Task] = []
+    tasks: list[LanguageTask] = []
     if suite in ("solvable", "all"):
         for r in json.loads((data_dir / "samples.json").read_text()):
             if r["split"] != split and split != "all":
@@ -90,16 +90,16 @@ def load_tasks(data_dir: Path, split: str, suite: str) -> tuple[list[Task], list
             sc = scenes[r["scene_index"]]
             st = sc.starts[r["start_index"]]
             if r["source"] == "demo":
-                tasks.append(Task(sc, st, r["type"], r["object"], tuple(r["goal"]), r["length"]))
+                tasks.append(LanguageTask(sc, st, r["type"], r["object"], tuple(r["goal"]), r["length"]))
             elif r["source"] == "cmap":
-                tasks.append(Task(sc, st, r["type"], r["object"], (np.nan, np.nan), None))
+                tasks.append(LanguageTask(sc, st, r["type"], r["object"], (np.nan, np.nan), None))
             # "stuck" samples start where the planner stalled, not at a start: no goal-as-language task
     if suite in ("hard", "all"):
         for e in json.loads((data_dir / "planner" / "episodes.json").read_text()):
             if e["success"] or (e["split"] != split and split != "all"):
                 continue
             sc = scenes[e["scene_index"]]
-            tasks.append(Task(sc, tuple(e["start"]), e["type"], e["object"], tuple(e["goal"]), None))
+            tasks.append(LanguageTask(sc, tuple(e["start"]), e["type"], e["object"], tuple(e["goal"]), None))
     return tasks, scenes
 
 
@@ -139,7 +139,9 @@ def route_clearance(r: EpisodeResult, key: str, margin_m: float = 0.02) -> float
     return footprint_distance(r.spec.scene, pts)[key]
 
 
-def sample_tasks(tasks: list[Task], max_episodes: int, phrasings: Phrasings, rng: np.random.Generator) -> list[Task]:
+def sample_tasks(
+    tasks: list[LanguageTask], max_episodes: int, phrasings: Phrasings, rng: np.random.Generator
+) -> list[LanguageTask]:
     """A seeded subset (all when ``max_episodes`` is 0), each task given a phrasing drawn from ``rng``."""
     if max_episodes and len(tasks) > max_episodes:
         tasks = [tasks[i] for i in sorted(rng.choice(len(tasks), max_episodes, replace=False))]
@@ -149,7 +151,7 @@ def sample_tasks(tasks: list[Task], max_episodes: int, phrasings: Phrasings, rng
 
 
 def predict_tasks(
-    predictor: CostPredictor, tasks: list[Task], camera: SceneCamera, wcfg: WorldConfig, progress: bool = True
+    predictor: CostPredictor, tasks: list[LanguageTask], camera: SceneCamera, wcfg: WorldConfig, progress: bool = True
 ) -> tuple[list[Prediction | None], list[str | None]]:
     """One forward pass per distinct text, over every task that uses it and is grounded in its scene.
 
@@ -245,18 +247,9 @@ def evaluate_goal_as_language(
         if t.type in CONSTRAINT_TYPES and not pair[False].success:
             unsolvable_constraint_tasks += 1  # the planner alone misses this goal: not a solvable task
             continue
+        row = {"scene_seed": t.scene.seed, "type": t.type, "object": t.object, "text": t.text, "length": t.length}
         if refused[i] is not None:  # a correction wrongly refused is a failed episode
-            rows.append(
-                {
-                    "scene_seed": t.scene.seed,
-                    "type": t.type,
-                    "object": t.object,
-                    "text": t.text,
-                    "length": t.length,
-                    "success": False,
-                    "refused": refused[i],
-                }
-            )
+            rows.append({**row, "success": False, "refused": refused[i]})
             continue
         r = pair[True]
         scoring = instruction_type(t.type).scoring
@@ -274,19 +267,7 @@ def evaluate_goal_as_language(
         else:
             ok = r.success
             extra = {"predicted_kind": r.spec.meta.get("kind")}
-        rows.append(
-            {
-                "scene_seed": t.scene.seed,
-                "type": t.type,
-                "object": t.object,
-                "text": t.text,
-                "length": t.length,
-                "success": bool(ok),
-                "steps": r.steps,
-                "final_distance": r.final_distance,
-                **extra,
-            }
-        )
+        rows.append({**row, "success": bool(ok), "steps": r.steps, "final_distance": r.final_distance, **extra})
     return {
         "mode": "goal-as-language",
         "world": world_kind,

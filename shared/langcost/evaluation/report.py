@@ -230,7 +230,7 @@ def success_curve(distances: list[float], radii: np.ndarray) -> np.ndarray:
 
 def episode_panels(eps: list[runs.CorrectedEpisode], n: int, world: WorldConfig) -> np.ndarray | None:
     """Per corrected episode: image, C, M, C*M (of its first correction) and the trajectory."""
-    from langcost.viz import caption, colorize, draw_path, draw_point, grid, upscale
+    from langcost.drawing import caption, colorize, draw_path, draw_point, grid, upscale
     from langcost.world.render import PixelMap
 
     algo = Algorithm1Config()
@@ -284,7 +284,7 @@ class Report:
         return path.name
 
     def figure(self, name: str, img: np.ndarray | None, caption: str) -> None:
-        from langcost.viz import save_png
+        from langcost.drawing import save_png
 
         if img is None:
             return

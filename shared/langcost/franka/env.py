@@ -41,7 +41,7 @@ class FrankaWorld:
     mask comes from the height channel, as perception would make it.
     """
 
-    kind = "franka"
+    name = "franka"
 
     def __init__(
         self,

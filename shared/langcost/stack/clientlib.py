@@ -14,7 +14,7 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Any
 
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.configs import fmt_envs
 from langcost.stack.session import QueryFailed, alive, error_text, live_envs, query
 
@@ -31,7 +31,7 @@ class EnvResult:
     error: str | None = None
     latency_ms: float = 0.0  # inference: request received -> map published
     applied_ms: float | None = None  # said -> control applied (control's clock)
-    info: P.CorrectionInfo | None = None
+    info: protocol.CorrectionInfo | None = None
     reading: str = ""  # how inference read the text: "left_of bleach", "slower"
 
     def as_dict(self) -> dict[str, Any]:
@@ -52,7 +52,7 @@ class SayResult:
     text: str
     said: float
     acks: list[EnvResult] = field(default_factory=list)
-    reply: P.CorrectReply | None = None
+    reply: protocol.CorrectReply | None = None
     elapsed_ms: float = 0.0
     seen_all: float | None = None  # client clock when every acked env showed the correction applied
 
@@ -141,17 +141,19 @@ class Client:
         deadline = t0 + timeout
         targets = self.target_envs(envs)
         self.require("inference", "start it with `langcost inference`, or the whole stack with `langcost up`")
-        req = P.CorrectRequest(id=cid or new_id(), text=text, envs=tuple(targets), stamp=time.time(), preview=preview)
+        req = protocol.CorrectRequest(
+            id=cid or new_id(), text=text, envs=tuple(targets), stamp=time.time(), preview=preview
+        )
         res = SayResult(id=req.id, text=text, said=req.stamp)
-        seen: dict[int, P.CorrectionInfo] = {}
+        seen: dict[int, protocol.CorrectionInfo] = {}
         lock = threading.Lock()
         done = threading.Event()
         want: set[int] = set(targets)
 
         def on_status(sample: Any) -> None:
             try:
-                st = P.Status.decode(sample.payload.to_bytes())
-            except P.ProtocolError:
+                st = protocol.Status.decode(sample.payload.to_bytes())
+            except protocol.ProtocolError:
                 return
             c = st.correction(req.id)
             if c is None:
@@ -163,10 +165,12 @@ class Client:
                         res.seen_all = time.time()
                         done.set()
 
-        sub = self.s.declare_subscriber(P.pattern("status"), on_status) if wait_applied and not preview else None
+        sub = self.s.declare_subscriber(protocol.pattern("status"), on_status) if wait_applied and not preview else None
         try:
             replies = list(
-                self.s.get(P.key("correct"), payload=req.encode(), timeout=max(0.05, deadline - time.monotonic()))
+                self.s.get(
+                    protocol.key("correct"), payload=req.encode(), timeout=max(0.05, deadline - time.monotonic())
+                )
             )
             waited = time.monotonic() - t0
             if not replies:
@@ -182,7 +186,7 @@ class Client:
                 why = f"inference rejected the correction: {error_text(r.err.payload.to_bytes())}"
                 res.acks = [EnvResult(e, False, error=why) for e in targets]
                 return res
-            res.reply = rep = P.CorrectReply.decode(r.ok.payload.to_bytes())
+            res.reply = rep = protocol.CorrectReply.decode(r.ok.payload.to_bytes())
             by_env = {a.env: a for a in rep.acks}
             for e in targets:
                 a = by_env.get(e)
@@ -220,7 +224,7 @@ class Client:
         self,
         cid: str,
         want: set[int],
-        seen: dict[int, P.CorrectionInfo],
+        seen: dict[int, protocol.CorrectionInfo],
         lock: threading.Lock,
         done: threading.Event,
         res: SayResult,
@@ -230,16 +234,16 @@ class Client:
             missing = sorted(want - set(seen))
         if not missing:
             return
-        sel = P.pattern("status") if len(missing) > 4 else None
-        sels = [sel] if sel else [P.key("status", env=e) for e in missing]
+        sel = protocol.pattern("status") if len(missing) > 4 else None
+        sels = [sel] if sel else [protocol.key("status", env=e) for e in missing]
         for s in sels:
             try:
-                for st in query(self.s, s, None, P.Status, timeout=0.5):
+                for st in query(self.s, s, None, protocol.Status, timeout=0.5):
                     c = st.correction(cid)
                     if c is not None and st.env in want:
                         with lock:
                             seen.setdefault(st.env, c)
-            except (QueryFailed, P.ProtocolError):
+            except (QueryFailed, protocol.ProtocolError):
                 pass
         with lock:
             if want <= set(seen):
@@ -247,15 +251,15 @@ class Client:
                 done.set()
 
     # ---- plain queries ----------------------------------------------------------
-    def statuses(self, envs: list[int] | None = None, timeout: float = 2.0) -> list[P.Status]:
+    def statuses(self, envs: list[int] | None = None, timeout: float = 2.0) -> list[protocol.Status]:
         self.require("control", "start it with `langcost control`")
-        sels = [P.key("status", env=e) for e in envs] if envs else [P.pattern("status")]
-        out: list[P.Status] = []
+        sels = [protocol.key("status", env=e) for e in envs] if envs else [protocol.pattern("status")]
+        out: list[protocol.Status] = []
         for s in sels:
-            out.extend(query(self.s, s, None, P.Status, timeout))
+            out.extend(query(self.s, s, None, protocol.Status, timeout))
         return sorted(out, key=lambda st: st.env)
 
-    def wait_observed(self, n: int, timeout: float = 60.0) -> list[P.Status]:
+    def wait_observed(self, n: int, timeout: float = 60.0) -> list[protocol.Status]:
         """Block until control reports n envs, each with a collision mask from perception.
 
         A correction said before an env is observed is refused there; tools and tests wait on this
@@ -273,41 +277,49 @@ class Client:
             time.sleep(0.3)
         raise TimeoutError(f"control not observing all {n} envs after {timeout:.0f} s: {last}")
 
-    def set_goal(self, env: int, goal: tuple[float, float] | None, timeout: float = 2.0) -> P.Status:
+    def set_goal(self, env: int, goal: tuple[float, float] | None, timeout: float = 2.0) -> protocol.Status:
         self.require("control", "start it with `langcost control`")
-        got = query(self.s, P.key("goal", env=env), P.GoalRequest(goal=goal), P.Status, timeout)
+        got = query(self.s, protocol.key("goal", env=env), protocol.GoalRequest(goal=goal), protocol.Status, timeout)
         if not got:
             raise QueryFailed(f"control did not answer for env {env}")
         return got[0]
 
     def clear(self, envs: list[int] | None, timeout: float = 2.0) -> list[int]:
         self.require("control", "start it with `langcost control`")
-        got = query(self.s, P.key("clear"), P.ClearRequest(envs=tuple(envs or ())), P.EnvList, timeout)
+        got = query(
+            self.s, protocol.key("clear"), protocol.ClearRequest(envs=tuple(envs or ())), protocol.EnvList, timeout
+        )
         if not got:
             raise QueryFailed("control did not answer lc/control/clear")
         return list(got[0].envs)
 
-    def reset(self, seed: int | None, envs: list[int] | None, timeout: float = 5.0) -> P.ResetReply:
+    def reset(self, seed: int | None, envs: list[int] | None, timeout: float = 5.0) -> protocol.ResetReply:
         self.require("sim", "start it with `langcost sim`")
-        got = query(self.s, P.key("reset"), P.ResetRequest(seed=seed, envs=tuple(envs or ())), P.ResetReply, timeout)
+        got = query(
+            self.s,
+            protocol.key("reset"),
+            protocol.ResetRequest(seed=seed, envs=tuple(envs or ())),
+            protocol.ResetReply,
+            timeout,
+        )
         if not got:
             raise QueryFailed("the simulator did not answer lc/sim/reset")
         return got[0]
 
-    def scene(self, env: int, timeout: float = 2.0) -> P.SceneInfo:
+    def scene(self, env: int, timeout: float = 2.0) -> protocol.SceneInfo:
         self.require("sim", "start it with `langcost sim`")
-        got = query(self.s, P.key("scene", env=env), None, P.SceneInfo, timeout)
+        got = query(self.s, protocol.key("scene", env=env), None, protocol.SceneInfo, timeout)
         if not got:
             raise StackError(f"the simulator has no env {env} (live envs: {fmt_envs(self.envs())})")
         return got[0]
 
-    def costmaps(self, env: int, timeout: float = 2.0) -> P.CostMaps | None:
+    def costmaps(self, env: int, timeout: float = 2.0) -> protocol.CostMaps | None:
         try:
-            got = query(self.s, P.key("costmap", env=env), None, P.CostMaps, timeout)
+            got = query(self.s, protocol.key("costmap", env=env), None, protocol.CostMaps, timeout)
         except QueryFailed:
             return None
         return got[0] if got else None
 
-    def stats(self, entity: str | None = None, timeout: float = 2.0) -> list[P.Stats]:
-        sel = P.pattern("stats", entity=entity) if entity else P.pattern("stats")
-        return sorted(query(self.s, sel, None, P.Stats, timeout), key=lambda s: (s.entity, s.instance))
+    def stats(self, entity: str | None = None, timeout: float = 2.0) -> list[protocol.Stats]:
+        sel = protocol.pattern("stats", entity=entity) if entity else protocol.pattern("stats")
+        return sorted(query(self.s, sel, None, protocol.Stats, timeout), key=lambda s: (s.entity, s.instance))

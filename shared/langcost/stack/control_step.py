@@ -18,7 +18,7 @@ import numpy as np
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.planner.controller import BatchedController
 from langcost.planner.correction import LanguageCost
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.configs import ControlConfig, fmt_envs
 from langcost.stack.sim_step import StepError
 
@@ -52,7 +52,7 @@ class ControlCore:
         self.clock = clock
         n, px = len(self.envs), cfg.map_px
         self.ctrl = BatchedController(np.zeros((n, px, px), np.float32), planner or PlannerConfig(), self.world, algo)
-        self.states: list[P.EnvState | None] = [None] * n
+        self.states: list[protocol.EnvState | None] = [None] * n
         self.fresh = np.zeros(n, bool)
         self.first_fresh: float | None = None
         self.observed = np.zeros(n, bool)
@@ -68,7 +68,7 @@ class ControlCore:
         except KeyError:
             raise StepError(f"unknown env {env}: this control runs envs {fmt_envs(self.envs)}") from None
 
-    def on_state(self, st: P.EnvState, now: float | None = None) -> None:
+    def on_state(self, st: protocol.EnvState, now: float | None = None) -> None:
         r = self._row(st.env)
         old = self.states[r]
         if old is not None and old.scene_seed != st.scene_seed:
@@ -83,7 +83,7 @@ class ControlCore:
             self.first_fresh = self.clock() if now is None else now
         self.fresh[r] = True
 
-    def on_observation(self, obs: P.Observation) -> bool:
+    def on_observation(self, obs: protocol.Observation) -> bool:
         """Take the collision mask; False when it shows a scene the env no longer has."""
         r = self._row(obs.env)
         st = self.states[r]
@@ -95,7 +95,7 @@ class ControlCore:
         self.observed[r] = True
         return True
 
-    def on_lcost(self, msg: P.LanguageCostMsg, received: float | None = None) -> tuple[str, bool]:
+    def on_lcost(self, msg: protocol.LanguageCostMsg, received: float | None = None) -> tuple[str, bool]:
         """Apply a language cost; returns (kind, newly applied). A repeated id changes nothing."""
         r = self._row(msg.env)
         corr = self.ctrl.corrections[r]
@@ -148,7 +148,7 @@ class ControlCore:
         now = self.clock() if now is None else now
         return self.first_fresh is not None and now - self.first_fresh >= self.cfg.step_timeout * self.world.dt
 
-    def step(self, now: float | None = None) -> list[P.Command]:
+    def step(self, now: float | None = None) -> list[protocol.Command]:
         """One MPPI call for all envs; commands for the envs that sent a new state."""
         now = self.clock() if now is None else now
         states = np.zeros((len(self.envs), 4), np.float64)
@@ -168,7 +168,9 @@ class ControlCore:
             # no collision mask yet: stop rather than plan blind
             hold = np.clip(-np.asarray(st.velocity) / dt, -a_max, a_max)
             accel = out.actions[r] if self.observed[r] else hold
-            cmds.append(P.Command(env=self.envs[r], tick=st.tick, stamp=now, accel=(float(accel[0]), float(accel[1]))))
+            cmds.append(
+                protocol.Command(env=self.envs[r], tick=st.tick, stamp=now, accel=(float(accel[0]), float(accel[1])))
+            )
         self.fresh[:] = False
         self.first_fresh = None
         self.steps += 1
@@ -180,7 +182,7 @@ class ControlCore:
         self.changed.clear()
         return envs
 
-    def status(self, env: int, now: float | None = None) -> P.Status:
+    def status(self, env: int, now: float | None = None) -> protocol.Status:
         r = self._row(env)
         corr = self.ctrl.corrections[r]
         st = self.states[r]
@@ -198,7 +200,7 @@ class ControlCore:
             m = self.meta[r].get(h["id"], {})
             state = "replaced" if h["state"] == "active" and h["id"] not in live else h["state"]
             infos.append(
-                P.CorrectionInfo(
+                protocol.CorrectionInfo(
                     id=h["id"],
                     text=h["text"],
                     kind=h["kind"],
@@ -211,7 +213,7 @@ class ControlCore:
                 )
             )
         lang = float(self.language_cost[r]) if corr.directive is not None else 1.0
-        return P.Status(
+        return protocol.Status(
             env=env,
             tick=st.tick if st is not None else 0,
             stamp=self.clock() if now is None else now,
@@ -226,11 +228,11 @@ class ControlCore:
             observed=bool(self.observed[r]),
         )
 
-    def costmaps(self, env: int) -> P.CostMaps:
+    def costmaps(self, env: int) -> protocol.CostMaps:
         r = self._row(env)
         maps = self.ctrl.corrections[r].composed_maps(self.ctrl.collision[r])
         directive = self.ctrl.corrections[r].directive is not None
-        return P.CostMaps(
+        return protocol.CostMaps(
             env=env,
             size_m=self.world.size_m,
             goal=maps[1] if directive else np.zeros_like(maps[1]),

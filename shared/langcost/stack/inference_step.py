@@ -22,7 +22,7 @@ import numpy as np
 from langcost.language.grounding import describe, ground
 from langcost.language.intent import Intent
 from langcost.model.inference import Prediction, validate_text
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.configs import InferenceConfig, fmt_envs
 
 
@@ -39,7 +39,7 @@ class PredictorLike(Protocol):
 
 @dataclass
 class Pending:
-    request: P.CorrectRequest
+    request: protocol.CorrectRequest
     received: float  # inference clock at arrival
 
 
@@ -47,9 +47,9 @@ class Pending:
 class Answer:
     """What the service sends for one request: the maps to publish (first), then the reply."""
 
-    request: P.CorrectRequest
-    reply: P.CorrectReply
-    lcosts: list[P.LanguageCostMsg] = field(default_factory=list)
+    request: protocol.CorrectRequest
+    reply: protocol.CorrectReply
+    lcosts: list[protocol.LanguageCostMsg] = field(default_factory=list)
 
 
 class InferenceCore:
@@ -57,17 +57,17 @@ class InferenceCore:
 
     def __init__(self, predictor: PredictorLike, cfg: InferenceConfig, clock: Callable[[], float] = time.time) -> None:
         self.predictor, self.cfg, self.clock = predictor, cfg, clock
-        self.observations: dict[int, P.Observation] = {}
-        self.states: dict[int, P.EnvState] = {}
+        self.observations: dict[int, protocol.Observation] = {}
+        self.states: dict[int, protocol.EnvState] = {}
         self.model_calls = 0
 
     # ---- inputs -----------------------------------------------------------
-    def on_observation(self, obs: P.Observation) -> None:
+    def on_observation(self, obs: protocol.Observation) -> None:
         old = self.observations.get(obs.env)
         if old is None or obs.tick >= old.tick or obs.scene_seed != old.scene_seed:
             self.observations[obs.env] = obs
 
-    def on_state(self, st: P.EnvState) -> None:
+    def on_state(self, st: protocol.EnvState) -> None:
         old = self.states.get(st.env)
         if old is None or st.tick >= old.tick or st.scene_seed != old.scene_seed:
             self.states[st.env] = st
@@ -75,7 +75,7 @@ class InferenceCore:
     def known_envs(self) -> set[int]:
         return set(self.observations) | set(self.states)
 
-    def targets(self, req: P.CorrectRequest) -> list[int]:
+    def targets(self, req: protocol.CorrectRequest) -> list[int]:
         """The request's envs in order without repeats; empty means every env with an observation."""
         return list(dict.fromkeys(req.envs)) if req.envs else sorted(self.observations)
 
@@ -102,7 +102,7 @@ class InferenceCore:
     # ---- the batch --------------------------------------------------------
     def answer(self, batch: list[Pending]) -> list[Answer]:
         """One model call per distinct text over all envs the batch targets; an Answer per request."""
-        acks: list[dict[int, P.Ack]] = [{} for _ in batch]
+        acks: list[dict[int, protocol.Ack]] = [{} for _ in batch]
         texts: list[str | None] = []
         intents: dict[str, Intent | None] = {}
         groups: dict[tuple[str, float], list[int]] = {}  # (text, size_m) -> envs, in first-seen order
@@ -114,12 +114,12 @@ class InferenceCore:
             except ValueError as exc:
                 texts.append(None)
                 for e in self.targets(p.request):
-                    acks[i][e] = P.Ack(env=e, ok=False, error=str(exc))
+                    acks[i][e] = protocol.Ack(env=e, ok=False, error=str(exc))
                 continue
             except Exception as exc:  # the reader must not take the service down either
                 texts.append(None)
                 for e in self.targets(p.request):
-                    acks[i][e] = P.Ack(
+                    acks[i][e] = protocol.Ack(
                         env=e, ok=False, error=f"reading the text failed: {type(exc).__name__}: {exc}"[:1000]
                     )
                 continue
@@ -128,18 +128,18 @@ class InferenceCore:
             if intent is not None and not intent.ok:
                 texts[-1] = None
                 for e in self.targets(p.request):
-                    acks[i][e] = P.Ack(
+                    acks[i][e] = protocol.Ack(
                         env=e, ok=False, error=f"{intent.error}: {text[:80]!r}", reading=describe(intent)
                     )
                 continue
             for e in self.targets(p.request):
                 if e not in self.observations:
-                    acks[i][e] = P.Ack(env=e, ok=False, error=self.env_error(e))
+                    acks[i][e] = protocol.Ack(env=e, ok=False, error=self.env_error(e))
                     continue
                 why = ground(intent, self.observations[e].objects) if intent is not None else None
                 if why is not None:
                     assert intent is not None
-                    acks[i][e] = P.Ack(env=e, ok=False, error=f"env {e}: {why}", reading=describe(intent))
+                    acks[i][e] = protocol.Ack(env=e, ok=False, error=f"env {e}: {why}", reading=describe(intent))
                     continue
                 g = groups.setdefault((text, self.observations[e].size_m), [])
                 if e not in g:
@@ -181,7 +181,7 @@ class InferenceCore:
         self,
         p: Pending,
         text: str | None,
-        acks: dict[int, P.Ack],
+        acks: dict[int, protocol.Ack],
         preds: dict[tuple[str, float, int], Prediction],
         failures: dict[tuple[str, float], str],
         model_ms: float,
@@ -190,8 +190,8 @@ class InferenceCore:
     ) -> Answer:
         req = p.request
         reading = describe(intent) if intent is not None else ""
-        lcosts: list[P.LanguageCostMsg] = []
-        previews: list[P.Preview] = []
+        lcosts: list[protocol.LanguageCostMsg] = []
+        previews: list[protocol.Preview] = []
         px = self.cfg.cost_px
         if text is not None:
             for e in self.targets(req):
@@ -200,7 +200,7 @@ class InferenceCore:
                 obs = self.observations[e]
                 k = (text, obs.size_m)
                 if k in failures:
-                    acks[e] = P.Ack(env=e, ok=False, error=failures[k])
+                    acks[e] = protocol.Ack(env=e, ok=False, error=failures[k])
                     continue
                 pr = preds[(text, obs.size_m, e)]
                 now = self.clock()
@@ -208,7 +208,7 @@ class InferenceCore:
                 if req.preview:
                     if len(previews) < self.cfg.max_preview_envs:
                         previews.append(
-                            P.Preview(
+                            protocol.Preview(
                                 env=e,
                                 size_m=obs.size_m,
                                 robot_xy=self.robot_xy(e),
@@ -220,15 +220,15 @@ class InferenceCore:
                                 mask_high=pr.reading.high,
                             )
                         )
-                        acks[e] = P.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency, reading=reading)
+                        acks[e] = protocol.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency, reading=reading)
                     else:
-                        acks[e] = P.Ack(
+                        acks[e] = protocol.Ack(
                             env=e, ok=False, error=f"preview is limited to {self.cfg.max_preview_envs} envs"
                         )
                     continue
                 lc = pr.language_cost(req.id, text, px)
                 lcosts.append(
-                    P.LanguageCostMsg(
+                    protocol.LanguageCostMsg(
                         env=e,
                         id=req.id,
                         text=text,
@@ -242,10 +242,10 @@ class InferenceCore:
                         inference_ms=latency,
                     )
                 )
-                acks[e] = P.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency, reading=reading)
+                acks[e] = protocol.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency, reading=reading)
         ack_list = tuple(acks[e] for e in self.targets(req) if e in acks)
         published = self.clock()
-        reply = P.CorrectReply(
+        reply = protocol.CorrectReply(
             id=req.id,
             acks=ack_list,
             inference_ms=model_ms,

@@ -27,7 +27,7 @@ from typing import Any
 
 import yaml
 
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.configs import ZenohConfig
 
 LOCAL_HOST = "127.0.0.1"
@@ -226,7 +226,7 @@ class Proc:
 class LocalStack:
     """The five services as subprocesses on a loopback port, logs in ``workdir``; always stopped on exit."""
 
-    SERVICES = P.SERVICES
+    SERVICES = protocol.SERVICES
 
     def __init__(
         self,
@@ -348,7 +348,7 @@ class LocalStack:
             if p is not None and p.popen is not None and p.popen.poll() is not None:
                 raise RuntimeError(f"{n} exited with {p.popen.returncode}\n{self.log_tail(n)}")
 
-    def up(self, names: tuple[str, ...] = P.SERVICES, timeout: float = 120.0) -> LocalStack:
+    def up(self, names: tuple[str, ...] = protocol.SERVICES, timeout: float = 120.0) -> LocalStack:
         """Router first, then the rest at once (each service copes with the others' absence)."""
         if "router" in names:
             self.start("router")

@@ -12,16 +12,18 @@ from __future__ import annotations
 import numpy as np
 
 from langcost.perception.objects import objects_in_view
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.configs import PerceptionConfig
 from langcost.world.render import PixelMap, mask_from_height
 
 
-def observe(frame: P.CameraFrame, cfg: PerceptionConfig, robot_xy: tuple[float, float] | None = None) -> P.Observation:
+def observe(
+    frame: protocol.CameraFrame, cfg: PerceptionConfig, robot_xy: tuple[float, float] | None = None
+) -> protocol.Observation:
     """One frame -> the model's image, the collision mask, the known objects in view and the pixel map (size_m, px)."""
     height = np.asarray(frame.height)
     mask = mask_from_height(height, cfg.height_threshold_m).astype(np.uint8)
-    return P.Observation(
+    return protocol.Observation(
         env=frame.env,
         tick=frame.tick,
         stamp=frame.stamp,
@@ -34,7 +36,7 @@ def observe(frame: P.CameraFrame, cfg: PerceptionConfig, robot_xy: tuple[float, 
     )
 
 
-def pixel_map(obs: P.Observation) -> PixelMap:
+def pixel_map(obs: protocol.Observation) -> PixelMap:
     """The pixel/world transform of an observation."""
     return PixelMap(obs.size_m, obs.px)
 
@@ -44,22 +46,22 @@ class PerceptionCore:
 
     def __init__(self, cfg: PerceptionConfig) -> None:
         self.cfg = cfg
-        self.observations: dict[int, P.Observation] = {}
-        self.states: dict[int, P.EnvState] = {}
+        self.observations: dict[int, protocol.Observation] = {}
+        self.states: dict[int, protocol.EnvState] = {}
 
-    def on_state(self, st: P.EnvState) -> None:
+    def on_state(self, st: protocol.EnvState) -> None:
         old = self.states.get(st.env)
         if old is None or st.tick >= old.tick or st.scene_seed != old.scene_seed:
             self.states[st.env] = st
 
-    def on_frame(self, frame: P.CameraFrame) -> P.Observation:
+    def on_frame(self, frame: protocol.CameraFrame) -> protocol.Observation:
         st = self.states.get(frame.env)
         xy = st.position if st is not None and st.tick >= frame.tick and st.scene_seed == frame.scene_seed else None
         obs = observe(frame, self.cfg, xy)
         self.observations[frame.env] = obs
         return obs
 
-    def latest(self, env: int) -> P.Observation | None:
+    def latest(self, env: int) -> protocol.Observation | None:
         """The newest observation with the newest robot position."""
         obs = self.observations.get(env)
         if obs is None:

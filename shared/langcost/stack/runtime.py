@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from langcost.config import as_dict
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.configs import ZenohConfig
 from langcost.stack.session import open_session
 
@@ -59,9 +59,9 @@ class Counters:
         with self._lock:
             return self._c.get(name, 0)
 
-    def snapshot(self) -> list[P.Counter]:
+    def snapshot(self) -> list[protocol.Counter]:
         with self._lock:
-            return [P.Counter(name=k[:256], value=v) for k, v in sorted(self._c.items())][:1024]
+            return [protocol.Counter(name=k[:256], value=v) for k, v in sorted(self._c.items())][:1024]
 
 
 class BadInput:
@@ -137,7 +137,7 @@ class Inbox:
                     self._cond.notify()
             if full:  # answer at once so the caller does not wait out its timeout
                 with query:
-                    query.reply_err(P.ErrorReply(error="busy: too many pending queries").encode())
+                    query.reply_err(protocol.ErrorReply(error="busy: too many pending queries").encode())
                 self.bad(tag, item.key, "too many pending queries")
 
         return cb
@@ -192,7 +192,7 @@ class Service:
         self.session = open_session(self.zc, self.mode)
         self._decls.append(
             self.session.declare_queryable(
-                P.key("stats", entity=self.entity, instance=self.instance), self._serve_stats
+                protocol.key("stats", entity=self.entity, instance=self.instance), self._serve_stats
             )
         )
         return self
@@ -218,7 +218,7 @@ class Service:
 
     def announce(self, entity: str | None = None, instance: str | None = None) -> None:
         """Declare a liveliness token (call once ready, so dependents wait for a working service)."""
-        k = P.key("alive", entity=entity or self.entity, instance=instance or self.instance)
+        k = protocol.key("alive", entity=entity or self.entity, instance=instance or self.instance)
         self._tokens.append(self.session.liveliness().declare_token(k))
 
     def withdraw_all(self) -> None:
@@ -229,13 +229,15 @@ class Service:
     # ---- wiring -----------------------------------------------------------
     def subscribe(self, name: str, depth: int = 1, lossless: bool = False) -> None:
         self._decls.append(
-            self.session.declare_subscriber(P.pattern(name), self.inbox.sample_callback(name, depth, lossless))
+            self.session.declare_subscriber(protocol.pattern(name), self.inbox.sample_callback(name, depth, lossless))
         )
 
     def serve(self, name: str, key_expr: str | None = None) -> None:
-        self._decls.append(self.session.declare_queryable(key_expr or P.pattern(name), self.inbox.query_callback(name)))
+        self._decls.append(
+            self.session.declare_queryable(key_expr or protocol.pattern(name), self.inbox.query_callback(name))
+        )
 
-    def publish(self, key_expr: str, msg: P.Message, block: bool = False) -> None:
+    def publish(self, key_expr: str, msg: protocol.Message, block: bool = False) -> None:
         import zenoh
 
         pub = self._pubs.get(key_expr)
@@ -244,19 +246,19 @@ class Service:
             pub = self._pubs[key_expr] = self.session.declare_publisher(key_expr, congestion_control=cc)
         pub.put(msg.encode())
 
-    def reply(self, item: Item, key_expr: str, msg: P.Message) -> None:
+    def reply(self, item: Item, key_expr: str, msg: protocol.Message) -> None:
         with item.query as q:
             q.reply(key_expr, msg.encode())
 
-    def reply_many(self, item: Item, replies: list[tuple[str, P.Message]]) -> None:
+    def reply_many(self, item: Item, replies: list[tuple[str, protocol.Message]]) -> None:
         with item.query as q:
             for k, m in replies:
                 q.reply(k, m.encode())
 
     def reply_error(self, item: Item, err: object) -> None:
-        field = err.field if isinstance(err, P.ProtocolError) else ""
+        field = err.field if isinstance(err, protocol.ProtocolError) else ""
         with item.query as q:
-            q.reply_err(P.ErrorReply(error=str(err)[:2048] or "error", field=field[:256]).encode())
+            q.reply_err(protocol.ErrorReply(error=str(err)[:2048] or "error", field=field[:256]).encode())
 
     def reject(self, item: Item, err: object) -> None:
         """Bad input: count and log it; a query also gets an error reply."""
@@ -266,13 +268,13 @@ class Service:
 
     def _serve_stats(self, query: Any) -> None:
         with query:
-            s = P.Stats(
+            s = protocol.Stats(
                 entity=self.entity,
                 instance=self.instance,
                 uptime_s=max(0.0, time.time() - self.started),
                 counters=tuple(self.counters.snapshot()),
             )
-            query.reply(P.key("stats", entity=self.entity, instance=self.instance), s.encode())
+            query.reply(protocol.key("stats", entity=self.entity, instance=self.instance), s.encode())
 
     def wait(self, seconds: float) -> bool:
         """Sleep unless stopped; True if stopped."""
@@ -298,8 +300,8 @@ def run_main(log: logging.Logger, body: Any) -> int:
 def query_envs(name: str, key_expr: str, known: list[int]) -> list[int]:
     """Env ids a query on template ``name`` asks for: a concrete key's one, or every known env a wildcard matches."""
     try:
-        return [P.env_of(name, key_expr)]
-    except P.ProtocolError:
+        return [protocol.env_of(name, key_expr)]
+    except protocol.ProtocolError:
         if "*" not in key_expr and "$" not in key_expr:
             raise
     import zenoh
@@ -307,13 +309,13 @@ def query_envs(name: str, key_expr: str, known: list[int]) -> list[int]:
     try:
         q = zenoh.KeyExpr(key_expr)
     except zenoh.ZError as e:
-        raise P.ProtocolError("key", f"{key_expr!r}: {e}") from None
-    return [e for e in known if q.intersects(zenoh.KeyExpr(P.key(name, env=e)))]
+        raise protocol.ProtocolError("key", f"{key_expr!r}: {e}") from None
+    return [e for e in known if q.intersects(zenoh.KeyExpr(protocol.key(name, env=e)))]
 
 
 def check_env_matches(what: str, key_env: int, payload_env: int) -> None:
     if key_env != payload_env:
-        raise P.ProtocolError(f"{what}.env", f"payload says env {payload_env}, key says env {key_env}")
+        raise protocol.ProtocolError(f"{what}.env", f"payload says env {payload_env}, key says env {key_env}")
 
 
 def add_common_args(p: Any) -> None:

@@ -15,7 +15,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.configs import DEFAULT_ENDPOINT, ZenohConfig, endpoints
 
 log = logging.getLogger("langcost.stack")
@@ -101,14 +101,14 @@ def session(zc: ZenohConfig, mode: str = "client") -> Iterator[Any]:
 
 def alive(sess: Any, entity: str | None = None, timeout: float = 1.0) -> list[tuple[str, str]]:
     """Live ``(entity, instance)`` tokens, optionally of one entity code."""
-    sel = P.pattern("alive", entity=entity) if entity else P.pattern("alive")
+    sel = protocol.pattern("alive", entity=entity) if entity else protocol.pattern("alive")
     out = []
     for reply in sess.liveliness().get(sel, timeout=timeout):
         if reply.ok is None:
             continue
         try:
-            parts = P.parse_key("alive", str(reply.ok.key_expr))
-        except P.ProtocolError:
+            parts = protocol.parse_key("alive", str(reply.ok.key_expr))
+        except protocol.ProtocolError:
             continue
         out.append((parts["entity"], parts["instance"]))
     return sorted(set(out))
@@ -136,12 +136,14 @@ class QueryFailed(RuntimeError):
     """A get that was answered with an error, or not at all."""
 
 
-def query(sess: Any, selector: str, request: P.Message | None, reply_cls: type[P.M], timeout: float) -> list[P.M]:
+def query(
+    sess: Any, selector: str, request: protocol.Message | None, reply_cls: type[protocol.M], timeout: float
+) -> list[protocol.M]:
     """One get; every ok reply decoded as ``reply_cls``. Error replies raise QueryFailed with their text."""
     kw: dict[str, Any] = {"timeout": timeout}
     if request is not None:
         kw["payload"] = request.encode()
-    out: list[P.M] = []
+    out: list[protocol.M] = []
     errors: list[str] = []
     for reply in sess.get(selector, **kw):
         if reply.ok is not None:
@@ -156,7 +158,7 @@ def query(sess: Any, selector: str, request: P.Message | None, reply_cls: type[P
 def error_text(payload: bytes) -> str:
     """The text of an error reply (an ErrorReply, or raw text from elsewhere)."""
     try:
-        e = P.ErrorReply.decode(payload)
+        e = protocol.ErrorReply.decode(payload)
         return e.error
-    except P.ProtocolError:
+    except protocol.ProtocolError:
         return payload[:300].decode("utf-8", "replace")

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from langcost.config import FrankaConfig, WorldConfig
-from langcost.stack import protocol as P
+from langcost.stack import protocol
 from langcost.stack.configs import SimConfig
 from langcost.world.interface import World, make_world
 from langcost.world.render import Frame
@@ -56,7 +56,7 @@ class SimCore:
         if not 0 <= env < self.n:
             raise StepError(f"unknown env {env}: this simulator runs envs 0-{self.n - 1}")
 
-    def command(self, cmd: P.Command) -> None:
+    def command(self, cmd: protocol.Command) -> None:
         """Take a command; it acts from the next step until replaced or the watchdog fires."""
         self.check_env(cmd.env)
         self.accel[cmd.env] = cmd.accel
@@ -67,7 +67,7 @@ class SimCore:
         """(N,) True where the last command is older than the watchdog allows."""
         return (self.tick - self.last_cmd_tick) > self.cfg.watchdog_ticks
 
-    def step(self) -> list[P.EnvState]:
+    def step(self) -> list[protocol.EnvState]:
         """Advance every env by dt; braking the ones whose commands went stale."""
         stale = self.stale()
         newly = stale & ~self.braked
@@ -84,11 +84,11 @@ class SimCore:
         self.newly_braked = np.flatnonzero(newly).tolist()
         return self.states()
 
-    def states(self, now: float | None = None) -> list[P.EnvState]:
+    def states(self, now: float | None = None) -> list[protocol.EnvState]:
         now = time.time() if now is None else now
         st = self.world.states
         return [
-            P.EnvState(
+            protocol.EnvState(
                 env=i,
                 tick=self.tick,
                 stamp=now,
@@ -108,11 +108,11 @@ class SimCore:
         """The camera's view of one environment."""
         return self.world.frame(env)
 
-    def camera(self, env: int, now: float | None = None) -> P.CameraFrame:
+    def camera(self, env: int, now: float | None = None) -> protocol.CameraFrame:
         self.check_env(env)
         f = self.frame(env)
         st = self.world.states[env]
-        return P.CameraFrame(
+        return protocol.CameraFrame(
             env=env,
             tick=self.tick,
             stamp=time.time() if now is None else now,
@@ -131,7 +131,7 @@ class SimCore:
             self.check_env(e)
         return list(dict.fromkeys(envs)) if envs else list(range(self.n))
 
-    def reset(self, req: P.ResetRequest) -> P.ResetReply:
+    def reset(self, req: protocol.ResetRequest) -> protocol.ResetReply:
         """New scenes ``seed + env`` for the listed envs (all if none), robots at their first start."""
         envs = self.targets(req.envs)
         if req.seed is not None:
@@ -147,19 +147,19 @@ class SimCore:
         self.world.set_positions(self.starts[idx], idx)
         for e in envs:
             self.trajectories[e].append(tuple(self.starts[e]))
-        return P.ResetReply(envs=tuple(envs), seeds=tuple(seeds))
+        return protocol.ResetReply(envs=tuple(envs), seeds=tuple(seeds))
 
-    def scene_info(self, env: int) -> P.SceneInfo:
+    def scene_info(self, env: int) -> protocol.SceneInfo:
         self.check_env(env)
         s = self.world.scenes[env]
         traj = np.asarray(self.trajectories[env], np.float32).reshape(-1, 2)
-        return P.SceneInfo(
+        return protocol.SceneInfo(
             env=env,
             tick=self.tick,
             scene_seed=int(s.seed),
             size_m=float(s.config.size_m),
             objects=tuple(
-                P.SceneObject(key=o.key, x=float(o.x), y=float(o.y), yaw_deg=int(o.yaw_deg)) for o in s.objects
+                protocol.SceneObject(key=o.key, x=float(o.x), y=float(o.y), yaw_deg=int(o.yaw_deg)) for o in s.objects
             ),
             start=(float(self.starts[env, 0]), float(self.starts[env, 1])),
             trajectory=traj,

@@ -22,7 +22,7 @@ WORLDS = ("2d", "franka")
 class World(Protocol):
     """N robots, each over its own scene, stepped together by dt."""
 
-    kind: str
+    name: str  # "2d" or "franka"
     states: np.ndarray  # (N, 4) x, y, vx, vy
     scenes: list[Scene]
 
@@ -37,14 +37,14 @@ class World(Protocol):
     def close(self) -> None: ...
 
 
-def check_world(kind: str) -> str:
-    if kind not in WORLDS:
-        raise ValueError(f"world: {kind!r} is not one of {WORLDS}")
-    return kind
+def check_world(name: str) -> str:
+    if name not in WORLDS:
+        raise ValueError(f"world: {name!r} is not one of {WORLDS}")
+    return name
 
 
 def make_world(
-    kind: str,
+    name: str,
     scenes: list[Scene],
     world: WorldConfig | None = None,
     franka: FrankaConfig | None = None,
@@ -55,7 +55,7 @@ def make_world(
     ``franka`` carries the Franka world's clutter and pose options; ``image_px`` the 2-D camera's
     resolution (None: the scene's own), since the Franka camera has its own.
     """
-    if check_world(kind) == "franka":
+    if check_world(name) == "franka":
         from langcost.franka.env import FrankaWorld
 
         return FrankaWorld(scenes, world, franka or FrankaConfig())

@@ -41,7 +41,7 @@ class World2D:
     serves every step) and its collision mask the exact footprint mask.
     """
 
-    kind = "2d"
+    name = "2d"
 
     def __init__(self, scenes: list[Scene], config: WorldConfig | None = None, image_px: int | None = None) -> None:
         if not scenes:

@@ -120,6 +120,7 @@ def test_datagen_writes_consistent_samples(tiny_dataset: Path) -> None:
     assert json.loads((tiny_dataset / "summary.json").read_text())["fingerprint"]
 
 
+@pytest.mark.slow
 def test_tiny_training_run_lowers_the_loss(tiny_dataset: Path, tmp_path: Path) -> None:
     meta = train(
         tiny_dataset,
@@ -241,6 +242,7 @@ def test_predictor_takes_the_reading_its_checkpoint_carries(tmp_path: Path) -> N
     assert all(o.reading == p.reading for o in out)
 
 
+@pytest.mark.slow
 def test_calibration_scores_each_reading_and_stores_the_best(tiny_dataset: Path, tmp_path: Path) -> None:
     from langcost.evaluation.calibrate import calibrate_mask_reading, store_mask_reading
     from langcost.model.inference import CostPredictor, MaskReading

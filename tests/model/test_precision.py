@@ -42,6 +42,7 @@ def test_shipped_model_in_bf16_agrees_with_fp32() -> None:
             assert np.abs(a.velocity - b.velocity).mean() < 0.02
 
 
+@pytest.mark.slow
 def test_tiny_bf16_training_run_lowers_the_loss_and_records_its_precision(tiny_dataset: Path, tmp_path: Path) -> None:
     torch.manual_seed(0)
     meta = train(

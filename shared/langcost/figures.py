@@ -1,4 +1,4 @@
-"""PNG figures behind ``langcost render`` and ``langcost predict``."""
+"""PNG figures behind ``langcost render`` and ``langcost predict`` (drawn with :mod:`langcost.drawing`)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 
 from langcost.config import Algorithm1Config, WorldConfig
+from langcost.drawing import PANEL_PX, caption, colorize, draw_path, draw_point, grid, save_png, upscale
 from langcost.rollout.episodes import EpisodeSpec, run_episodes
-from langcost.viz import PANEL_PX, caption, colorize, draw_path, draw_point, grid, save_png, upscale
+from langcost.world.interface import make_world
 from langcost.world.render import PixelMap, collision_mask, render_frame
 from langcost.world.scene import generate_scene
 
@@ -107,14 +108,13 @@ def franka_strip_png(
     predictor, seed: int, start_index: int, text: str, out: str | Path, steps: int = 150, frames: int = 5
 ) -> tuple[Path, dict]:
     """Camera frames of one Franka episode with the hand's path so far, and the cost map the planner used."""
-    from langcost.franka.env import FrankaWorld
     from langcost.planner.controller import BatchedController
     from langcost.world.render import mask_from_height
 
     cfg = WorldConfig()
     scene = generate_scene(seed, cfg)
     start = scene.starts[start_index % len(scene.starts)]
-    world = FrankaWorld([scene], cfg)
+    world = make_world("franka", [scene], cfg)
     try:
         world.set_positions(np.array([start]))
         frame = world.frame(0)

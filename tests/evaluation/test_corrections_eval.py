@@ -35,12 +35,14 @@ def hard_scene() -> Scene:
     return Scene(seed=7, objects=objs, starts=[(0.25, 0.205), (0.25, 0.295), (0.27, 0.205)], config=WorldConfig())
 
 
-def hard_tasks() -> list[runs.Task]:
+def hard_tasks() -> list[runs.CorrectionTask]:
     sc = hard_scene()
     goals = {g.type: g for g in sc.edge_goals() if g.object == "cheezit"}
     above, below = goals["above"], goals["below"]
     pairs = [(sc.starts[0], above), (sc.starts[1], below), (sc.starts[2], above)]
-    return [runs.Task(i, sc, 0, st, (g.x, g.y), g.type, g.object, False, 200) for i, (st, g) in enumerate(pairs)]
+    return [
+        runs.CorrectionTask(i, sc, 0, st, (g.x, g.y), g.type, g.object, False, 200) for i, (st, g) in enumerate(pairs)
+    ]
 
 
 def write_dataset(root: Path) -> Path:
@@ -178,6 +180,7 @@ def test_single_correction_in_the_franka_world(tmp_path: Path) -> None:
     json.dumps(res)
 
 
+@pytest.mark.franka
 def test_franka_variants_drop_tasks_that_clutter_or_a_turned_object_covers() -> None:
     from langcost.config import FrankaConfig
     from langcost.franka.assets import CLUTTER_ITEMS, clutter_positions, object_poses
@@ -203,6 +206,7 @@ def test_franka_variants_drop_tasks_that_clutter_or_a_turned_object_covers() -> 
     assert skipped == len(tasks)
 
 
+@pytest.mark.franka
 def test_a_goal_a_turned_object_covers_moves_to_the_same_side() -> None:
     from langcost.config import FrankaConfig
     from langcost.franka.assets import object_poses
@@ -222,6 +226,7 @@ def test_a_goal_a_turned_object_covers_moves_to_the_same_side() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.franka
 def test_report_quick(tmp_path: Path, tiny_dataset: Path) -> None:
     from langcost.evaluation.report import main
 

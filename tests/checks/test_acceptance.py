@@ -5,40 +5,40 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from langcost.checks import acceptance as A
+from langcost.checks import acceptance
 from langcost.geometry import footprint_distances, segment_clearance
 from langcost.world.scene import PlacedObject, Scene, generate_scene
 
 
 def test_chosen_scenes_are_the_first_with_the_named_goal() -> None:
-    seeds = A.choose_scenes(4, 0, "left_of", "bleach")
+    seeds = acceptance.choose_scenes(4, 0, "left_of", "bleach")
     assert seeds == sorted(seeds) and len(set(seeds)) == 4 and seeds[0] >= 0
     for s in range(seeds[-1] + 1):
         sc = generate_scene(s)
-        has = A.true_goal(sc, "left_of", "bleach") is not None
+        has = acceptance.true_goal(sc, "left_of", "bleach") is not None
         assert has == (s in seeds), s
     for s in seeds:
         sc = generate_scene(s)
         b = sc.object("bleach")
-        gx, gy = A.true_goal(sc, "left_of", "bleach")
+        gx, gy = acceptance.true_goal(sc, "left_of", "bleach")
         assert gx < b.x - b.half_extents[0] and gy == pytest.approx(b.y)
-    assert A.choose_scenes(2, seeds[1], "left_of", "bleach")[0] == seeds[1]
+    assert acceptance.choose_scenes(2, seeds[1], "left_of", "bleach")[0] == seeds[1]
     with pytest.raises(ValueError, match="have a"):
-        A.choose_scenes(1, 0, "left_of", "no-such-object", max_span=20)
+        acceptance.choose_scenes(1, 0, "left_of", "no-such-object", max_span=20)
 
 
 def test_true_goal_of_a_missing_object_is_none() -> None:
     sc = generate_scene(0)  # spam and mustard
-    assert A.true_goal(sc, "left_of", "bleach") is None
-    assert A.true_goal(sc, "above", "mustard") is not None
+    assert acceptance.true_goal(sc, "left_of", "bleach") is None
+    assert acceptance.true_goal(sc, "above", "mustard") is not None
 
 
 def test_scenes_go_on_envs_whose_reset_seed_is_not_negative() -> None:
-    assert A.reset_seed(7, 2) == 5
+    assert acceptance.reset_seed(7, 2) == 5
     with pytest.raises(ValueError, match="cannot go on env 1"):
-        A.reset_seed(0, 1)
+        acceptance.reset_seed(0, 1)
     seeds = [0, 0, 1, 2, 5, 0]
-    rounds = A.assign_rounds(seeds, 2)
+    rounds = acceptance.assign_rounds(seeds, 2)
     placed = [j for r in rounds for _, j in r]
     assert sorted(placed) == list(range(len(seeds)))  # every job once
     for r in rounds:
@@ -46,10 +46,10 @@ def test_scenes_go_on_envs_whose_reset_seed_is_not_negative() -> None:
         assert len(set(envs)) == len(envs)
         assert all(seeds[j] >= e for e, j in r)
     assert rounds[0] == [(0, 0), (1, 2)]
-    assert A.assign_rounds([3, 4, 5, 6, 7], 2) == [[(0, 0), (1, 1)], [(0, 2), (1, 3)], [(0, 4)]]
-    assert A.assign_rounds([], 2) == []
+    assert acceptance.assign_rounds([3, 4, 5, 6, 7], 2) == [[(0, 0), (1, 1)], [(0, 2), (1, 3)], [(0, 4)]]
+    assert acceptance.assign_rounds([], 2) == []
     with pytest.raises(ValueError):
-        A.assign_rounds([1], 0)
+        acceptance.assign_rounds([1], 0)
 
 
 def test_footprint_and_segment_clearance() -> None:
@@ -75,15 +75,17 @@ def _scene() -> Scene:
 
 
 def test_stay_away_goal_is_the_one_whose_route_passes_the_object() -> None:
-    t = A.choose_stay_away_goal(_scene(), "mustard")
+    t = acceptance.choose_stay_away_goal(_scene(), "mustard")
     assert t is not None and t.goal_object == "spam" and t.goal_type == "right_of"
     assert t.straight_clearance == 0.0 and t.start == (0.45, 0.25) and t.scene_seed == 5
-    assert A.choose_stay_away_goal(_scene(), "bleach") is None  # not in the scene
-    far = A.choose_stay_away_goal(_scene(), "mustard", min_length=1.0)
+    assert acceptance.choose_stay_away_goal(_scene(), "bleach") is None  # not in the scene
+    far = acceptance.choose_stay_away_goal(_scene(), "mustard", min_length=1.0)
     assert far is None  # every goal nearer than 1 m
-    near = A.choose_stay_away_goal(_scene(), "mustard", min_goal_clearance=0.1)  # spam's right edge is 8 cm off
+    near = acceptance.choose_stay_away_goal(
+        _scene(), "mustard", min_goal_clearance=0.1
+    )  # spam's right edge is 8 cm off
     assert near is None or near.goal_type != "right_of"
-    for t in A.choose_stay_away_scenes(3, 0, "mustard", max_clearance=0.03):
+    for t in acceptance.choose_stay_away_scenes(3, 0, "mustard", max_clearance=0.03):
         sc = generate_scene(t.scene_seed)
         assert t.goal_object != "mustard" and t.straight_clearance <= 0.03
         assert footprint_distances(sc.object("mustard"), np.array([t.goal]))[0] >= 0.06  # a goal away from it
@@ -103,26 +105,26 @@ def test_directive_summary() -> None:
     xy = np.vstack([pre, path, [[0.105, 0.1]] * 5])
     t = np.concatenate([[-1.0, -0.05], 0.1 * np.arange(1, len(xy) - 1)])
     ticks = np.arange(len(xy)) + 100
-    s = A.summarise_directive(t, xy, goal, 0.02, ticks)
+    s = acceptance.summarise_directive(t, xy, goal, 0.02, ticks)
     assert s["success"] and s["start_distance"] == pytest.approx(0.3)
     assert s["closest_distance"] == pytest.approx(0.0) and s["final_distance"] == pytest.approx(0.005)
     # within 2 cm after 28 of 30 steps of 1 cm
     assert s["steps_to_radius"] == 28 and s["time_to_radius_s"] == pytest.approx(2.8)
-    miss = A.summarise_directive(t, xy + 0.1, goal, 0.02)
+    miss = acceptance.summarise_directive(t, xy + 0.1, goal, 0.02)
     assert not miss["success"] and miss["time_to_radius_s"] is None and miss["closest_distance"] > 0.1
-    assert A.summarise_directive([], np.zeros((0, 2)), goal, 0.02)["samples"] == 0
+    assert acceptance.summarise_directive([], np.zeros((0, 2)), goal, 0.02)["samples"] == 0
 
 
 def test_held_within() -> None:
     goal = (0.0, 0.0)
     xy = np.array([[0.1, 0], [0.01, 0], [0.01, 0], [0.01, 0], [0.01, 0]])
     t = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
-    assert A.held_within(t, xy, goal, 0.02, 3.0)
-    assert not A.held_within(t, xy, goal, 0.02, 3.5)
-    assert not A.held_within(t[:4], xy[:4], goal, 0.02, 3.0)
+    assert acceptance.held_within(t, xy, goal, 0.02, 3.0)
+    assert not acceptance.held_within(t, xy, goal, 0.02, 3.5)
+    assert not acceptance.held_within(t[:4], xy[:4], goal, 0.02, 3.0)
     xy[3] = [0.05, 0]  # left the radius: the streak starts again
-    assert not A.held_within(t, xy, goal, 0.02, 1.5)
-    assert not A.held_within([], np.zeros((0, 2)), goal, 0.02, 1.0)
+    assert not acceptance.held_within(t, xy, goal, 0.02, 1.5)
+    assert not acceptance.held_within([], np.zeros((0, 2)), goal, 0.02, 1.0)
 
 
 def test_stay_away_summary_and_comparison() -> None:
@@ -140,15 +142,15 @@ def test_stay_away_summary_and_comparison() -> None:
     wide[:, 1] = 0.25 + (wide[:, 1] - 0.25) * 3
     wide[-1] = goal
     t = 0.1 * np.arange(len(close))
-    a = A.summarise_stay_away(t, close, sc, "mustard", goal, 0.02)
-    b = A.summarise_stay_away(t, wide, sc, "mustard", goal, 0.02)
+    a = acceptance.summarise_stay_away(t, close, sc, "mustard", goal, 0.02)
+    b = acceptance.summarise_stay_away(t, wide, sc, "mustard", goal, 0.02)
     assert a["reached"] and b["reached"]
     assert a["route_closest"] == pytest.approx(0.01, abs=1e-3) and b["route_closest"] > 0.03
-    c = A.compare_stay_away(a, b)
+    c = acceptance.compare_stay_away(a, b)
     assert c["increased"] and c["increase"] > 0.02 and c["reached_both"]
-    assert not A.compare_stay_away(b, a)["increased"]
-    none = A.summarise_stay_away([], np.zeros((0, 2)), sc, "mustard", goal, 0.02)
-    assert none["closest"] is None and not A.compare_stay_away(none, b)["increased"]
+    assert not acceptance.compare_stay_away(b, a)["increased"]
+    none = acceptance.summarise_stay_away([], np.zeros((0, 2)), sc, "mustard", goal, 0.02)
+    assert none["closest"] is None and not acceptance.compare_stay_away(none, b)["increased"]
 
 
 def test_run_summary_counts() -> None:
@@ -161,19 +163,19 @@ def test_run_summary_counts() -> None:
         {"comparison": {"increase": 0.02, "increased": True, "reached_both": True}},
         {"comparison": {"increase": -0.01, "increased": False, "reached_both": False}},
     ]
-    s = A.summarise_run(rows, stay, 2)
+    s = acceptance.summarise_run(rows, stay, 2)
     assert s["successes"] == 2 and s["scenes"] == 3 and s["passed"] and s["median_closest_distance"] == 0.01
     assert (
         s["stay_away_increased"] == 1 and s["stay_away_reached_both"] == 1 and s["median_stay_away_increase"] == 0.005
     )
-    assert not A.summarise_run(rows, [], 3)["passed"]
-    assert A.summarise_run([], [], 0)["success_rate"] == 0.0
+    assert not acceptance.summarise_run(rows, [], 3)["passed"]
+    assert acceptance.summarise_run([], [], 0)["success_rate"] == 0.0
 
 
 def test_cost_minimum_is_where_the_map_is_lowest_in_table_xy() -> None:
     c = np.ones((128, 128), np.float32)
     c[10:14, 100:104] = 0.0  # rows 10-13 (near the top: large y), cols 100-103 (large x)
-    x, y = A.cost_minimum_xy(c, 0.5)
+    x, y = acceptance.cost_minimum_xy(c, 0.5)
     assert x == pytest.approx(102 * 0.5 / 128, abs=1e-4) and y == pytest.approx(0.5 - 12 * 0.5 / 128, abs=1e-4)
-    assert A.cost_minimum_xy(np.zeros((0, 0)), 0.5) is None
-    assert A.compact_track(np.array([0.123]), np.array([[0.123456, 0.5]])) == [[0.12, 0.1235, 0.5]]
+    assert acceptance.cost_minimum_xy(np.zeros((0, 0)), 0.5) is None
+    assert acceptance.compact_track(np.array([0.123]), np.array([[0.123456, 0.5]])) == [[0.12, 0.1235, 0.5]]

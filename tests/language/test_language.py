@@ -87,6 +87,7 @@ def test_token_batch_pads_and_masks(encoder) -> None:
     assert float(x[0, int(m[0].sum()) :].abs().sum()) == 0.0
 
 
+@pytest.mark.slow
 def test_a_tiny_training_run_learns_and_round_trips(encoder, tmp_path) -> None:
     reader = train_intent(encoder, n=600, seed=0, epochs=8, hidden=64, progress=False)
     assert reader.meta["train_phrasings"]["type"] > 0.6  # far above the 1 in 14 of a guess
