@@ -8,6 +8,8 @@ Examples::
     lc-client envs --json
     lc-client status --env 0
     lc-client goal 0.4 0.1 --env 0        (lc-client goal --unset --env 0)
+    lc-client undo --env 0                # take back the latest correction of env 0
+    lc-client remove say-1a2b --json      # take one correction away by id, in every env that has it
     lc-client clear                       # drop every correction
     lc-client reset --seed 7
     lc-client watch --seconds 10
@@ -75,6 +77,15 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("clear", help="drop every correction (of --env, default all)")
     c.add_argument("--env", type=int, action="append")
 
+    u = sub.add_parser("undo", help="take back the latest acting correction of each env (--env, default all)")
+    u.add_argument("--env", type=int, action="append")
+    u.add_argument("--json", action="store_true")
+
+    rm = sub.add_parser("remove", help="take one correction away by its id (see `status`) in each env that has it")
+    rm.add_argument("id", help="the correction's id, as `status` and `say --json` show it")
+    rm.add_argument("--env", type=int, action="append", help="env (repeatable; default every env control runs)")
+    rm.add_argument("--json", action="store_true")
+
     r = sub.add_parser("reset", help="new scenes (seed + env) and robots back at their start")
     r.add_argument("--seed", type=int, default=None)
     r.add_argument("--env", type=int, action="append")
@@ -91,6 +102,25 @@ def build_parser() -> argparse.ArgumentParser:
     sa.add_argument("entity", nargs="?", choices=list(protocol.SERVICES))
     sa.add_argument("--json", action="store_true")
     return p
+
+
+def cmd_remove(cl: Client, a: argparse.Namespace) -> int:
+    """``undo`` / ``remove ID``: one line per env; nothing to remove is a no-op (exit 0, ``removed: 0``)."""
+    cid = a.id if a.cmd == "remove" else None
+    rep = cl.remove(a.env, cid)
+    if a.json:
+        print(json.dumps({"removed": rep.removed, "envs": [protocol.to_plain(r) for r in rep.envs]}, indent=2))
+        return 0
+    for r in rep.envs:
+        left = ", ".join(r.active) or "none"
+        if r.removed is not None:
+            print(f"env {r.env}: removed {r.removed} (still acting: {left})")
+        elif cid is None:
+            print(f"env {r.env}: nothing to undo")
+        else:
+            print(f"env {r.env}: no acting correction {cid} (acting: {left})")
+    print(f"{rep.removed} removed")
+    return 0
 
 
 def fmt_status(st: protocol.Status) -> str:
@@ -212,6 +242,8 @@ def run(cl: Client, a: argparse.Namespace) -> int:
         envs = cl.clear(a.env)
         print(f"cleared envs {envs}")
         return 0
+    if a.cmd in ("undo", "remove"):
+        return cmd_remove(cl, a)
     if a.cmd == "reset":
         rep = cl.reset(a.seed, a.env)
         print(f"reset envs {list(rep.envs)} to scene seeds {list(rep.seeds)}")

@@ -5,8 +5,8 @@ lc/env/{id}/observation (collision masks from perception) and
 lc/env/{id}/lcost (applied once per correction id, in order, the moment it
 arrives); publishes lc/env/{id}/cmd and lc/env/{id}/status (mode, corrections
 in order with when each was applied, distance to goal, reached). Serves
-lc/env/{id}/goal, lc/env/{id}/status, lc/env/{id}/costmap and
-lc/control/clear. Without --envs / LC_CONTROL_ENVS it controls every env the
+lc/env/{id}/goal, lc/env/{id}/status, lc/env/{id}/costmap,
+lc/control/clear and lc/control/remove (undo). Without --envs / LC_CONTROL_ENVS it controls every env the
 simulator announces (lc/alive/env/*).
 """
 
@@ -101,6 +101,13 @@ class ControlService:
                 envs = core.clear(req.envs)
                 svc.log.info("cleared corrections of envs %s", envs)
                 svc.reply(item, protocol.key("clear"), protocol.EnvList(envs=tuple(envs)))
+            elif item.tag == "remove":
+                req = protocol.RemoveRequest.decode(item.payload)
+                results = core.remove(req.envs, req.id)
+                for res in results:
+                    if res.removed is not None:
+                        svc.log.info("env %d: removed %s", res.env, res.removed)
+                svc.reply(item, protocol.key("remove"), protocol.RemoveReply(envs=tuple(results)))
             elif item.tag in ("status", "costmap"):
                 protocol.expect_empty(item.payload, protocol.KEY_TEMPLATES[item.tag])
                 envs = query_envs(item.tag, item.key, core.envs)
@@ -154,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
                 ("lcost", cfg.lcost_queue, True),
             ):
                 svc.subscribe(name, depth=depth, lossless=lossless)
-            for name in ("goal", "clear", "status", "costmap"):
+            for name in ("goal", "clear", "remove", "status", "costmap"):
                 svc.serve(name)
             try:
                 for obs in query(svc.session, protocol.pattern("latest"), None, protocol.Observation, timeout=2.0):

@@ -109,6 +109,21 @@ def test_clear_drops_corrections_and_keeps_the_task() -> None:
     assert {h["state"] for h in st.history} == {"cleared"}
 
 
+def test_remove_takes_back_the_latest_or_a_named_correction() -> None:
+    st = CorrectionState(task_goal=(0.1, 0.1))
+    st.apply(lc("c1"))
+    st.apply(lc("g", mask=path_mask()))
+    st.apply(lc("c2"))
+    v = st.version
+    assert st.live_ids == ["c1", "g", "c2"]
+    assert st.remove() == "c2" and st.version > v  # undo: the latest still acting
+    assert st.remove("g") == "g" and st.directive is None and st.task_active  # the task is back at once
+    assert st.remove("g") is None and st.remove("nope") is None  # nothing matching changes nothing
+    assert st.live_ids == ["c1"] and [c.id for c in st.constraints] == ["c1"]
+    assert [h["state"] for h in st.history] == ["active", "removed", "removed"]
+    assert st.remove() == "c1" and st.remove() is None and st.mode == "task"
+
+
 def test_composed_maps_put_each_term_in_its_channel() -> None:
     st = CorrectionState(cfg=Algorithm1Config(goal_geodesic_off_factor=0.0), task_goal=(0.1, 0.1))  # C as predicted
     st.apply(lc("away", position=0.3))

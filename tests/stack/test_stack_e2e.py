@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import signal
@@ -157,6 +158,16 @@ def test_client_commands(stack: LocalStack, client: Client, tmp_path: Path) -> N
     assert r.returncode == 0 and len(__import__("json").loads(r.stdout)) == N_ENVS
     r = run_client(stack, "clear")
     assert r.returncode == 0 and all(s.active == () for s in client.statuses())
+    r = run_client(stack, "undo", "--json")  # nothing acts: a no-op, not a failure
+    assert r.returncode == 0 and json.loads(r.stdout)["removed"] == 0, r.stdout + r.stderr
+    said = client.say("go slower", [0, 1], timeout=15)
+    assert said.applied == 2
+    r = run_client(stack, "remove", "no-such-id", "--env", "0")
+    assert r.returncode == 0 and f"acting: {said.id}" in r.stdout, r.stdout + r.stderr
+    r = run_client(stack, "undo", "--env", "0")
+    assert r.returncode == 0 and f"env 0: removed {said.id}" in r.stdout and "1 removed" in r.stdout, r.stdout
+    st0, st1 = client.statuses([0, 1])
+    assert st0.active == () and st0.correction(said.id).state == "removed" and st1.active == (said.id,)
     r = run_client(stack, "goal", "--unset", "--env", "1")
     assert r.returncode == 0 and client.statuses([1])[0].goal is None
     r = run_client(stack, "alive", "inference")

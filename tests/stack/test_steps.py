@@ -362,6 +362,24 @@ def test_goal_clear_and_distance() -> None:
         core.clear((7,))
 
 
+def test_remove_undoes_per_env_and_reports_what_still_acts() -> None:
+    core = control()
+    core.on_state(state(0))
+    core.on_lcost(lcost(0, "c1", "constraint"))
+    core.on_lcost(lcost(0, "d1", "goal"))
+    core.changed.clear()
+    undo = core.remove(())
+    assert [(r.env, r.removed, r.active) for r in undo] == [(0, "d1", ("c1",)), (1, None, ())]
+    assert core.changed == {0}
+    st = core.status(0)
+    assert st.active == ("c1",) and [c.state for c in st.corrections] == ["active", "removed"] and st.mode == "idle"
+    named = core.remove((0,), "zzz")
+    assert named[0].removed is None and named[0].active == ("c1",)  # an unknown id names what acts
+    assert core.remove((0,), "c1")[0].removed == "c1" and core.status(0).active == ()
+    with pytest.raises(StepError, match="unknown env 7"):
+        core.remove((7,))
+
+
 def test_step_waits_for_all_states_or_the_timeout_and_holds_unobserved_envs() -> None:
     core = control()
     assert not core.due()

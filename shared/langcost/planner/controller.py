@@ -62,6 +62,9 @@ class BatchedController:
     def clear(self, env: int) -> None:
         self.corrections[env].clear()
 
+    def remove(self, env: int, cid: str | None = None) -> str | None:
+        return self.corrections[env].remove(cid)
+
     def set_collision(self, env: int, collision: np.ndarray) -> None:
         self.collision[env] = collision
         self._versions[env] = -1

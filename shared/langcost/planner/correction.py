@@ -230,6 +230,33 @@ class CorrectionState:
                 h["state"] = "cleared"
         self.version += 1
 
+    @property
+    def live_ids(self) -> list[str]:
+        """Ids of the corrections acting now, oldest first (constraints, then the directive)."""
+        live = {c.id for c in self.constraints} | ({self.directive.id} if self.directive is not None else set())
+        return [h["id"] for h in self.history if h["id"] in live]
+
+    def remove(self, cid: str | None = None) -> str | None:
+        """Take one acting correction away (``None``: the latest); returns its id, or None if none acts.
+
+        Removing the directive hands the robot back to its task at once, as reaching it would; removing a
+        constraint drops its map. The history keeps the entry as ``removed``.
+        """
+        live = self.live_ids
+        if not live or (cid is not None and cid not in live):
+            return None
+        cid = live[-1] if cid is None else cid
+        if self.directive is not None and self.directive.id == cid:
+            self.directive = None
+            self.directive_reached = False
+        else:
+            self.constraints = [c for c in self.constraints if c.id != cid]
+        for h in self.history:
+            if h["id"] == cid:
+                h["state"] = "removed"
+        self.version += 1
+        return cid
+
     def update(self, language_cost_at_robot: float) -> bool:
         """Called every control step with L(s_t); returns True if the directive just finished."""
         if self.directive is None or language_cost_at_robot - self.directive_floor >= self.cfg.eps:

@@ -293,6 +293,15 @@ class Client:
             raise QueryFailed("control did not answer lc/control/clear")
         return list(got[0].envs)
 
+    def remove(self, envs: list[int] | None, cid: str | None = None, timeout: float = 2.0) -> protocol.RemoveReply:
+        """Take one acting correction away per env: ``cid``, or the latest (undo). Nothing to remove is no error."""
+        self.require("control", "start it with `langcost control`")
+        req = protocol.RemoveRequest(envs=tuple(envs or ()), id=cid)
+        got = query(self.s, protocol.key("remove"), req, protocol.RemoveReply, timeout)
+        if not got:
+            raise QueryFailed("control did not answer lc/control/remove")
+        return protocol.RemoveReply(envs=tuple(r for rep in got for r in rep.envs))
+
     def reset(self, seed: int | None, envs: list[int] | None, timeout: float = 5.0) -> protocol.ResetReply:
         self.require("sim", "start it with `langcost sim`")
         got = query(

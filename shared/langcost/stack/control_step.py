@@ -138,6 +138,18 @@ class ControlCore:
         self.changed.update(targets)
         return targets
 
+    def remove(self, envs: tuple[int, ...], cid: str | None = None) -> list[protocol.Removal]:
+        """Take one acting correction away per env (``cid``, or the latest); the plan changes at the next tick."""
+        targets = list(dict.fromkeys(envs)) if envs else list(self.envs)
+        rows = [self._row(e) for e in targets]
+        out = []
+        for e, r in zip(targets, rows, strict=True):
+            got = self.ctrl.remove(r, cid)
+            if got is not None:
+                self.changed.add(e)
+            out.append(protocol.Removal(env=e, removed=got, active=tuple(self.ctrl.corrections[r].live_ids)))
+        return out
+
     # ---- the loop -----------------------------------------------------------
     def due(self, now: float | None = None) -> bool:
         """Plan once every env has a new state, or once the step timeout passed with some."""

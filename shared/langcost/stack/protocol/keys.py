@@ -32,6 +32,7 @@ KEY_TEMPLATES: dict[str, str] = {
     "reset": "lc/sim/reset",
     "capture": "lc/sim/capture",
     "clear": "lc/control/clear",
+    "remove": "lc/control/remove",
     "latest": "lc/perception/latest/{env}",
     "alive": "lc/alive/{entity}/{instance}",
     "stats": "lc/stats/{entity}/{instance}",

@@ -39,7 +39,7 @@ SIZE_M = Float(0.0, 100.0, lo_open=True)
 CORRECTION_ID = Str(64, 1, regex=r"^[A-Za-z0-9_.:-]+$")
 KINDS = ("constraint", "goal")
 MODES = ("idle", "task", "directive", "language_goal")
-CORRECTION_STATES = ("active", "done", "cleared", "replaced")
+CORRECTION_STATES = ("active", "done", "cleared", "replaced", "removed")
 RGB = Arr(("uint8",), 3, fixed={2: 3}, square=True)
 MAP_F32 = Arr(("float32",), 2, square=True)
 MAP_U8 = Arr(("uint8",), 2, square=True)
@@ -150,7 +150,7 @@ class CorrectionInfo(Message):
     kind: str = fld(Str(choices=KINDS))
     state: str = fld(
         Str(choices=CORRECTION_STATES),
-        doc="active, done (directive reached), replaced (by a newer directive) or cleared",
+        doc="active, done (directive reached), replaced (by a newer directive), cleared or removed",
     )
     said_stamp: float = fld(STAMP, default=0.0)
     received_stamp: float = fld(STAMP, default=0.0, doc="control clock when the lcost arrived")
@@ -331,6 +331,35 @@ class ClearRequest(Message):
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
+class RemoveRequest(Message):
+    """``lc/control/remove``: take one acting correction away in each listed env (empty: all); reply RemoveReply."""
+
+    TYPE: ClassVar[str] = "remove"
+    envs: tuple[int, ...] = fld(List(ENV, MAX_ENVS_PER_REQUEST), default=(), doc="empty: every env this control runs")
+    id: str | None = fld(Opt(CORRECTION_ID), default=None, doc="the correction to remove; null: the latest acting one")
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class Removal(Message):
+    """What a remove did in one env."""
+
+    TYPE: ClassVar[str] = "removal"
+    env: int = fld(ENV)
+    removed: str | None = fld(Opt(CORRECTION_ID), doc="id taken away, or null when nothing matched")
+    active: tuple[str, ...] = fld(List(CORRECTION_ID), doc="ids still acting in this env, oldest first")
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class RemoveReply(Message):
+    TYPE: ClassVar[str] = "remove_reply"
+    envs: tuple[Removal, ...] = fld(List(Nested(Removal), MAX_ENVS_PER_REQUEST), doc="one per targeted env")
+
+    @property
+    def removed(self) -> int:
+        return sum(r.removed is not None for r in self.envs)
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
 class CostMaps(Message):
     """``lc/env/{env}/costmap``: the maps control plans with now."""
 
@@ -381,6 +410,7 @@ KEY_MESSAGES: dict[str, tuple[type[Message] | None, type[Message] | None]] = {
     "reset": (ResetRequest, ResetReply),
     "capture": (CaptureRequest, EnvList),
     "clear": (ClearRequest, EnvList),
+    "remove": (RemoveRequest, RemoveReply),
     "latest": (None, Observation),
     "alive": (None, None),
     "stats": (None, Stats),
@@ -409,6 +439,9 @@ MESSAGES: dict[str, type[Message]] = {
         EnvList,
         GoalRequest,
         ClearRequest,
+        RemoveRequest,
+        Removal,
+        RemoveReply,
         CostMaps,
         Counter,
         Stats,
