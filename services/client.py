@@ -51,7 +51,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True)
 
     s = sub.add_parser("say", help="send a correction to live envs and wait until control applies it")
-    s.add_argument("text", nargs="+", help="the correction, e.g. 'go to the left of the bleach'")
+    s.add_argument(
+        "text",
+        nargs="+",
+        help="the correction, e.g. 'go to the left of the bleach'; a compound text "
+        "('go above the spam, then slow down') applies as its parts, in order, one ack per part per env",
+    )
     s.add_argument("--env", type=int, action="append", help="target env (repeatable; default every live env)")
     s.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for acks and application (default 10)")
     s.add_argument("--json", action="store_true", help='print {"id", "acks": [{"env", "kind", "ok", "error"}, ...]}')
@@ -138,15 +143,18 @@ def print_say(res: SayResult, as_json: bool) -> None:
     if as_json:
         print(json.dumps(res.as_dict(), indent=2))
         return
+    compound = len({a.part for a in res.acks}) > 1
     for a in res.acks:
+        head = f"env {a.env} part {a.part} {a.part_text!r}" if compound else f"env {a.env}"
         if a.ok:
             applied = "" if a.applied_ms is None else f", applied after {a.applied_ms:.0f} ms"
-            print(f"env {a.env}: ok {a.kind} (inference {a.latency_ms:.0f} ms{applied})")
+            waits = f", after {a.waits_for} is done" if a.waits_for else ""
+            print(f"{head}: ok {a.kind} (inference {a.latency_ms:.0f} ms{applied}{waits})")
         else:
-            print(f"env {a.env}: FAILED: {a.error}")
+            print(f"{head}: FAILED: {a.error}")
     if not res.acks:
         print(f"correction {res.id}: no environment to correct")
-    elif len(res.acks) > 1:
+    elif len(res.acks) > 1 or compound:
         print(res.summary())
 
 

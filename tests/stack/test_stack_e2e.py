@@ -132,6 +132,28 @@ def test_a_second_correction_stacks_in_order(stack: LocalStack, client: Client) 
             assert st.mode in ("language_goal", "directive")
 
 
+def test_a_compound_text_applies_as_its_parts_and_the_later_part_waits_for_the_goal(
+    stack: LocalStack, client: Client
+) -> None:
+    client.clear(None)
+    rc, out = say_json(stack, "go up, then go slower, then make me a coffee", "--env", "0", "--env", "1")
+    assert rc == 0, out
+    parts = {(a["env"], a["part"]): a for a in out["acks"]}
+    assert sorted(parts) == [(0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2)]
+    for e in (0, 1):
+        up, slow, coffee = parts[(e, 0)], parts[(e, 1)], parts[(e, 2)]
+        assert up["ok"] and up["part_text"] == "go up" and up["id"] == f"{out['id']}.0", up
+        assert slow["ok"] and slow["part_text"] == "go slower", slow
+        if up["kind"] == "goal":  # the constraint runs once the robot has gone up
+            assert slow["waits_for"] == up["id"], slow
+        assert not coffee["ok"] and "not a correction" in coffee["error"], coffee  # refused alone
+    assert "part 0 'go up': 2 applied" in out["summary"] and "part 2 'make me a coffee': 0 applied" in out["summary"]
+    for st in client.statuses([0, 1]):
+        states = {c.id: c.state for c in st.corrections}
+        assert states[f"{out['id']}.0"] in ("active", "done") and f"{out['id']}.2" not in states, states
+        assert states[f"{out['id']}.1"] in ("waiting", "active"), states
+
+
 def test_unknown_env_is_named(stack: LocalStack) -> None:
     r = run_client(stack, "say", "go left", "--env", "0", "--env", "99", "--timeout", "15")
     assert r.returncode == 0, r.stdout + r.stderr  # one env applied it

@@ -282,6 +282,29 @@ def test_fmt_envs() -> None:
 # ---- control ------------------------------------------------------------------------------
 
 
+def test_a_compound_text_is_answered_part_by_part_and_later_parts_wait_for_the_goal_before_them() -> None:
+    core, fp = inference(2)
+    core.on_observation(obs(0, objects=("bleach",)))
+    [ans] = core.answer([req("c1", "go to the left of the bleach, then go slower", (0, 1))])
+    acks = ans.reply.acks
+    assert [(a.env, a.part, a.id) for a in acks] == [(0, 0, "c1.0"), (1, 0, "c1.0"), (0, 1, "c1.1"), (1, 1, "c1.1")]
+    assert acks[0].ok and acks[0].kind == "goal" and acks[0].part_text == "go to the left of the bleach"
+    assert not acks[1].ok and "no bleach bottle in view" in (acks[1].error or "")  # refused alone
+    assert acks[2].ok and acks[2].waits_for == "c1.0" and acks[2].part_text == "go slower"
+    assert acks[3].ok and acks[3].waits_for is None  # env 1 has no goal part to wait for
+    assert [(lc.env, lc.id, lc.after) for lc in ans.lcosts] == [
+        (0, "c1.0", None),
+        (0, "c1.1", "c1.0"),
+        (1, "c1.1", None),
+    ]
+    assert ans.reply.id == "c1" and sorted(fp.calls) == [("go slower", 2), ("go to the left of the bleach", 1)]
+    [one] = core.answer([req("c2", "go up, then make me a coffee", (0,))])
+    assert [(a.part, a.ok) for a in one.reply.acks] == [(0, True), (1, False)]
+    assert "not a correction" in (one.reply.acks[1].error or "")
+    [single] = core.answer([req("c3", "go slower", (0,))])
+    assert [(a.id, a.part, a.part_text, a.waits_for) for a in single.reply.acks] == [("c3", 0, "go slower", None)]
+
+
 def control(envs: list[int] | None = None) -> ControlCore:
     t = [1000.0]
     core = ControlCore(
@@ -378,6 +401,34 @@ def test_remove_undoes_per_env_and_reports_what_still_acts() -> None:
     assert core.remove((0,), "c1")[0].removed == "c1" and core.status(0).active == ()
     with pytest.raises(StepError, match="unknown env 7"):
         core.remove((7,))
+
+
+def test_a_part_after_a_goal_waits_until_the_goal_is_done() -> None:
+    core = control()
+    core.on_state(state(0))
+    core.set_goal(0, (0.4, 0.4))
+    core.on_lcost(lcost(0, "s.0", "goal"))
+    kind, new = core.on_lcost(lcost(0, "s.1", "constraint").replace(after="s.0"))
+    assert new and kind == "constraint"
+    assert core.on_lcost(lcost(0, "s.1", "constraint").replace(after="s.0")) == ("constraint", False)  # once
+    st = core.status(0)
+    assert st.active == ("s.0",) and [(c.id, c.state) for c in st.corrections] == [
+        ("s.0", "active"),
+        ("s.1", "waiting"),
+    ]
+    assert core.ctrl.corrections[0].constraints == []
+    core.ctrl.corrections[0].update(0.0)  # the robot reaches the directive: Algorithm 1 hands back to the task
+    assert core.release(0) == ["s.1"]
+    st = core.status(0)
+    assert st.active == ("s.1",) and st.correction("s.0").state == "done"
+    core.on_lcost(lcost(0, "t.0", "goal"))
+    core.on_lcost(lcost(0, "t.1", "goal").replace(after="t.0"))
+    core.on_lcost(lcost(0, "t.2", "constraint").replace(after="t.1"))  # waits for a goal that itself waits
+    assert [w.id for w, _ in core.waiting[0]] == ["t.1", "t.2"]
+    core.remove((0,), "t.0")  # taking the goal away releases what waited for it, in order
+    assert core.status(0).active == ("s.1", "t.1") and [w.id for w, _ in core.waiting[0]] == ["t.2"]
+    core.clear((0,))
+    assert core.waiting[0] == [] and core.status(0).active == ()
 
 
 def test_step_waits_for_all_states_or_the_timeout_and_holds_unobserved_envs() -> None:

@@ -33,10 +33,18 @@ class EnvResult:
     applied_ms: float | None = None  # said -> control applied (control's clock)
     info: protocol.CorrectionInfo | None = None
     reading: str = ""  # how inference read the text: "left_of bleach", "slower"
+    cid: str = ""  # the id control applies it under (ID.K for part K of a compound text)
+    part: int = 0
+    part_text: str = ""
+    waits_for: str | None = None  # the goal part this one runs after
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "env": self.env,
+            "id": self.cid,
+            "part": self.part,
+            "part_text": self.part_text,
+            "waits_for": self.waits_for,
             "kind": self.kind,
             "ok": self.ok,
             "error": self.error,
@@ -67,19 +75,23 @@ class SayResult:
 
     def refusals(self) -> dict[str, list[int]]:
         """Reason -> envs, the env's own number taken out of the reason so that equal reasons group."""
-        out: dict[str, list[int]] = {}
-        for a in self.acks:
-            if not a.ok:
-                why = a.error or "no reason given"
-                prefix = f"env {a.env}: "
-                out.setdefault(why[len(prefix) :] if why.startswith(prefix) else why, []).append(a.env)
-        return out
+        return group_refusals(self.acks)
 
     def summary(self) -> str:
-        """``6 applied, 10 refused: no bleach bottle in view``."""
-        parts = [f"{self.applied} applied"]
-        parts += [f"{len(envs)} refused: {why}" for why, envs in self.refusals().items()]
-        return ", ".join(parts)
+        """``6 applied, 10 refused: no bleach bottle in view``; per part for a compound text."""
+        by_part: dict[int, list[EnvResult]] = {}
+        for a in self.acks:
+            by_part.setdefault(a.part, []).append(a)
+        if len(by_part) <= 1:
+            return self._split(self.acks)
+        return "; ".join(f"part {k} {acks[0].part_text!r}: {self._split(acks)}" for k, acks in sorted(by_part.items()))
+
+    @staticmethod
+    def _split(acks: list[EnvResult]) -> str:
+        refused = group_refusals(acks)
+        return ", ".join(
+            [f"{sum(a.ok for a in acks)} applied"] + [f"{len(e)} refused: {w}" for w, e in refused.items()]
+        )
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -93,6 +105,17 @@ class SayResult:
             "inference_ms": round(self.reply.inference_ms, 3) if self.reply else None,
             "acks": [a.as_dict() for a in self.acks],
         }
+
+
+def group_refusals(acks: list[EnvResult]) -> dict[str, list[int]]:
+    """Reason -> envs, the env's own number taken out of the reason so that equal reasons group."""
+    out: dict[str, list[int]] = {}
+    for a in acks:
+        if not a.ok:
+            why = a.error or "no reason given"
+            prefix = f"env {a.env}: "
+            out.setdefault(why[len(prefix) :] if why.startswith(prefix) else why, []).append(a.env)
+    return out
 
 
 def new_id() -> str:
@@ -145,25 +168,24 @@ class Client:
             id=cid or new_id(), text=text, envs=tuple(targets), stamp=time.time(), preview=preview
         )
         res = SayResult(id=req.id, text=text, said=req.stamp)
-        seen: dict[int, protocol.CorrectionInfo] = {}
+        seen: dict[tuple[int, str], protocol.CorrectionInfo] = {}
         lock = threading.Lock()
         done = threading.Event()
-        want: set[int] = set(targets)
+        want: set[tuple[int, str]] = set()  # (env, correction id): known once inference has acked
+        prefix = req.id[:60] + "."
 
         def on_status(sample: Any) -> None:
             try:
                 st = protocol.Status.decode(sample.payload.to_bytes())
             except protocol.ProtocolError:
                 return
-            c = st.correction(req.id)
-            if c is None:
-                return
             with lock:
-                if st.env in want and st.env not in seen:
-                    seen[st.env] = c
-                    if want <= set(seen):
-                        res.seen_all = time.time()
-                        done.set()
+                for c in st.corrections:
+                    if c.id == req.id or c.id.startswith(prefix):
+                        seen.setdefault((st.env, c.id), c)
+                if want and want <= set(seen):
+                    res.seen_all = res.seen_all or time.time()
+                    done.set()
 
         sub = self.s.declare_subscriber(protocol.pattern("status"), on_status) if wait_applied and not preview else None
         try:
@@ -187,27 +209,42 @@ class Client:
                 res.acks = [EnvResult(e, False, error=why) for e in targets]
                 return res
             res.reply = rep = protocol.CorrectReply.decode(r.ok.payload.to_bytes())
-            by_env = {a.env: a for a in rep.acks}
-            for e in targets:
-                a = by_env.get(e)
-                if a is None:
-                    res.acks.append(EnvResult(e, False, error=f"inference sent no ack for env {e}"))
-                else:
-                    res.acks.append(EnvResult(e, a.ok, a.kind, a.error, a.latency_ms, reading=a.reading))
+            for a in rep.acks:
+                if a.env in targets:
+                    res.acks.append(
+                        EnvResult(
+                            a.env,
+                            a.ok,
+                            a.kind,
+                            a.error,
+                            a.latency_ms,
+                            reading=a.reading,
+                            cid=a.id or req.id,
+                            part=a.part,
+                            part_text=a.part_text or text,
+                            waits_for=a.waits_for,
+                        )
+                    )
+            acked = {a.env for a in res.acks}
+            res.acks += [
+                EnvResult(e, False, error=f"inference sent no ack for env {e}", cid=req.id, part_text=text)
+                for e in targets
+                if e not in acked
+            ]
             if not wait_applied or preview:
                 return res
             with lock:
-                want = {a.env for a in res.acks if a.ok}
+                want = {(a.env, a.cid) for a in res.acks if a.ok}
                 if want <= set(seen):
                     done.set()
             while not done.is_set() and time.monotonic() < deadline:
                 if done.wait(min(0.5, max(0.0, deadline - time.monotonic()))):
                     break
-                self._poll_applied(req.id, want, seen, lock, done, res)
+                self._poll_applied(want, seen, lock, done, res)
             for a in res.acks:
                 if not a.ok:
                     continue
-                c = seen.get(a.env)
+                c = seen.get((a.env, a.cid))
                 if c is None:
                     a.ok = False
                     a.error = f"not applied by control within {timeout:g} s (is control running? lc/alive/control/*)"
@@ -222,16 +259,15 @@ class Client:
 
     def _poll_applied(
         self,
-        cid: str,
-        want: set[int],
-        seen: dict[int, protocol.CorrectionInfo],
+        want: set[tuple[int, str]],
+        seen: dict[tuple[int, str], protocol.CorrectionInfo],
         lock: threading.Lock,
         done: threading.Event,
         res: SayResult,
     ) -> None:
         """Ask control directly, in case a status publication was missed."""
         with lock:
-            missing = sorted(want - set(seen))
+            missing = sorted({e for e, _ in want - set(seen)})
         if not missing:
             return
         sel = protocol.pattern("status") if len(missing) > 4 else None
@@ -239,10 +275,11 @@ class Client:
         for s in sels:
             try:
                 for st in query(self.s, s, None, protocol.Status, timeout=0.5):
-                    c = st.correction(cid)
-                    if c is not None and st.env in want:
-                        with lock:
-                            seen.setdefault(st.env, c)
+                    for env, cid in want:
+                        c = st.correction(cid) if env == st.env else None
+                        if c is not None:
+                            with lock:
+                                seen.setdefault((env, cid), c)
             except (QueryFailed, protocol.ProtocolError):
                 pass
         with lock:

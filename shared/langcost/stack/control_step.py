@@ -5,6 +5,9 @@ in; commands and statuses go out. A language cost is applied once per
 correction id (Algorithm 1's no-op on repeats), the moment it arrives, and its
 timestamps are kept so a status can say when each correction took effect.
 An env without a collision mask yet is held still rather than planned blind.
+A language cost that comes ``after`` a goal correction (a later part of a
+compound text) waits, listed as ``waiting``, until that goal is done (or
+reached, or taken away), and is applied then.
 """
 
 from __future__ import annotations
@@ -60,6 +63,7 @@ class ControlCore:
         self.meta: list[dict[str, dict[str, float]]] = [{} for _ in range(n)]
         self.changed: set[int] = set()
         self.steps = 0
+        self.waiting: list[list[tuple[LanguageCost, str]]] = [[] for _ in range(n)]  # (cost, the id it waits for)
 
     # ---- inputs -------------------------------------------------------------
     def _row(self, env: int) -> int:
@@ -74,6 +78,7 @@ class ControlCore:
         if old is not None and old.scene_seed != st.scene_seed:
             # a new scene: its old corrections and mask mean nothing here
             self.ctrl.clear(r)
+            self.waiting[r].clear()
             self.ctrl.set_collision(r, np.zeros((self.cfg.map_px,) * 2, np.float32))
             self.ctrl.reset_plan([r])
             self.observed[r] = False
@@ -108,10 +113,9 @@ class ControlCore:
             mask=(resize_map(msg.mask, px, nearest=True) > 0.5).astype(np.float32),
             assigned_kind=msg.kind,
         )  # inference classified at the model's resolution; do not redo it here
-        if msg.id in corr.applied_ids:
+        if msg.id in corr.applied_ids or any(w.id == msg.id for w, _ in self.waiting[r]):
             return lc.kind(corr.cfg), False
         received = self.clock() if received is None else received
-        kind = self.ctrl.apply(r, lc)
         self.meta[r][msg.id] = {
             "said": msg.said_stamp,
             "received": received,
@@ -120,7 +124,29 @@ class ControlCore:
             "published": msg.published_stamp,
         }
         self.changed.add(msg.env)
-        return kind, True
+        if msg.after is not None and self._holds(r, msg.after):
+            self.waiting[r].append((lc, msg.after))
+            return lc.kind(corr.cfg), True
+        return self.ctrl.apply(r, lc), True
+
+    def _holds(self, r: int, goal_id: str) -> bool:
+        """True while the goal correction ``goal_id`` still stands in the way: acting and not reached, or waiting."""
+        corr = self.ctrl.corrections[r]
+        if corr.directive is not None and corr.directive.id == goal_id and not corr.directive_reached:
+            return True
+        return any(w.id == goal_id for w, _ in self.waiting[r])
+
+    def release(self, r: int) -> list[str]:
+        """Apply, in order, the waiting costs whose goal no longer stands in the way; their ids."""
+        out = []
+        while self.waiting[r] and not self._holds(r, self.waiting[r][0][1]):
+            lc, _ = self.waiting[r].pop(0)
+            self.meta[r].setdefault(lc.id, {})["applied"] = self.clock()
+            self.ctrl.apply(r, lc)
+            out.append(lc.id)
+        if out:
+            self.changed.add(self.envs[r])
+        return out
 
     def set_goal(self, env: int, goal: tuple[float, float] | None) -> None:
         r = self._row(env)
@@ -135,6 +161,7 @@ class ControlCore:
         rows = [self._row(e) for e in targets]
         for r in rows:
             self.ctrl.clear(r)
+            self.waiting[r].clear()
         self.changed.update(targets)
         return targets
 
@@ -147,6 +174,7 @@ class ControlCore:
             got = self.ctrl.remove(r, cid)
             if got is not None:
                 self.changed.add(e)
+                self.release(r)
             out.append(protocol.Removal(env=e, removed=got, active=tuple(self.ctrl.corrections[r].live_ids)))
         return out
 
@@ -171,6 +199,9 @@ class ControlCore:
         self.language_cost = np.asarray(out.language_cost, np.float64)
         for r in np.flatnonzero(out.directive_done):
             self.changed.add(self.envs[r])
+        for r in range(len(self.envs)):
+            if self.waiting[r]:
+                self.release(r)
         a_max, dt = self.world.a_max, self.world.dt
         cmds = []
         for r in np.flatnonzero(self.fresh):
@@ -209,21 +240,9 @@ class ControlCore:
         live = [c.id for c in corr.constraints] + ([corr.directive.id] if corr.directive is not None else [])
         infos = []
         for h in corr.history:
-            m = self.meta[r].get(h["id"], {})
             state = "replaced" if h["state"] == "active" and h["id"] not in live else h["state"]
-            infos.append(
-                protocol.CorrectionInfo(
-                    id=h["id"],
-                    text=h["text"],
-                    kind=h["kind"],
-                    state=state,
-                    said_stamp=m.get("said", 0.0),
-                    received_stamp=m.get("received", 0.0),
-                    applied_stamp=m.get("applied", 0.0),
-                    inference_ms=m.get("inference_ms", 0.0),
-                    published_stamp=m.get("published", 0.0),
-                )
-            )
+            infos.append(self._info(r, h["id"], h["text"], h["kind"], state))
+        infos += [self._info(r, lc.id, lc.text, lc.kind(corr.cfg), "waiting") for lc, _ in self.waiting[r]]
         lang = float(self.language_cost[r]) if corr.directive is not None else 1.0
         return protocol.Status(
             env=env,
@@ -238,6 +257,20 @@ class ControlCore:
             active=tuple(i.id for i in infos if i.state == "active"),
             corrections=tuple(infos[-1024:]),
             observed=bool(self.observed[r]),
+        )
+
+    def _info(self, r: int, cid: str, text: str, kind: str, state: str) -> protocol.CorrectionInfo:
+        m = self.meta[r].get(cid, {})
+        return protocol.CorrectionInfo(
+            id=cid,
+            text=text,
+            kind=kind,
+            state=state,
+            said_stamp=m.get("said", 0.0),
+            received_stamp=m.get("received", 0.0),
+            applied_stamp=m.get("applied", 0.0),
+            inference_ms=m.get("inference_ms", 0.0),
+            published_stamp=m.get("published", 0.0),
         )
 
     def costmaps(self, env: int) -> protocol.CostMaps:

@@ -8,6 +8,12 @@ that is not a correction, an object that env does not see, model failure),
 so a correction is never dropped silently. Grounding is per env: a
 correction about the bleach applies where perception sees a bleach bottle
 and is refused, with the reason, in every other targeted env.
+
+A compound text ("go above the spam, then slow down") is split into its parts
+(``language/compound.py``) and each part is answered as a correction of its own,
+under the id ``ID.K``: one ack per part per env, and a part after a goal part
+that env accepted carries that part's id in ``waits_for`` (and its map in
+``after``), so control runs it once the goal is done.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from typing import Protocol
 
 import numpy as np
 
+from langcost.language.compound import split_parts
 from langcost.language.grounding import describe, ground
 from langcost.language.intent import Intent
 from langcost.model.inference import Prediction, validate_text
@@ -100,7 +107,42 @@ class InferenceCore:
         return f"unknown env {env} (known envs: {fmt_envs(self.known_envs())})"
 
     # ---- the batch --------------------------------------------------------
+    def parts(self, text: str) -> list[str]:
+        """A text's parts (``[text]`` for one correction, or a text the model would refuse anyway)."""
+        try:
+            text = validate_text(text)
+        except ValueError:
+            return [text]
+
+        def reads(part: str) -> bool:
+            try:
+                intent = self.predictor.read(part)
+            except Exception:  # a reader failure is reported when the part is answered
+                return False
+            return intent is not None and intent.ok
+
+        return split_parts(text, reads)
+
     def answer(self, batch: list[Pending]) -> list[Answer]:
+        """Every request's parts answered together (one model call per distinct part text); an Answer per request."""
+        expanded: list[Pending] = []
+        owners: list[tuple[int, int, str]] = []  # (request, part, part text) per expanded entry
+        for i, p in enumerate(batch):
+            parts = self.parts(p.request.text)
+            for k, part in enumerate(parts):
+                if len(parts) == 1:
+                    expanded.append(p)
+                else:
+                    expanded.append(Pending(p.request.replace(id=part_id(p.request.id, k), text=part), p.received))
+                owners.append((i, k, part))
+        answers = self._answer_texts(expanded)
+        merged: list[Answer] = []
+        for i, p in enumerate(batch):
+            mine = [(k, part, ans) for (j, k, part), ans in zip(owners, answers, strict=True) if j == i]
+            merged.append(merge_parts(p, mine))
+        return merged
+
+    def _answer_texts(self, batch: list[Pending]) -> list[Answer]:
         """One model call per distinct text over all envs the batch targets; an Answer per request."""
         acks: list[dict[int, protocol.Ack]] = [{} for _ in batch]
         texts: list[str | None] = []
@@ -255,3 +297,36 @@ class InferenceCore:
             previews=tuple(previews),
         )
         return Answer(request=req, reply=reply, lcosts=lcosts)
+
+
+def part_id(request_id: str, k: int) -> str:
+    """The id part ``k`` of a compound correction is applied under (within the id's 64 characters)."""
+    return f"{request_id[:60]}.{k}"
+
+
+def merge_parts(p: Pending, parts: list[tuple[int, str, Answer]]) -> Answer:
+    """One request's Answer from its parts' answers: acks part by part, each naming the goal part it waits for."""
+    req = p.request
+    last_goal: dict[int, str] = {}  # env -> id of the latest goal part that env accepted
+    acks: list[protocol.Ack] = []
+    lcosts: list[protocol.LanguageCostMsg] = []
+    previews: list[protocol.Preview] = []
+    for k, text, ans in parts:
+        cid = ans.request.id
+        maps = {lc.env: lc for lc in ans.lcosts}
+        for a in ans.reply.acks:
+            after = last_goal.get(a.env) if a.ok else None
+            acks.append(a.replace(id=cid, part=k, part_text=text, waits_for=after))
+            if a.env in maps:
+                lcosts.append(maps[a.env].replace(after=after))
+            if a.ok and a.kind == "goal":
+                last_goal[a.env] = cid
+        previews.extend(ans.reply.previews)
+    first = parts[0][2].reply
+    reply = first.replace(
+        id=req.id,
+        acks=tuple(acks),
+        published_stamp=max(a.reply.published_stamp for _, _, a in parts),
+        previews=tuple(previews[:16]),
+    )
+    return Answer(request=req, reply=reply, lcosts=lcosts)

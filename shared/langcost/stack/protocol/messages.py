@@ -9,6 +9,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from langcost.language.compound import MAX_PARTS
 from langcost.stack.protocol.codec import (
     MAX_ENV_ID,
     MAX_ENVS_PER_REQUEST,
@@ -39,7 +40,7 @@ SIZE_M = Float(0.0, 100.0, lo_open=True)
 CORRECTION_ID = Str(64, 1, regex=r"^[A-Za-z0-9_.:-]+$")
 KINDS = ("constraint", "goal")
 MODES = ("idle", "task", "directive", "language_goal")
-CORRECTION_STATES = ("active", "done", "cleared", "replaced", "removed")
+CORRECTION_STATES = ("active", "done", "cleared", "replaced", "removed", "waiting")
 RGB = Arr(("uint8",), 3, fixed={2: 3}, square=True)
 MAP_F32 = Arr(("float32",), 2, square=True)
 MAP_U8 = Arr(("uint8",), 2, square=True)
@@ -133,6 +134,7 @@ class LanguageCostMsg(Message):
     received_stamp: float = fld(STAMP, doc="inference clock when the request arrived")
     published_stamp: float = fld(STAMP, doc="inference clock when this map was published")
     inference_ms: float = fld(Float(0.0), doc="received -> published, milliseconds")
+    after: str | None = fld(Opt(CORRECTION_ID), default=None, doc="a goal correction this one waits for, or null")
 
     def validate(self) -> None:
         _same_square("lcost", ("position", self.position), ("velocity", self.velocity), ("mask", self.mask))
@@ -150,7 +152,7 @@ class CorrectionInfo(Message):
     kind: str = fld(Str(choices=KINDS))
     state: str = fld(
         Str(choices=CORRECTION_STATES),
-        doc="active, done (directive reached), replaced (by a newer directive), cleared or removed",
+        doc="active, done (directive reached), replaced (by a newer directive), cleared, removed or waiting",
     )
     said_stamp: float = fld(STAMP, default=0.0)
     received_stamp: float = fld(STAMP, default=0.0, doc="control clock when the lcost arrived")
@@ -218,6 +220,10 @@ class Ack(Message):
     reading: str = fld(Str(128), default="", doc="how the text was read: its type and the object it names")
     error: str | None = fld(Opt(Str(1024)), default=None)
     latency_ms: float = fld(Float(0.0), default=0.0, doc="request received -> map published")
+    id: str | None = fld(Opt(CORRECTION_ID), default=None, doc="the id control applies this part under")
+    part: int = fld(Int(0, MAX_PARTS - 1), default=0, doc="which part of a compound text, 0-based")
+    part_text: str = fld(Str(MAX_TEXT_CHARS), default="", doc="the words of that part")
+    waits_for: str | None = fld(Opt(CORRECTION_ID), default=None, doc="the goal part it runs after, or null")
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -240,7 +246,9 @@ class Preview(Message):
 class CorrectReply(Message):
     TYPE: ClassVar[str] = "correct_reply"
     id: str = fld(CORRECTION_ID)
-    acks: tuple[Ack, ...] = fld(List(Nested(Ack), MAX_ENVS_PER_REQUEST))
+    acks: tuple[Ack, ...] = fld(
+        List(Nested(Ack), MAX_ENVS_PER_REQUEST * MAX_PARTS), doc="one per targeted env and part, part by part"
+    )
     inference_ms: float = fld(Float(0.0), default=0.0, doc="time in the model call")
     received_stamp: float = fld(STAMP, default=0.0)
     published_stamp: float = fld(STAMP, default=0.0)
