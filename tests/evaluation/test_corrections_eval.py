@@ -153,6 +153,24 @@ def test_composition_cli(tmp_path: Path) -> None:
     for r in res["rows"]:
         assert len(r["said"]) >= 1 and r["constraint"] in ("slower", "stay_away")
         assert r["success"] == (r["sequence_success"] and r["constraint_effect"])
+        assert (r["cause"] is None) == r["success"]
+    assert sum(res["failures_by_cause"].values()) == sum(not r["success"] for r in res["rows"])
+
+
+def test_a_failed_composition_is_put_down_to_its_first_cause() -> None:
+    from langcost.evaluation.composition import failure_cause
+
+    ok = {"success": True}
+    base = {"success": False, "sequence_success": False, "sequence_success_without_constraint": True}
+    assert failure_cause(ok) is None
+    assert failure_cause({**base, "reached": [12, None]}) == "directive 2 never reached (constraint in the way)"
+    assert failure_cause({**base, "reached": [40, 30]}) == "directives out of order (constraint in the way)"
+    assert failure_cause({**base, "reached": [10, 30], "sequence_success_without_constraint": False}) == (
+        "task goal not reached after the directives (fails without the constraint too)"
+    )
+    effect = {"success": False, "sequence_success": True, "constraint": "stay_away", "approach_without_m": 0.12}
+    assert failure_cause(effect) == "stay_away: the route never came near the object"
+    assert failure_cause({**effect, "approach_without_m": 0.01}) == "stay_away: no measurable effect"
 
 
 def test_background_object_stays_off_the_route() -> None:

@@ -28,6 +28,10 @@ from langcost.rollout.corrector import CorrectorConfig, RouteUser
 from langcost.rollout.episodes import EpisodeResult, EpisodeSpec, run_episodes
 from langcost.world.scene import Goal, Scene
 
+# a stay-away push fades out within about this distance of the object (Algorithm1Config.stay_away_length
+# of the map's span); a route that keeps farther off without it has nothing for the constraint to change
+STAY_AWAY_REACH_M = 0.07
+
 
 @dataclass
 class RouteTask:
@@ -160,7 +164,8 @@ def evaluate_composition(
         else:
             assert t.avoid is not None
             grow = r.min_object_distance[t.avoid] - base.min_object_distance[t.avoid]
-            effect, measure = grow > 0, {"approach_growth_m": grow}
+            effect = grow > 0
+            measure = {"approach_growth_m": grow, "approach_without_m": base.min_object_distance[t.avoid]}
         if keep is not None:
             keep.append((t, r, user))
         rows.append(
@@ -185,6 +190,7 @@ def evaluate_composition(
                 "sequence_success_without_constraint": bool(base_sequence),
             }
         )
+        rows[-1]["cause"] = failure_cause(rows[-1])
     n_dir = max((len(t.directives) for t in tasks), default=0)
     return {
         "mode": "composition",
@@ -215,6 +221,42 @@ def evaluate_composition(
             }
             for c in ("slower", "stay_away")
         },
+        "failures_by_cause": failures_by_cause(rows),
         "seconds": time.time() - t0,
         "rows": rows,
     }
+
+
+def failure_cause(row: dict) -> str | None:
+    """Why one composed episode failed (None: it succeeded), the first cause along the episode.
+
+    Directive causes say whether the same sequence also failed with no constraint on: if it did, the
+    directive itself is the problem; if not, the constraint got in its way.
+    """
+    if row["success"]:
+        return None
+    if not row["sequence_success"]:
+        base = (
+            "fails without the constraint too"
+            if not row["sequence_success_without_constraint"]
+            else "constraint in the way"
+        )
+        reached = row["reached"]
+        missing = [i for i, x in enumerate(reached) if x is None]
+        if missing:
+            return f"directive {missing[0] + 1} never reached ({base})"
+        if any(a >= b for a, b in zip(reached, reached[1:], strict=False)):
+            return f"directives out of order ({base})"
+        return f"task goal not reached after the directives ({base})"
+    if row["constraint"] == "stay_away" and row.get("approach_without_m", 0.0) > STAY_AWAY_REACH_M:
+        return "stay_away: the route never came near the object"
+    return f"{row['constraint']}: no measurable effect"
+
+
+def failures_by_cause(rows: list[dict]) -> dict[str, int]:
+    """Cause -> failed episodes, most common first."""
+    counts: dict[str, int] = {}
+    for r in rows:
+        if r["cause"] is not None:
+            counts[r["cause"]] = counts.get(r["cause"], 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: -kv[1]))

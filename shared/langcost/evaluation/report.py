@@ -515,6 +515,11 @@ class Report:
                 rows,
             )
         )
+        causes = res.get("failures_by_cause") or {}
+        if causes:
+            body += "\n\nWhy episodes failed (the first cause along each episode):\n\n" + md_table(
+                ["cause", "episodes"], [[k, str(v)] for k, v in causes.items()]
+            )
         flags = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
         if n:
             flags += ["--max-episodes", n]
