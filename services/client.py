@@ -4,6 +4,7 @@ Examples::
 
     lc-client say "go to the left of the bleach"          # every live env
     lc-client say "go slower" --env 0 --env 3 --json
+    lc-client say --keep "stay away from the mustard"   # survives reset, grounded again in each new scene
     lc-client say --preview out.png "stay away from the mug" --env 0
     lc-client envs --json
     lc-client status --env 0
@@ -58,6 +59,11 @@ def build_parser() -> argparse.ArgumentParser:
         "('go above the spam, then slow down') applies as its parts, in order, one ack per part per env",
     )
     s.add_argument("--env", type=int, action="append", help="target env (repeatable; default every live env)")
+    s.add_argument(
+        "--keep",
+        action="store_true",
+        help="keep its constraints across resets, grounded again in each new scene (as 'from now on, ...')",
+    )
     s.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for acks and application (default 10)")
     s.add_argument("--json", action="store_true", help='print {"id", "acks": [{"env", "kind", "ok", "error"}, ...]}')
     s.add_argument("--preview", metavar="OUT.png", default=None, help="draw the predicted C, M and C*M; apply nothing")
@@ -132,10 +138,12 @@ def fmt_status(st: protocol.Status) -> str:
     goal = "-" if st.goal is None else f"({st.goal[0]:.3f}, {st.goal[1]:.3f})"
     dist = "-" if st.distance_to_goal is None else f"{st.distance_to_goal:.3f} m"
     active = [c for c in st.corrections if c.state == "active"]
-    act = "; ".join(f"{c.kind} {c.text!r}" for c in active) or "none"
+    act = "; ".join(f"{c.kind} {c.text!r}{' (kept)' if c.kept else ''}" for c in active) or "none"
+    held = "".join(f"; held {c.text!r}: {c.note}" for c in st.corrections if c.state == "held")
+    waiting = "".join(f"; waiting {c.text!r}" for c in st.corrections if c.state == "waiting")
     return (
         f"env {st.env}: {st.mode:<13} pos ({st.position[0]:.3f}, {st.position[1]:.3f}) goal {goal} dist {dist} "
-        f"reached {'yes' if st.reached else 'no'} L {st.language_cost:.3f} active: {act}"
+        f"reached {'yes' if st.reached else 'no'} L {st.language_cost:.3f} active: {act}{waiting}{held}"
     )
 
 
@@ -176,7 +184,7 @@ def cmd_say(cl: Client, a: argparse.Namespace) -> int:
             else f"env {pv.env}: {res.acks[0].kind}: wrote {path}"
         )
         return 0
-    res = cl.say(text, a.env, timeout=a.timeout, wait_applied=not a.no_wait)
+    res = cl.say(text, a.env, timeout=a.timeout, wait_applied=not a.no_wait, keep=a.keep)
     print_say(res, a.json)
     return 0 if res.applied else 1
 

@@ -120,12 +120,29 @@ class ControlService:
         except (protocol.ProtocolError, StepError) as e:
             svc.reject(item, e)
 
+    def reground(self) -> None:
+        """Ask inference to ground kept constraints again in envs that now show a new scene."""
+        for env, kept_id, new_id, text in self.core.due_regrounds():
+            req = protocol.CorrectRequest(id=new_id, text=text, envs=(env,), stamp=time.time(), keep=True)
+            try:
+                replies = query(self.svc.session, protocol.key("correct"), req, protocol.CorrectReply, timeout=5.0)
+                acks = [a for rep in replies for a in rep.acks if a.env == env]
+                ok = bool(acks) and all(a.ok for a in acks)
+                why = next((a.error for a in acks if not a.ok), None) if acks else "inference did not answer"
+            except (QueryFailed, protocol.ProtocolError) as e:
+                ok, why = False, f"inference: {e}"
+            self.core.on_reground(env, kept_id, new_id, ok, why)
+            self.svc.log.info(
+                "env %d: kept %s %r %s", env, kept_id, text[:60], "grounded again" if ok else f"held: {why}"
+            )
+
     def run(self) -> None:
         svc, core = self.svc, self.core
         period = core.world.dt
         while not svc.stop.is_set():
             for item in svc.inbox.take(min(0.02, period / 4)):
                 self.handle(item)
+            self.reground()
             if core.changed:  # a correction, goal or clear shows in the status at once, not at the next step
                 self.publish_status(sorted(core.changed))
                 core.changed.clear()

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from langcost.language.compound import MAX_PARTS, split_parts
+from langcost.language.compound import MAX_PARTS, split_parts, standing_order
 from langcost.model.inference import CostPredictor
 
 HELDOUT = Path(__file__).resolve().parents[2] / "shared" / "langcost" / "phrasings" / "compound_heldout.json"
@@ -60,3 +60,17 @@ def test_held_out_compound_texts_split_and_read_part_by_part(predictor: CostPred
         right += [g for g in got if g is not None] == c["parts"]
     print(f"compound held-out: {right} of {len(cases)} read part by part")
     assert right >= 0.85 * len(cases)
+
+
+@pytest.mark.parametrize(
+    "text,stripped,keep",
+    [
+        ("from now on, stay away from the mustard", "stay away from the mustard", True),
+        ("always go slower", "go slower", True),
+        ("keep clear of the spam for good.", "keep clear of the spam", True),
+        ("go slower", "go slower", False),
+        ("always", "always", False),  # nothing left to keep
+    ],
+)
+def test_a_standing_order_is_read_as_keep(text: str, stripped: str, keep: bool) -> None:
+    assert standing_order(text) == (stripped, keep)

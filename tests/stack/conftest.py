@@ -104,8 +104,8 @@ def states_now(stack: LocalStack, seconds: float = 0.5) -> dict[int, protocol.En
     return dict(got)
 
 
-def collect(stack: LocalStack, name: str, cls: type[protocol.M], seconds: float) -> list[protocol.M]:
-    got: list[protocol.M] = []
+def collect(stack: LocalStack, name: str, cls: type[protocol.MessageT], seconds: float) -> list[protocol.MessageT]:
+    got: list[protocol.MessageT] = []
 
     def on(sample: Any) -> None:
         got.append(cls.decode(sample.payload.to_bytes()))

@@ -154,6 +154,46 @@ def test_a_compound_text_applies_as_its_parts_and_the_later_part_waits_for_the_g
         assert states[f"{out['id']}.1"] in ("waiting", "active"), states
 
 
+def test_a_kept_constraint_survives_a_reset_grounded_again_or_held_with_the_reason(
+    stack: LocalStack, client: Client
+) -> None:
+    from langcost.world.scene import generate_scene
+
+    def keys(seed: int) -> set[str]:
+        return {o.key for o in generate_scene(seed).objects}
+
+    with_bleach = next(s for s in range(300, 400) if "bleach" in keys(s))
+    without = next(s for s in range(400, 500) if "bleach" not in keys(s))
+    fresh_scenes(stack, client, seed=with_bleach)  # env 0 shows scene `with_bleach`
+    rc, out = say_json(stack, "stay away from the bleach", "--env", "0", "--keep")
+    assert rc == 0 and out["acks"][0]["ok"], out
+    rc, slow = say_json(stack, "from now on, go slower", "--env", "0")  # a standing order keeps too
+    assert rc == 0, slow
+
+    def env0(pred: object, seconds: float = 20.0) -> protocol.Status:
+        end = time.monotonic() + seconds
+        while True:
+            st = client.statuses([0])[0]
+            if pred(st) or time.monotonic() > end:  # type: ignore[operator]
+                return st
+            time.sleep(0.3)
+
+    client.reset(without, [0])
+    st = env0(
+        lambda s: (
+            any(c.state == "held" and "in view" in c.note for c in s.corrections)
+            and any(c.state == "active" and c.kept for c in s.corrections)
+        )
+    )
+    held = st.correction(out["id"])
+    assert held is not None and held.state == "held" and held.note == "env 0: no bleach bottle in view", st
+    assert [c.text for c in st.corrections if c.state == "active" and c.kept] == ["go slower"], st
+    client.reset(with_bleach, [0])  # back in a scene with a bleach: the kept constraint acts again
+    st = env0(lambda s: sum(c.state == "active" and c.kept for c in s.corrections) == 2)
+    assert sum(c.state == "active" and c.kept for c in st.corrections) == 2, st
+    client.clear([0])
+
+
 def test_unknown_env_is_named(stack: LocalStack) -> None:
     r = run_client(stack, "say", "go left", "--env", "0", "--env", "99", "--timeout", "15")
     assert r.returncode == 0, r.stdout + r.stderr  # one env applied it

@@ -431,6 +431,46 @@ def test_a_part_after_a_goal_waits_until_the_goal_is_done() -> None:
     assert core.waiting[0] == [] and core.status(0).active == ()
 
 
+def test_a_kept_constraint_survives_a_reset_and_is_grounded_again_in_the_new_scene() -> None:
+    core = control()
+    core.on_state(state(0, seed=0))
+    core.on_lcost(lcost(0, "k1", "constraint").replace(keep=True))
+    core.on_lcost(lcost(0, "c2", "constraint"))  # not kept: a reset drops it as before
+    assert core.status(0).correction("k1").kept
+    core.on_state(state(0, seed=5))  # a reset: a new scene
+    st = core.status(0)
+    assert st.active == () and st.correction("c2").state == "cleared"
+    k1 = st.correction("k1")
+    assert k1.state == "held" and k1.kept and "new scene" in k1.note
+    assert core.due_regrounds() == []  # not until the new scene has been seen
+    core.on_observation(obs(0, px=32).replace(scene_seed=5))
+    [(env, kid, new, text)] = core.due_regrounds()
+    assert (env, kid, text) == (0, "k1", "text k1") and new != "k1"
+    core.on_reground(0, "k1", new, False, "env 0: no mustard bottle in view")
+    held = core.status(0).correction("k1")
+    assert held.state == "held" and held.note == "env 0: no mustard bottle in view"
+    core.on_state(state(0, seed=6))  # the next scene tries again
+    core.on_observation(obs(0, px=32).replace(scene_seed=6))
+    [(_, _, new2, _)] = core.due_regrounds()
+    core.on_lcost(lcost(0, new2, "constraint").replace(keep=True, text="text k1"))  # inference grounded it
+    st = core.status(0)
+    assert st.active == (new2,) and st.correction(new2).kept and st.correction("k1").state == "cleared"
+    assert core.remove((0,), new2)[0].removed == new2 and core.kept[0] == {}  # removed: not kept any more
+    core.on_lcost(lcost(0, "k3", "constraint").replace(keep=True))
+    core.clear((0,))
+    assert core.kept[0] == {}  # an explicit clear drops kept constraints too
+
+
+def test_keep_marks_constraint_maps_only_and_a_standing_order_asks_for_it() -> None:
+    core, _ = inference(1)
+    [a] = core.answer([req("k", "from now on, go slower", (0,))])
+    assert a.lcosts[0].keep and a.reply.acks[0].part_text == "go slower"
+    [b] = core.answer([req("g", "from now on, go left", (0,))])
+    assert not b.lcosts[0].keep  # a goal ends when reached: nothing to keep
+    [c] = core.answer([Pending(req("c", "go slower", (0,)).request.replace(keep=True), received=99.5)])
+    assert c.lcosts[0].keep
+
+
 def test_step_waits_for_all_states_or_the_timeout_and_holds_unobserved_envs() -> None:
     core = control()
     assert not core.due()

@@ -29,6 +29,23 @@ _SEQUENCE = re.compile(
 _JOIN = re.compile(r"\s*(?:,?\s*\band\s+also\b|,?\s*\bas\s+well\s+as\b|,?\s*\band\b|,?\s*\balso\b|,|\bplus\b)\s*", re.I)
 _LEAD = re.compile(r"^(?:first(?:ly)?|firstly|to\s+start|next|finally|lastly|and|also|then|please)\b[\s,]*", re.I)
 _TRAIL = re.compile(r"[\s,.;!]+$")
+_KEEP_WORDS = (
+    r"from\s+now\s+on|from\s+here\s+on|always|permanently|for\s+good|in\s+every\s+scene|whatever\s+happens"
+    r"|for\s+the\s+rest\s+of\s+the\s+(?:run|session|day)"
+)
+_KEEP_LEAD = re.compile(rf"^\s*(?:{_KEEP_WORDS})\b\s*[,:]?\s*", re.I)
+_KEEP_TAIL = re.compile(rf"\s*,?\s*\b(?:{_KEEP_WORDS})\s*[.!]*\s*$", re.I)
+
+
+def standing_order(text: str) -> tuple[str, bool]:
+    """``("stay away from the mustard", True)`` for "from now on, stay away from the mustard".
+
+    A standing order is what ``say --keep`` asks for in words: its constraints survive a reset of
+    the env and are grounded again in the new scene.
+    """
+    lead = _KEEP_LEAD.sub("", text, count=1)
+    tail = _KEEP_TAIL.sub("", lead, count=1)
+    return (tail, True) if tail != text and tail.strip() else (text, False)
 
 
 def _clean(part: str) -> str:

@@ -158,6 +158,7 @@ class Client:
         wait_applied: bool = True,
         preview: bool = False,
         cid: str | None = None,
+        keep: bool = False,
     ) -> SayResult:
         """Send a correction and wait for its acks (and, unless ``wait_applied`` is False, for control to apply it)."""
         t0 = time.monotonic()
@@ -165,7 +166,7 @@ class Client:
         targets = self.target_envs(envs)
         self.require("inference", "start it with `langcost inference`, or the whole stack with `langcost up`")
         req = protocol.CorrectRequest(
-            id=cid or new_id(), text=text, envs=tuple(targets), stamp=time.time(), preview=preview
+            id=cid or new_id(), text=text, envs=tuple(targets), stamp=time.time(), preview=preview, keep=keep
         )
         res = SayResult(id=req.id, text=text, said=req.stamp)
         seen: dict[tuple[int, str], protocol.CorrectionInfo] = {}

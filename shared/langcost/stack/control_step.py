@@ -7,7 +7,10 @@ timestamps are kept so a status can say when each correction took effect.
 An env without a collision mask yet is held still rather than planned blind.
 A language cost that comes ``after`` a goal correction (a later part of a
 compound text) waits, listed as ``waiting``, until that goal is done (or
-reached, or taken away), and is applied then.
+reached, or taken away), and is applied then. A constraint said with ``keep``
+survives a reset: when the env shows a new scene, control asks inference to
+ground its text again there (``due_regrounds``); until that succeeds it is
+listed ``held``, with the reason (``no mustard bottle in view``).
 """
 
 from __future__ import annotations
@@ -64,6 +67,10 @@ class ControlCore:
         self.changed: set[int] = set()
         self.steps = 0
         self.waiting: list[list[tuple[LanguageCost, str]]] = [[] for _ in range(n)]  # (cost, the id it waits for)
+        self.kept: list[dict[str, dict[str, str]]] = [{} for _ in range(n)]  # id -> {"text", "note"}
+        self.reground: list[list[str]] = [[] for _ in range(n)]  # kept ids to ground again once the scene is seen
+        self.regrounding: list[dict[str, str]] = [{} for _ in range(n)]  # new id -> the kept id it replaces
+        self.regrounds = 0
 
     # ---- inputs -------------------------------------------------------------
     def _row(self, env: int) -> int:
@@ -79,6 +86,9 @@ class ControlCore:
             # a new scene: its old corrections and mask mean nothing here
             self.ctrl.clear(r)
             self.waiting[r].clear()
+            self.reground[r] = list(self.kept[r])
+            for k in self.kept[r].values():
+                k["note"] = "waiting for the new scene's camera"
             self.ctrl.set_collision(r, np.zeros((self.cfg.map_px,) * 2, np.float32))
             self.ctrl.reset_plan([r])
             self.observed[r] = False
@@ -124,6 +134,11 @@ class ControlCore:
             "published": msg.published_stamp,
         }
         self.changed.add(msg.env)
+        if msg.keep and lc.kind(corr.cfg) == "constraint":
+            self.kept[r][msg.id] = {"text": msg.text, "note": ""}
+            old = self.regrounding[r].pop(msg.id, None)
+            if old is not None:
+                self.kept[r].pop(old, None)
         if msg.after is not None and self._holds(r, msg.after):
             self.waiting[r].append((lc, msg.after))
             return lc.kind(corr.cfg), True
@@ -162,8 +177,36 @@ class ControlCore:
         for r in rows:
             self.ctrl.clear(r)
             self.waiting[r].clear()
+            self.kept[r].clear()  # an explicit clear drops kept constraints too; a reset does not
+            self.reground[r].clear()
         self.changed.update(targets)
         return targets
+
+    def due_regrounds(self) -> list[tuple[int, str, str, str]]:
+        """(env, kept id, new id, text) for kept constraints whose env now shows its new scene."""
+        out = []
+        for r, ids in enumerate(self.reground):
+            if not ids or not self.observed[r]:
+                continue
+            st = self.states[r]
+            for kid in ids:
+                if kid not in self.kept[r]:
+                    continue
+                self.regrounds += 1
+                new = f"{kid.split(':')[0][:40]}:{st.scene_seed if st else 0}.{self.regrounds}"
+                self.regrounding[r][new] = kid
+                self.kept[r][kid]["note"] = "grounding in the new scene"
+                out.append((self.envs[r], kid, new, self.kept[r][kid]["text"]))
+            self.reground[r] = []
+        return out
+
+    def on_reground(self, env: int, kept_id: str, new_id: str, ok: bool, error: str | None) -> None:
+        """Inference's answer for a kept constraint in a new scene: refused means held (with why) until the next."""
+        r = self._row(env)
+        if kept_id in self.kept[r] and not ok:
+            self.regrounding[r].pop(new_id, None)
+            self.kept[r][kept_id]["note"] = error or "refused in this scene"
+            self.changed.add(env)
 
     def remove(self, envs: tuple[int, ...], cid: str | None = None) -> list[protocol.Removal]:
         """Take one acting correction away per env (``cid``, or the latest); the plan changes at the next tick."""
@@ -172,7 +215,10 @@ class ControlCore:
         out = []
         for e, r in zip(targets, rows, strict=True):
             got = self.ctrl.remove(r, cid)
+            if got is None and cid is not None and cid in self.kept[r]:
+                got = cid  # a held kept constraint: nothing acts, but it would come back after a reset
             if got is not None:
+                self.kept[r].pop(got, None)
                 self.changed.add(e)
                 self.release(r)
             out.append(protocol.Removal(env=e, removed=got, active=tuple(self.ctrl.corrections[r].live_ids)))
@@ -241,6 +287,8 @@ class ControlCore:
         infos = []
         for h in corr.history:
             state = "replaced" if h["state"] == "active" and h["id"] not in live else h["state"]
+            if h["id"] in self.kept[r] and h["id"] not in live:
+                state = "held"  # kept across a reset, not (yet) grounded in this scene
             infos.append(self._info(r, h["id"], h["text"], h["kind"], state))
         infos += [self._info(r, lc.id, lc.text, lc.kind(corr.cfg), "waiting") for lc, _ in self.waiting[r]]
         lang = float(self.language_cost[r]) if corr.directive is not None else 1.0
@@ -261,7 +309,10 @@ class ControlCore:
 
     def _info(self, r: int, cid: str, text: str, kind: str, state: str) -> protocol.CorrectionInfo:
         m = self.meta[r].get(cid, {})
+        kept = self.kept[r].get(cid)
         return protocol.CorrectionInfo(
+            kept=kept is not None,
+            note=kept["note"] if kept is not None and state == "held" else "",
             id=cid,
             text=text,
             kind=kind,

@@ -13,7 +13,9 @@ A compound text ("go above the spam, then slow down") is split into its parts
 (``language/compound.py``) and each part is answered as a correction of its own,
 under the id ``ID.K``: one ack per part per env, and a part after a goal part
 that env accepted carries that part's id in ``waits_for`` (and its map in
-``after``), so control runs it once the goal is done.
+``after``), so control runs it once the goal is done. A request with ``keep``,
+or worded as a standing order ("from now on, stay away from the mustard"),
+marks its constraint maps ``keep``: control grounds them again after a reset.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from typing import Protocol
 
 import numpy as np
 
-from langcost.language.compound import split_parts
+from langcost.language.compound import split_parts, standing_order
 from langcost.language.grounding import describe, ground
 from langcost.language.intent import Intent
 from langcost.model.inference import Prediction, validate_text
@@ -128,12 +130,15 @@ class InferenceCore:
         expanded: list[Pending] = []
         owners: list[tuple[int, int, str]] = []  # (request, part, part text) per expanded entry
         for i, p in enumerate(batch):
-            parts = self.parts(p.request.text)
+            text, standing = standing_order(p.request.text)
+            keep = p.request.keep or standing
+            parts = self.parts(text)
             for k, part in enumerate(parts):
-                if len(parts) == 1:
+                cid = p.request.id if len(parts) == 1 else part_id(p.request.id, k)
+                if (cid, part, keep) == (p.request.id, p.request.text, p.request.keep):
                     expanded.append(p)
                 else:
-                    expanded.append(Pending(p.request.replace(id=part_id(p.request.id, k), text=part), p.received))
+                    expanded.append(Pending(p.request.replace(id=cid, text=part, keep=keep), p.received))
                 owners.append((i, k, part))
         answers = self._answer_texts(expanded)
         merged: list[Answer] = []
@@ -282,6 +287,7 @@ class InferenceCore:
                         received_stamp=p.received,
                         published_stamp=now,
                         inference_ms=latency,
+                        keep=req.keep and pr.kind == "constraint",
                     )
                 )
                 acks[e] = protocol.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency, reading=reading)

@@ -137,13 +137,13 @@ class QueryFailed(RuntimeError):
 
 
 def query(
-    sess: Any, selector: str, request: protocol.Message | None, reply_cls: type[protocol.M], timeout: float
-) -> list[protocol.M]:
+    sess: Any, selector: str, request: protocol.Message | None, reply_cls: type[protocol.MessageT], timeout: float
+) -> list[protocol.MessageT]:
     """One get; every ok reply decoded as ``reply_cls``. Error replies raise QueryFailed with their text."""
     kw: dict[str, Any] = {"timeout": timeout}
     if request is not None:
         kw["payload"] = request.encode()
-    out: list[protocol.M] = []
+    out: list[protocol.MessageT] = []
     errors: list[str] = []
     for reply in sess.get(selector, **kw):
         if reply.ok is not None:

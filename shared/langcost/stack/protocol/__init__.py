@@ -21,6 +21,7 @@ from langcost.stack.protocol.codec import (  # noqa: F401
     Int,
     List,
     Message,
+    MessageT,
     Nested,
     Opt,
     ProtocolError,

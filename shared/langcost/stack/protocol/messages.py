@@ -40,7 +40,7 @@ SIZE_M = Float(0.0, 100.0, lo_open=True)
 CORRECTION_ID = Str(64, 1, regex=r"^[A-Za-z0-9_.:-]+$")
 KINDS = ("constraint", "goal")
 MODES = ("idle", "task", "directive", "language_goal")
-CORRECTION_STATES = ("active", "done", "cleared", "replaced", "removed", "waiting")
+CORRECTION_STATES = ("active", "done", "cleared", "replaced", "removed", "waiting", "held")
 RGB = Arr(("uint8",), 3, fixed={2: 3}, square=True)
 MAP_F32 = Arr(("float32",), 2, square=True)
 MAP_U8 = Arr(("uint8",), 2, square=True)
@@ -135,6 +135,7 @@ class LanguageCostMsg(Message):
     published_stamp: float = fld(STAMP, doc="inference clock when this map was published")
     inference_ms: float = fld(Float(0.0), doc="received -> published, milliseconds")
     after: str | None = fld(Opt(CORRECTION_ID), default=None, doc="a goal correction this one waits for, or null")
+    keep: bool = fld(Bool(), default=False, doc="a constraint to keep across resets of this env")
 
     def validate(self) -> None:
         _same_square("lcost", ("position", self.position), ("velocity", self.velocity), ("mask", self.mask))
@@ -152,13 +153,15 @@ class CorrectionInfo(Message):
     kind: str = fld(Str(choices=KINDS))
     state: str = fld(
         Str(choices=CORRECTION_STATES),
-        doc="active, done (directive reached), replaced (by a newer directive), cleared, removed or waiting",
+        doc="active, done (directive reached), replaced (by a newer directive), cleared, removed, waiting or held",
     )
     said_stamp: float = fld(STAMP, default=0.0)
     received_stamp: float = fld(STAMP, default=0.0, doc="control clock when the lcost arrived")
     applied_stamp: float = fld(STAMP, default=0.0, doc="control clock when Algorithm 1 took it")
     inference_ms: float = fld(Float(0.0), default=0.0)
     published_stamp: float = fld(STAMP, default=0.0)
+    kept: bool = fld(Bool(), default=False, doc="said with keep: survives a reset, re-grounded in the new scene")
+    note: str = fld(Str(1024), default="", doc="why a kept constraint is held (not acting) in this scene")
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -207,6 +210,7 @@ class CorrectRequest(Message):
     envs: tuple[int, ...] = fld(List(ENV, MAX_ENVS_PER_REQUEST), default=())
     stamp: float = fld(STAMP, default=0.0, doc="client clock when said")
     preview: bool = fld(Bool(), default=False, doc="predict and return the maps, apply nothing")
+    keep: bool = fld(Bool(), default=False, doc="constraints survive a reset of the env, re-grounded in the new scene")
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
