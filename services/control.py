@@ -17,20 +17,9 @@ import sys
 import time
 
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
-from langcost.stack import protocol
+from langcost.stack import protocol, runtime
 from langcost.stack.configs import ControlConfig, load, parse_env_list
 from langcost.stack.control_step import ControlCore
-from langcost.stack.runtime import (
-    Item,
-    Service,
-    add_common_args,
-    check_env_matches,
-    log_config,
-    query_envs,
-    run_main,
-    setup_logging,
-    zenoh_from_args,
-)
 from langcost.stack.session import QueryFailed, alive, live_envs, query
 from langcost.stack.sim_step import StepError
 
@@ -41,11 +30,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--envs", default=None, help="env ids, e.g. 0-15 or 0,2,3 (LC_CONTROL_ENVS; default: discover)")
     p.add_argument("--particles", type=int, default=None, help="MPPI particles (LC_PLANNER_PARTICLES, default 500)")
-    add_common_args(p)
+    runtime.add_common_args(p)
     return p
 
 
-def discover(svc: Service, timeout: float) -> list[int]:
+def discover(svc: runtime.Service, timeout: float) -> list[int]:
     """Env ids from the simulator's liveliness tokens (it declares them before its own)."""
     deadline = time.monotonic() + timeout
     svc.log.info("waiting for the simulator's env tokens (lc/alive/env/*)")
@@ -61,7 +50,7 @@ def discover(svc: Service, timeout: float) -> list[int]:
 
 
 class ControlService:
-    def __init__(self, svc: Service, core: ControlCore) -> None:
+    def __init__(self, svc: runtime.Service, core: ControlCore) -> None:
         self.svc, self.core = svc, core
 
     def publish_status(self, envs: list[int]) -> None:
@@ -69,23 +58,23 @@ class ControlService:
         for e in envs:
             self.svc.publish(protocol.key("status", env=e), self.core.status(e, now))
 
-    def handle(self, item: Item) -> None:
+    def handle(self, item: runtime.Item) -> None:
         svc, core = self.svc, self.core
         try:
             if item.tag == "state":
                 env = protocol.env_of("state", item.key)
                 st = protocol.EnvState.decode(item.payload)
-                check_env_matches("state", env, st.env)
+                runtime.check_env_matches("state", env, st.env)
                 core.on_state(st, item.received)
             elif item.tag == "observation":
                 env = protocol.env_of("observation", item.key)
                 obs = protocol.Observation.decode(item.payload)
-                check_env_matches("observation", env, obs.env)
+                runtime.check_env_matches("observation", env, obs.env)
                 core.on_observation(obs)
             elif item.tag == "lcost":
                 env = protocol.env_of("lcost", item.key)
                 lc = protocol.LanguageCostMsg.decode(item.payload)
-                check_env_matches("lcost", env, lc.env)
+                runtime.check_env_matches("lcost", env, lc.env)
                 kind, new = core.on_lcost(lc, item.received)
                 if new:
                     svc.counters.inc("applied")
@@ -110,7 +99,7 @@ class ControlService:
                 svc.reply(item, protocol.key("remove"), protocol.RemoveReply(envs=tuple(results)))
             elif item.tag in ("status", "costmap"):
                 protocol.expect_empty(item.payload, protocol.KEY_TEMPLATES[item.tag])
-                envs = query_envs(item.tag, item.key, core.envs)
+                envs = runtime.query_envs(item.tag, item.key, core.envs)
                 for e in envs:
                     core._row(e)
                 if not envs:
@@ -155,19 +144,19 @@ class ControlService:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    log = setup_logging("control", args.log_level)
+    log = runtime.setup_logging("control", args.log_level)
 
     def body() -> int:
         import torch
 
-        zc = zenoh_from_args(args)
+        zc = runtime.zenoh_from_args(args)
         cfg = load(ControlConfig, "control", envs=args.envs, instance=args.instance)
         world_cfg = load(WorldConfig, "world")
         planner_cfg = load(PlannerConfig, "planner", particles=args.particles)
         algo_cfg = load(Algorithm1Config, "algo")
-        log_config(log, zenoh=zc, control=cfg, world=world_cfg, planner=planner_cfg, algo=algo_cfg)
+        runtime.log_config(log, zenoh=zc, control=cfg, world=world_cfg, planner=planner_cfg, algo=algo_cfg)
         torch.set_num_threads(cfg.threads)
-        with Service("control", cfg.instance, zc, log) as svc:
+        with runtime.Service("control", cfg.instance, zc, log) as svc:
             envs = parse_env_list(cfg.envs) or discover(svc, cfg.discover_timeout_s)
             if not envs:
                 return 0
@@ -195,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
             ControlService(svc, core).run()
         return 0
 
-    return run_main(log, body)
+    return runtime.run_main(log, body)
 
 
 if __name__ == "__main__":

@@ -15,19 +15,9 @@ import argparse
 import sys
 import time
 
-from langcost.stack import protocol
+from langcost.stack import protocol, runtime
 from langcost.stack.configs import InferenceConfig, load
 from langcost.stack.inference_step import InferenceCore, Pending
-from langcost.stack.runtime import (
-    Item,
-    Service,
-    add_common_args,
-    check_env_matches,
-    log_config,
-    run_main,
-    setup_logging,
-    zenoh_from_args,
-)
 from langcost.stack.session import QueryFailed, query
 
 
@@ -41,26 +31,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--batch-window-ms", type=float, default=None, help="wait this long for requests to batch (default 3)"
     )
-    add_common_args(p)
+    runtime.add_common_args(p)
     return p
 
 
 class InferenceService:
-    def __init__(self, svc: Service, core: InferenceCore, cfg: InferenceConfig) -> None:
+    def __init__(self, svc: runtime.Service, core: InferenceCore, cfg: InferenceConfig) -> None:
         self.svc, self.core, self.cfg = svc, core, cfg
 
-    def take_input(self, item: Item, pending: list[tuple[Pending, Item]]) -> None:
+    def take_input(self, item: runtime.Item, pending: list[tuple[Pending, runtime.Item]]) -> None:
         svc, core = self.svc, self.core
         try:
             if item.tag == "observation":
                 env = protocol.env_of("observation", item.key)
                 obs = protocol.Observation.decode(item.payload)
-                check_env_matches("observation", env, obs.env)
+                runtime.check_env_matches("observation", env, obs.env)
                 core.on_observation(obs)
             elif item.tag == "state":
                 env = protocol.env_of("state", item.key)
                 st = protocol.EnvState.decode(item.payload)
-                check_env_matches("state", env, st.env)
+                runtime.check_env_matches("state", env, st.env)
                 core.on_state(st)
             elif item.tag == "correct":
                 req = protocol.CorrectRequest.decode(item.payload)
@@ -78,7 +68,7 @@ class InferenceService:
             except (QueryFailed, protocol.ProtocolError) as e:
                 self.svc.log.debug("perception has no %s: %s", sel, e)
 
-    def serve_batch(self, pending: list[tuple[Pending, Item]]) -> None:
+    def serve_batch(self, pending: list[tuple[Pending, runtime.Item]]) -> None:
         svc, core = self.svc, self.core
         missing = core.missing(p for p, _ in pending)
         if missing:
@@ -110,7 +100,7 @@ class InferenceService:
     def run(self) -> None:
         svc = self.svc
         while not svc.stop.is_set():
-            pending: list[tuple[Pending, Item]] = []
+            pending: list[tuple[Pending, runtime.Item]] = []
             for item in svc.inbox.take(0.2):
                 self.take_input(item, pending)
             if not pending:
@@ -124,12 +114,12 @@ class InferenceService:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    log = setup_logging("inference", args.log_level)
+    log = runtime.setup_logging("inference", args.log_level)
 
     def body() -> int:
         import torch
 
-        zc = zenoh_from_args(args)
+        zc = runtime.zenoh_from_args(args)
         cfg = load(
             InferenceConfig,
             "inference",
@@ -137,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
             batch_window_ms=args.batch_window_ms,
             instance=args.instance,
         )
-        log_config(log, zenoh=zc, inference=cfg)
+        runtime.log_config(log, zenoh=zc, inference=cfg)
         torch.set_num_threads(cfg.threads)
         from langcost.model.inference import CostPredictor
 
@@ -150,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
             predictor.encoder.id,
         )
         core = InferenceCore(predictor, cfg)
-        with Service("inference", cfg.instance, zc, log) as svc:
+        with runtime.Service("inference", cfg.instance, zc, log) as svc:
             svc.subscribe("observation", depth=cfg.observation_queue)
             svc.subscribe("state", depth=1)
             svc.serve("correct")
@@ -160,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
             service.run()
         return 0
 
-    return run_main(log, body)
+    return runtime.run_main(log, body)
 
 
 if __name__ == "__main__":

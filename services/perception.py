@@ -12,20 +12,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from langcost.stack import protocol
+from langcost.stack import protocol, runtime
 from langcost.stack.configs import PerceptionConfig, load
 from langcost.stack.perception_step import PerceptionCore
-from langcost.stack.runtime import (
-    Item,
-    Service,
-    add_common_args,
-    check_env_matches,
-    log_config,
-    query_envs,
-    run_main,
-    setup_logging,
-    zenoh_from_args,
-)
 from langcost.stack.session import QueryFailed, query
 
 
@@ -34,27 +23,27 @@ def build_parser() -> argparse.ArgumentParser:
         prog="langcost perception", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--height-threshold", type=float, default=None, help="obstacle height, metres (default 0.02)")
-    add_common_args(p)
+    runtime.add_common_args(p)
     return p
 
 
-def handle(svc: Service, core: PerceptionCore, item: Item) -> None:
+def handle(svc: runtime.Service, core: PerceptionCore, item: runtime.Item) -> None:
     try:
         if item.tag == "camera":
             env = protocol.env_of("camera", item.key)
             frame = protocol.CameraFrame.decode(item.payload)
-            check_env_matches("camera", env, frame.env)
+            runtime.check_env_matches("camera", env, frame.env)
             obs = core.on_frame(frame)
             svc.publish(protocol.key("observation", env=env), obs, block=True)
             svc.counters.inc("observations")
         elif item.tag == "state":
             env = protocol.env_of("state", item.key)
             st = protocol.EnvState.decode(item.payload)
-            check_env_matches("state", env, st.env)
+            runtime.check_env_matches("state", env, st.env)
             core.on_state(st)
         elif item.tag == "latest":
             protocol.expect_empty(item.payload, protocol.KEY_TEMPLATES["latest"])
-            envs = query_envs("latest", item.key, sorted(core.observations))
+            envs = runtime.query_envs("latest", item.key, sorted(core.observations))
             obs = [(e, core.latest(e)) for e in envs]
             missing = [e for e, o in obs if o is None]
             if missing or not obs:
@@ -67,14 +56,14 @@ def handle(svc: Service, core: PerceptionCore, item: Item) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    log = setup_logging("perception", args.log_level)
+    log = runtime.setup_logging("perception", args.log_level)
 
     def body() -> int:
-        zc = zenoh_from_args(args)
+        zc = runtime.zenoh_from_args(args)
         cfg = load(PerceptionConfig, "perception", height_threshold_m=args.height_threshold, instance=args.instance)
-        log_config(log, zenoh=zc, perception=cfg)
+        runtime.log_config(log, zenoh=zc, perception=cfg)
         core = PerceptionCore(cfg)
-        with Service("perception", cfg.instance, zc, log) as svc:
+        with runtime.Service("perception", cfg.instance, zc, log) as svc:
             svc.subscribe("camera", depth=cfg.camera_queue)
             svc.subscribe("state", depth=1)
             svc.serve("latest")
@@ -88,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
                     handle(svc, core, item)
         return 0
 
-    return run_main(log, body)
+    return runtime.run_main(log, body)
 
 
 if __name__ == "__main__":

@@ -11,8 +11,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from langcost.stack import runtime
 from langcost.stack.configs import RouterConfig, ZenohConfig, load
-from langcost.stack.runtime import Service, log_config, run_main, setup_logging
 from langcost.stack.session import where
 
 
@@ -38,21 +38,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    log = setup_logging("router", args.log_level)
+    log = runtime.setup_logging("router", args.log_level)
 
     def body() -> int:
         listen = args.listen or (f"tcp/127.0.0.1:{args.port}" if args.port else None)
         zc = load(ZenohConfig, "zenoh", listen=listen, dictionary_file=args.dictionary_file)
         cfg = load(RouterConfig, "router", instance=args.instance)
-        log_config(log, zenoh=zc, router=cfg)
-        with Service("router", cfg.instance, zc, log, mode="router") as svc:
+        runtime.log_config(log, zenoh=zc, router=cfg)
+        with runtime.Service("router", cfg.instance, zc, log, mode="router") as svc:
             svc.announce()
             log.info("listening on %s", where(zc, "router"))
             while not svc.wait(0.5):
                 pass
         return 0
 
-    return run_main(log, body)
+    return runtime.run_main(log, body)
 
 
 if __name__ == "__main__":

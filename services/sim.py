@@ -16,19 +16,8 @@ import sys
 import time
 
 from langcost.config import FrankaConfig, WorldConfig
-from langcost.stack import protocol
+from langcost.stack import protocol, runtime
 from langcost.stack.configs import SimConfig, load
-from langcost.stack.runtime import (
-    Item,
-    Service,
-    add_common_args,
-    check_env_matches,
-    log_config,
-    query_envs,
-    run_main,
-    setup_logging,
-    zenoh_from_args,
-)
 from langcost.stack.sim_step import SimCore, StepError, Ticker, sim_world
 
 
@@ -45,14 +34,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--watchdog", type=int, default=None, help="brake after this many steps without a command (default 5)"
     )
     p.add_argument("--max-ticks", type=int, default=None, help="stop after this many steps (default: never)")
-    add_common_args(p)
+    runtime.add_common_args(p)
     return p
 
 
 class SimService:
     """The receive -> decode -> SimCore -> encode -> publish loop."""
 
-    def __init__(self, svc: Service, core: SimCore) -> None:
+    def __init__(self, svc: runtime.Service, core: SimCore) -> None:
         self.svc, self.core = svc, core
 
     def publish_cameras(self, envs: list[int]) -> None:
@@ -63,17 +52,17 @@ class SimService:
         for st in self.core.states():
             self.svc.publish(protocol.key("state", env=st.env), st)
 
-    def handle(self, item: Item) -> None:
+    def handle(self, item: runtime.Item) -> None:
         core, svc = self.core, self.svc
         try:
             if item.tag == "cmd":
                 env = protocol.env_of("cmd", item.key)
                 cmd = protocol.Command.decode(item.payload)
-                check_env_matches("cmd", env, cmd.env)
+                runtime.check_env_matches("cmd", env, cmd.env)
                 core.command(cmd)
             elif item.tag == "scene":
                 protocol.expect_empty(item.payload, protocol.KEY_TEMPLATES["scene"])
-                envs = query_envs("scene", item.key, list(range(core.n)))
+                envs = runtime.query_envs("scene", item.key, list(range(core.n)))
                 for e in envs:
                     core.check_env(e)
                 svc.reply_many(item, [(protocol.key("scene", env=e), core.scene_info(e)) for e in envs])
@@ -122,10 +111,10 @@ class SimService:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    log = setup_logging("sim", args.log_level)
+    log = runtime.setup_logging("sim", args.log_level)
 
     def body() -> int:
-        zc = zenoh_from_args(args)
+        zc = runtime.zenoh_from_args(args)
         cfg = load(
             SimConfig,
             "sim",
@@ -140,10 +129,10 @@ def main(argv: list[str] | None = None) -> int:
         )
         world_cfg = load(WorldConfig, "world")
         franka_cfg = load(FrankaConfig, "franka") if cfg.world == "franka" else None
-        log_config(log, zenoh=zc, sim=cfg, world=world_cfg)
+        runtime.log_config(log, zenoh=zc, sim=cfg, world=world_cfg)
         core = SimCore(sim_world(cfg, world_cfg, franka_cfg), cfg, world_cfg)
         rate = cfg.rate_hz or 1.0 / world_cfg.dt
-        with Service("sim", cfg.instance, zc, log) as svc:
+        with runtime.Service("sim", cfg.instance, zc, log) as svc:
             svc.subscribe("cmd", depth=1)
             for name in ("scene", "reset", "capture"):
                 svc.serve(name)
@@ -161,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
             SimService(svc, core).run(rate, cfg.max_ticks)
         return 0
 
-    return run_main(log, body)
+    return runtime.run_main(log, body)
 
 
 if __name__ == "__main__":
