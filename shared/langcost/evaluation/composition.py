@@ -112,11 +112,13 @@ def evaluate_composition(
     specs: list[EpisodeSpec] = []
     users: dict[tuple[int, bool], RouteUser] = {}
     constraint_text: dict[int, str] = {}
+    constraint_map: dict[int, np.ndarray | None] = {}
     for t in tasks:
         rng = np.random.default_rng([seed, t.index, 1])
         ins = phr.make(t.constraint, t.avoid, rng)
         constraint_text[t.index] = ins.text
         c = speaker(ins, None, t.scene, t.start, f"constraint-{t.index}")
+        constraint_map[t.index] = None if c.cost is None else c.cost.position
         for with_c in (True, False):
             # the same seed for both runs: the directives are said in the same words
             users[(t.index, with_c)] = RouteUser(t.directives, phr, np.random.default_rng([seed, t.index, 2]), ccfg)
@@ -167,7 +169,7 @@ def evaluate_composition(
             effect = grow > 0
             measure = {"approach_growth_m": grow, "approach_without_m": base.min_object_distance[t.avoid]}
         if keep is not None:
-            keep.append((t, r, user))
+            keep.append((t, r, user, constraint_map[t.index]))
         rows.append(
             {
                 "task": t.index,

@@ -258,6 +258,36 @@ def episode_panels(eps: list[runs.CorrectedEpisode], n: int, world: WorldConfig)
     return grid(panels, 5)
 
 
+def composition_panels(kept: list[tuple], n: int, world: WorldConfig) -> np.ndarray | None:
+    """Per composed episode: the constraint's map with the trajectory, each directive's goal and the task goal."""
+    from langcost.drawing import caption, colorize, draw_path, draw_point, grid, upscale
+    from langcost.world.render import PixelMap, render_frame
+
+    chosen = kept[:n]
+    if not chosen:
+        return None
+    pm = PixelMap(world.size_m, world.image_px)
+    panels = []
+    for task, result, user, cmap in chosen:
+        scene = draw_path(upscale(render_frame(task.scene, world.image_px).rgb), result.trajectory, pm, (255, 255, 255))
+        on_map = upscale(colorize(cmap)) if cmap is not None else scene.copy()
+        on_map = draw_path(on_map, result.trajectory, pm, (255, 255, 255))
+
+        def mark(img: np.ndarray, task: object = task, user: object = user) -> np.ndarray:
+            for k, g in enumerate(task.directives):  # type: ignore[attr-defined]
+                reached = user.reached[k] is not None  # type: ignore[attr-defined]
+                img = draw_point(img, (g.x, g.y), pm, (255, 200, 0) if reached else (255, 60, 60), 4)
+            img = draw_point(img, (task.goal.x, task.goal.y), pm, (40, 220, 40), 4)  # type: ignore[attr-defined]
+            return draw_point(img, task.start, pm, (200, 200, 200), 4)  # type: ignore[attr-defined]
+
+        scene, on_map = mark(scene), mark(on_map)
+        said = " / ".join(u.instruction.text for u in user.said)
+        got = sum(x is not None for x in user.reached)
+        verdict = f"{got}/{len(task.directives)} directives, goal {'reached' if result.success else 'missed'}"
+        panels += [caption(scene, said[:60]), caption(on_map, f"{task.constraint}: {verdict}")]
+    return grid(panels, 4)
+
+
 # ---- the report ------------------------------------------------------------------------------
 class Report:
     def __init__(self, cfg: ReportConfig) -> None:
@@ -477,8 +507,18 @@ class Report:
     def composition(self, speaker: object) -> Section:
         t0 = time.time()
         n = self.cfg.composition_episodes
-        res = composition.evaluate_composition(speaker, self.data, self.cfg.split, seed=self.cfg.seed, max_episodes=n)  # type: ignore[arg-type]
+        kept: list[tuple] = []
+        res = composition.evaluate_composition(  # type: ignore[arg-type]
+            speaker, self.data, self.cfg.split, seed=self.cfg.seed, max_episodes=n, keep=kept
+        )
         self.save_json("composition", res)
+        self.figure(
+            "composed_episodes.png",
+            composition_panels(kept, self.cfg.panels, self.world),
+            "Composed episodes: the scene and the constraint's predicted map (slower: flat; stay_away: the push away "
+            "from the object), the trajectory (white), each directive's goal (yellow where reached, red where not), "
+            "the start (grey) and the task goal (green).",
+        )
         rows = [
             [
                 "all",
