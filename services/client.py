@@ -36,9 +36,9 @@ import sys
 import time
 from typing import Any
 
+from langcost.config.stack import ZenohConfig, load
 from langcost.stack import protocol
 from langcost.stack.clientlib import Client, SayResult, StackError
-from langcost.stack.configs import ZenohConfig, load
 from langcost.stack.session import NoRouterError, QueryFailed, open_session
 
 

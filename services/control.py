@@ -17,8 +17,8 @@ import sys
 import time
 
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
+from langcost.config.stack import ControlConfig, load, parse_env_list
 from langcost.stack import protocol, runtime
-from langcost.stack.configs import ControlConfig, load, parse_env_list
 from langcost.stack.control_step import ControlCore
 from langcost.stack.session import QueryFailed, alive, live_envs, query
 from langcost.stack.sim_step import StepError

@@ -15,8 +15,8 @@ import argparse
 import sys
 import time
 
+from langcost.config.stack import InferenceConfig, load
 from langcost.stack import protocol, runtime
-from langcost.stack.configs import InferenceConfig, load
 from langcost.stack.inference_step import InferenceCore, Pending
 from langcost.stack.session import QueryFailed, query
 

@@ -12,8 +12,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from langcost.config.stack import PerceptionConfig, load
 from langcost.stack import protocol, runtime
-from langcost.stack.configs import PerceptionConfig, load
 from langcost.stack.perception_step import PerceptionCore
 from langcost.stack.session import QueryFailed, query
 

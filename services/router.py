@@ -11,8 +11,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from langcost.config.stack import RouterConfig, ZenohConfig, load
 from langcost.stack import runtime
-from langcost.stack.configs import RouterConfig, ZenohConfig, load
 from langcost.stack.session import where
 
 

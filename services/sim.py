@@ -16,8 +16,8 @@ import sys
 import time
 
 from langcost.config import FrankaConfig, WorldConfig
+from langcost.config.stack import SimConfig, load
 from langcost.stack import protocol, runtime
-from langcost.stack.configs import SimConfig, load
 from langcost.stack.sim_step import SimCore, StepError, Ticker, sim_world
 
 

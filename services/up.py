@@ -29,7 +29,7 @@ from typing import Any
 
 from honcho.manager import KILL_WAIT, Manager
 
-from langcost.stack.configs import DEFAULT_PORT, WORLDS, env_var
+from langcost.config.stack import DEFAULT_PORT, WORLDS, env_var
 from langcost.stack.launch import gate_argv, load_compose, local_argv, local_endpoint, localize
 
 REPO_COMPOSE = Path(__file__).resolve().parents[1] / "compose.yaml"

@@ -96,7 +96,7 @@ def cmd_datagen(a: argparse.Namespace) -> int:
 
 
 def cmd_train(a: argparse.Namespace) -> int:
-    from langcost.model.config import ModelConfig, TrainConfig
+    from langcost.config.model import ModelConfig, TrainConfig
     from langcost.model.train import train
 
     mc = ModelConfig(
@@ -327,7 +327,7 @@ def cmd_predict(a: argparse.Namespace) -> int:
 
 
 def _add_precision(p: argparse.ArgumentParser) -> None:
-    from langcost.model.config import PRECISIONS
+    from langcost.config.model import PRECISIONS
 
     p.add_argument(
         "--precision",

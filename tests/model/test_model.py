@@ -10,9 +10,9 @@ import pytest
 import torch
 
 from langcost.config import Algorithm1Config
+from langcost.config.model import ABLATIONS, ModelConfig, TrainConfig
 from langcost.encoders import CachedEncoder, ClipEncoder, make_encoder
 from langcost.model.checkpoint import load_checkpoint, save_checkpoint
-from langcost.model.config import ABLATIONS, ModelConfig, TrainConfig
 from langcost.model.data import load_dataset, make_batch
 from langcost.model.train import losses, train
 from langcost.model.unet import LanguageCostModel

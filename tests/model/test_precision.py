@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from langcost.config import WorldConfig
-from langcost.model.config import ModelConfig, TrainConfig
+from langcost.config.model import ModelConfig, TrainConfig
 from langcost.model.inference import CostPredictor
 from langcost.model.precision import native_bf16, resolve_precision
 from langcost.model.train import train

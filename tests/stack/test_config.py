@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from langcost.config import Algorithm1Config, FrankaConfig, PlannerConfig, WorldConfig
-from langcost.stack.configs import (
+from langcost.config.stack import (
     PREFIXES,
     ControlConfig,
     InferenceConfig,

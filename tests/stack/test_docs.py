@@ -12,7 +12,8 @@ from pathlib import Path
 import msgpack
 import pytest
 
-from langcost.stack import configs, protocol
+from langcost.config import stack as configs
+from langcost.stack import protocol
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
 TEXT = DOC.read_text()

@@ -17,9 +17,9 @@ from typing import Any
 import pytest
 from test_docs import CODE, TEXT, run_block
 
+from langcost.config.stack import ZenohConfig
 from langcost.stack import protocol
 from langcost.stack.clientlib import Client
-from langcost.stack.configs import ZenohConfig
 from langcost.stack.launch import free_port
 from langcost.stack.runtime import query_envs
 from langcost.stack.session import zenoh_config
@@ -215,7 +215,7 @@ def test_empty_envs_on_correct_means_every_env_with_an_observation() -> None:
     """The CorrectRequest row: not every env inference has heard of, only those it holds an observation for."""
     import numpy as np
 
-    from langcost.stack.configs import InferenceConfig
+    from langcost.config.stack import InferenceConfig
     from langcost.stack.inference_step import InferenceCore
 
     core = InferenceCore(None, InferenceConfig())  # type: ignore[arg-type]

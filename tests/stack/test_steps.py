@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
+from langcost.config.stack import ControlConfig, InferenceConfig, PerceptionConfig, SimConfig, fmt_envs
 from langcost.language.intent import Intent
 from langcost.model.inference import Prediction
 from langcost.stack import protocol
-from langcost.stack.configs import ControlConfig, InferenceConfig, PerceptionConfig, SimConfig, fmt_envs
 from langcost.stack.control_step import ControlCore
 from langcost.stack.inference_step import InferenceCore, Pending
 from langcost.stack.perception_step import PerceptionCore, observe, pixel_map

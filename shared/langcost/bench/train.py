@@ -8,7 +8,7 @@ from langcost.bench.timing import median_ms
 
 
 def bench_train(repeats: int, batch_size: int = 32) -> dict:
-    from langcost.model.config import ModelConfig, TrainConfig
+    from langcost.config.model import ModelConfig, TrainConfig
     from langcost.model.precision import native_bf16
     from langcost.model.train import losses
     from langcost.model.unet import LanguageCostModel

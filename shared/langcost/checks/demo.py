@@ -17,8 +17,8 @@ import sys
 import time
 from collections import Counter
 
+from langcost.config.stack import ZenohConfig, load
 from langcost.stack.clientlib import Client, StackError
-from langcost.stack.configs import ZenohConfig, load
 from langcost.stack.session import NoRouterError, open_session
 from langcost.world.scene import generate_scene
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import torch
 
-from langcost.model.config import ModelConfig
+from langcost.config.model import ModelConfig
 from langcost.model.unet import LanguageCostModel
 
 FORMAT = "langcost-checkpoint/1"

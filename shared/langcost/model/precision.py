@@ -13,7 +13,7 @@ from collections.abc import Iterator
 
 import torch
 
-from langcost.model.config import PRECISIONS
+from langcost.config.model import PRECISIONS
 
 
 def native_bf16(device: torch.device | str = "cpu") -> bool:

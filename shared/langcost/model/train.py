@@ -22,9 +22,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from langcost.config.model import ModelConfig, TrainConfig
 from langcost.encoders import make_encoder
 from langcost.model.checkpoint import save_checkpoint
-from langcost.model.config import ModelConfig, TrainConfig
 from langcost.model.data import LoadedDataset, load_dataset, make_batch
 from langcost.model.precision import autocast, resolve_precision
 from langcost.model.unet import LanguageCostModel

@@ -22,7 +22,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from langcost.model.config import ModelConfig
+from langcost.config.model import ModelConfig
 
 
 def _block(c_in: int, c_out: int) -> nn.Sequential:

@@ -14,8 +14,8 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Any
 
+from langcost.config.stack import fmt_envs
 from langcost.stack import protocol
-from langcost.stack.configs import fmt_envs
 from langcost.stack.session import QueryFailed, alive, error_text, live_envs, query
 
 

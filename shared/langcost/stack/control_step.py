@@ -22,10 +22,10 @@ import cv2
 import numpy as np
 
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
+from langcost.config.stack import ControlConfig, fmt_envs
 from langcost.planner.controller import BatchedController
 from langcost.planner.correction import LanguageCost
 from langcost.stack import protocol
-from langcost.stack.configs import ControlConfig, fmt_envs
 from langcost.stack.sim_step import StepError
 
 

@@ -27,12 +27,12 @@ from typing import Protocol
 
 import numpy as np
 
+from langcost.config.stack import InferenceConfig, fmt_envs
 from langcost.language.compound import split_parts, standing_order
 from langcost.language.grounding import describe, ground
 from langcost.language.intent import Intent
 from langcost.model.inference import Prediction, validate_text
 from langcost.stack import protocol
-from langcost.stack.configs import InferenceConfig, fmt_envs
 
 
 class PredictorLike(Protocol):

@@ -27,8 +27,8 @@ from typing import Any
 
 import yaml
 
+from langcost.config.stack import ZenohConfig
 from langcost.stack import protocol
-from langcost.stack.configs import ZenohConfig
 
 LOCAL_HOST = "127.0.0.1"
 
@@ -173,7 +173,7 @@ def gate_main(argv: list[str]) -> int:
     cmd = a.command[1:] if a.command and a.command[0] == "--" else a.command
     deps = [d for d in a.after.split(",") if d]
     if deps:
-        from langcost.stack.configs import load
+        from langcost.config.stack import load
         from langcost.stack.session import NoRouterError, alive, open_session
 
         zc = load(ZenohConfig, "zenoh", connect=a.connect)

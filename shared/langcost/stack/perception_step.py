@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from langcost.config.stack import PerceptionConfig
 from langcost.perception.objects import objects_in_view
 from langcost.stack import protocol
-from langcost.stack.configs import PerceptionConfig
 from langcost.world.render import PixelMap, mask_from_height
 
 

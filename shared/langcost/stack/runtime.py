@@ -19,8 +19,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from langcost.config import as_dict
+from langcost.config.stack import ZenohConfig
 from langcost.stack import protocol
-from langcost.stack.configs import ZenohConfig
 from langcost.stack.session import open_session
 
 CLOSE_GRACE_S = 5.0  # a session close that takes longer than this ends the process
@@ -334,6 +334,6 @@ def add_common_args(p: Any) -> None:
 
 
 def zenoh_from_args(args: Any, **extra: Any) -> ZenohConfig:
-    from langcost.stack.configs import load
+    from langcost.config.stack import load
 
     return load(ZenohConfig, "zenoh", connect=getattr(args, "connect", None), **extra)

@@ -15,8 +15,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
+from langcost.config.stack import DEFAULT_ENDPOINT, ZenohConfig, endpoints
 from langcost.stack import protocol
-from langcost.stack.configs import DEFAULT_ENDPOINT, ZenohConfig, endpoints
 
 log = logging.getLogger("langcost.stack")
 

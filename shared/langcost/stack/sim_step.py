@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from langcost.config import FrankaConfig, WorldConfig
+from langcost.config.stack import SimConfig
 from langcost.stack import protocol
-from langcost.stack.configs import SimConfig
 from langcost.world.interface import World, make_world
 from langcost.world.render import Frame
 from langcost.world.scene import generate_scene

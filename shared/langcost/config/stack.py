@@ -13,13 +13,13 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from langcost.config import _check, from_env
-from langcost.model.config import PRECISIONS
+from langcost.config.model import PRECISIONS
+from langcost.world.interface import WORLDS  # noqa: F401  (the choices of SimConfig.world)
 
 T = TypeVar("T")
 
 DEFAULT_PORT = 7447
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
-WORLDS = ("2d", "franka")
 
 # service -> environment prefix of its config
 PREFIXES = {
