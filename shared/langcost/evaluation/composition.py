@@ -18,13 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from langcost.config import PlannerConfig, WorldConfig
-from langcost.evaluation.correction_runs import model_info, rate, subset
+from langcost.evaluation.correction_runs import RunSettings, model_info, rate, subset
 from langcost.evaluation.language_eval import SPEED_MARGIN
 from langcost.evaluation.speakers import ModelSpeaker, OracleSpeaker
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.planner.correction import CorrectionState
-from langcost.rollout.corrector import CorrectorConfig, RouteUser
+from langcost.rollout.corrector import RouteUser
 from langcost.rollout.episodes import EpisodeResult, EpisodeSpec, run_episodes
 from langcost.world.scene import Goal, Scene
 
@@ -90,38 +89,32 @@ def evaluate_composition(
     data_dir: str | Path,
     split: str = "test",
     phrasings: Phrasings | None = None,
-    seed: int = 0,
-    max_episodes: int = 0,
-    world: WorldConfig | None = None,
-    planner: PlannerConfig | None = None,
-    corrector: CorrectorConfig | None = None,
-    progress: bool = True,
+    run: RunSettings | None = None,
     keep: list | None = None,
-    world_kind: str = "2d",
 ) -> dict:
     """Two directives in sequence with a constraint active throughout, paired with the same run without it."""
     from tqdm import tqdm
 
     t0 = time.time()
-    wcfg = world or WorldConfig()
-    ccfg = corrector or CorrectorConfig()
+    run = run or RunSettings()
+    wcfg, ccfg = run.world, run.corrector
     phr = phrasings or load_phrasings()
-    tasks = route_tasks(data_dir, split, seed, max_episodes)
+    tasks = route_tasks(data_dir, split, run.seed, run.max_episodes)
     budget = wcfg.step_budget + ccfg.extra_steps * 2
-    speaker.use_world(world_kind)
+    speaker.use_world(run.world_kind)
     specs: list[EpisodeSpec] = []
     users: dict[tuple[int, bool], RouteUser] = {}
     constraint_text: dict[int, str] = {}
     constraint_map: dict[int, np.ndarray | None] = {}
     for t in tasks:
-        rng = np.random.default_rng([seed, t.index, 1])
+        rng = np.random.default_rng([run.seed, t.index, 1])
         ins = phr.make(t.constraint, t.avoid, rng)
         constraint_text[t.index] = ins.text
         c = speaker(ins, None, t.scene, t.start, f"constraint-{t.index}")
         constraint_map[t.index] = None if c.cost is None else c.cost.position
         for with_c in (True, False):
             # the same seed for both runs: the directives are said in the same words
-            users[(t.index, with_c)] = RouteUser(t.directives, phr, np.random.default_rng([seed, t.index, 2]), ccfg)
+            users[(t.index, with_c)] = RouteUser(t.directives, phr, np.random.default_rng([run.seed, t.index, 2]), ccfg)
             specs.append(
                 EpisodeSpec(
                     t.scene,
@@ -143,9 +136,9 @@ def evaluate_composition(
             if s.cost is not None:
                 cs.apply(s.cost)
 
-    bar = tqdm(total=len(specs), desc="composition", unit="ep", disable=not progress)
+    bar = tqdm(total=len(specs), desc="composition", unit="ep", disable=not run.progress)
     results = run_episodes(
-        specs, wcfg, planner, batch=64, budget=budget, progress=bar.update, on_step=hook, world_kind=world_kind
+        specs, wcfg, run.planner, batch=64, budget=budget, progress=bar.update, on_step=hook, world_kind=run.world_kind
     )
     bar.close()
     by: dict[int, dict[bool, EpisodeResult]] = {}
@@ -196,9 +189,9 @@ def evaluate_composition(
     n_dir = max((len(t.directives) for t in tasks), default=0)
     return {
         "mode": "composition",
-        "world": world_kind,
+        "world": run.world_kind,
         "split": split,
-        "seed": seed,
+        "seed": run.seed,
         "data": str(data_dir),
         "phrasings": phr.name,
         **model_info(speaker),

@@ -32,6 +32,19 @@ from langcost.rollout.episodes import EpisodeResult, EpisodeSpec, run_episodes
 from langcost.world.scene import Scene
 
 
+@dataclass(frozen=True)
+class RunSettings:
+    """What every corrections experiment runs under: which seeded episodes, the configs, the world."""
+
+    seed: int = 0
+    max_episodes: int = 0  # a seeded subset of this size (0: all)
+    world: WorldConfig = field(default_factory=WorldConfig)
+    planner: PlannerConfig | None = None
+    corrector: CorrectorConfig = field(default_factory=CorrectorConfig)
+    progress: bool = True
+    world_kind: str = "2d"  # or "franka"
+
+
 @dataclass
 class CorrectionTask:
     """One planner episode to correct: where it starts and the task goal it must reach."""

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from langcost.config import WorldConfig
 from langcost.evaluation.composition import evaluate_composition
+from langcost.evaluation.correction_runs import RunSettings
 from langcost.evaluation.generalisation import evaluate_generalisation
 from langcost.evaluation.speakers import make_speaker
 from langcost.evaluation.table1 import evaluate_corrections
@@ -45,13 +46,13 @@ def run_corrections_mode(
     wcfg = WorldConfig()
     speaker = make_speaker(model, wcfg, precision)
     phr = load_phrasings(phrasings) if phrasings else None
-    common = {"seed": seed, "max_episodes": max_episodes, "progress": progress, "world_kind": world_kind}
+    run = RunSettings(seed=seed, max_episodes=max_episodes, world=wcfg, progress=progress, world_kind=world_kind)
     if mode in ("single-correction", "two-corrections"):
-        res = evaluate_corrections(speaker, data, 1 if mode == "single-correction" else 2, split, suite, phr, **common)
+        res = evaluate_corrections(speaker, data, 1 if mode == "single-correction" else 2, split, suite, phr, run)
     elif mode == "composition":
-        res = evaluate_composition(speaker, data, split, phr, **common)
+        res = evaluate_composition(speaker, data, split, phr, run)
     else:
-        res = evaluate_generalisation(speaker, data, split, **common)
+        res = evaluate_generalisation(speaker, data, split, run)
     if not rows:
         res.pop("rows", None)
     return res

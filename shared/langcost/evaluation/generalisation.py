@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from langcost.config import FrankaConfig, PlannerConfig, WorldConfig
+from langcost.config import FrankaConfig
 from langcost.evaluation.correction_runs import (
     CorrectionTask,
+    RunSettings,
     load_planner_tasks,
     model_info,
     rate,
@@ -175,13 +176,7 @@ def evaluate_generalisation(
     speaker: ModelSpeaker | OracleSpeaker,
     data_dir: str | Path,
     split: str = "test",
-    seed: int = 0,
-    max_episodes: int = 0,
-    world: WorldConfig | None = None,
-    planner: PlannerConfig | None = None,
-    corrector: CorrectorConfig | None = None,
-    progress: bool = True,
-    world_kind: str = "2d",
+    run: RunSettings | None = None,
 ) -> dict:
     """Table IV's rows, each the single-correction protocol on the split's hard episodes.
 
@@ -190,10 +185,11 @@ def evaluate_generalisation(
     object poses (yaws off the four of training), which the Franka scene builder draws from the scene seed.
     """
     t0 = time.time()
-    wcfg = world or WorldConfig()
+    run = run or RunSettings()
+    wcfg, corrector = run.world, run.corrector
     default, unseen = load_phrasings("default"), load_phrasings("unseen")
     tasks, counts = load_planner_tasks(data_dir, split, "hard")
-    tasks = subset(tasks, max_episodes, seed)
+    tasks = subset(tasks, run.max_episodes, run.seed)
     for i, t in enumerate(tasks):
         t.index = i
     variants = {
@@ -210,8 +206,8 @@ def evaluate_generalisation(
         ),
     }
     franka_of: dict[str, FrankaConfig | None] = {name: None for name in variants}
-    if world_kind == "2d":
-        clutter, skipped = cluttered_tasks(tasks, seed, corrector)
+    if run.world_kind == "2d":
+        clutter, skipped = cluttered_tasks(tasks, run.seed, corrector)
         variants["clutter"] = (
             clutter,
             default,
@@ -228,19 +224,19 @@ def evaluate_generalisation(
     out: dict[str, dict] = {}
     for name, (ts, phr, what) in variants.items():
         t1 = time.time()
-        speaker.use_world(world_kind, franka_of.get(name))
+        speaker.use_world(run.world_kind, franka_of.get(name))
         eps = run_corrections(
             ts,
             speaker,
             phr,
             1,
-            seed,
+            run.seed,
             wcfg,
-            planner,
+            run.planner,
             corrector=corrector,
-            progress=progress,
+            progress=run.progress,
             desc=f"gen: {name}",
-            world_kind=world_kind,
+            world_kind=run.world_kind,
             franka=franka_of.get(name),
         )
         ok = [e.success_with(1, wcfg.success_radius_m) for e in eps]
@@ -252,7 +248,7 @@ def evaluate_generalisation(
             "success_rate": rate(ok),
             "seconds": time.time() - t1,
         }
-    if world_kind == "2d":
+    if run.world_kind == "2d":
         out["unseen_poses"] = {
             "what": "object yaws off the four training ones",
             "episodes": 0,
@@ -262,9 +258,9 @@ def evaluate_generalisation(
         }
     return {
         "mode": "generalisation",
-        "world": world_kind,
+        "world": run.world_kind,
         "split": split,
-        "seed": seed,
+        "seed": run.seed,
         "data": str(data_dir),
         **model_info(speaker),
         "protocol": "single-correction on the split's hard episodes",

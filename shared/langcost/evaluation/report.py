@@ -30,6 +30,7 @@ import numpy as np
 from langcost.config import Algorithm1Config, WorldConfig
 from langcost.evaluation import composition, generalisation, speakers, table1
 from langcost.evaluation import correction_runs as runs
+from langcost.evaluation.correction_runs import RunSettings
 from langcost.instructions import CONSTRAINT_TYPES, report_groups
 from langcost.rollout.planner_sweep import SPLITS
 
@@ -422,13 +423,12 @@ class Report:
         for suite, n in (("hard", self.cfg.hard_episodes), ("all", self.cfg.all_episodes)):
             keep: list[runs.CorrectedEpisode] = []
             res = table1.evaluate_corrections(
-                speaker,
+                speaker,  # type: ignore[arg-type]
                 self.data,
                 2,
                 self.cfg.split,
                 suite,
-                seed=self.cfg.seed,  # type: ignore[arg-type]
-                max_episodes=n,
+                run=RunSettings(seed=self.cfg.seed, max_episodes=n),
                 keep=keep,
             )
             runs[suite] = res
@@ -509,7 +509,7 @@ class Report:
         n = self.cfg.composition_episodes
         kept: list[tuple] = []
         res = composition.evaluate_composition(  # type: ignore[arg-type]
-            speaker, self.data, self.cfg.split, seed=self.cfg.seed, max_episodes=n, keep=kept
+            speaker, self.data, self.cfg.split, run=RunSettings(seed=self.cfg.seed, max_episodes=n), keep=kept
         )
         self.save_json("composition", res)
         self.figure(
@@ -573,11 +573,10 @@ class Report:
     def generalisation(self, speaker: object) -> Section:
         t0 = time.time()
         res = generalisation.evaluate_generalisation(
-            speaker,
+            speaker,  # type: ignore[arg-type]
             self.data,
             self.cfg.split,
-            self.cfg.seed,  # type: ignore[arg-type]
-            self.cfg.generalisation_episodes,
+            RunSettings(seed=self.cfg.seed, max_episodes=self.cfg.generalisation_episodes),
         )
         self.save_json("generalisation", res)
         rows = []
@@ -635,16 +634,8 @@ class Report:
             cmds.append(
                 _cmd("eval", "--mode", "goal-as-language", "--suite", "solvable", *base, "--max-episodes", n or 60)
             )
-        t1 = table1.evaluate_corrections(
-            speaker,
-            self.data,
-            2,
-            self.cfg.split,
-            "hard",
-            seed=self.cfg.seed,  # type: ignore[arg-type]
-            max_episodes=n,
-            world_kind="franka",
-        )
+        franka = RunSettings(seed=self.cfg.seed, max_episodes=n, world_kind="franka")
+        t1 = table1.evaluate_corrections(speaker, self.data, 2, self.cfg.split, "hard", run=franka)  # type: ignore[arg-type]
         self.save_json("franka-table1-hard", t1)
         cmds.append(_cmd("eval", "--mode", "two-corrections", "--suite", "hard", *flags))
         tab = t1["table1"]
@@ -662,9 +653,7 @@ class Report:
             f"checked against the table only): {pct(t1['entered_object_rate'])}.\n\n"
             + md_table(["", "Hard (Franka)", "paper Hard"], rows)
         )
-        gen = generalisation.evaluate_generalisation(
-            speaker, self.data, self.cfg.split, self.cfg.seed, n, world_kind="franka"
-        )  # type: ignore[arg-type]
+        gen = generalisation.evaluate_generalisation(speaker, self.data, self.cfg.split, franka)  # type: ignore[arg-type]
         self.save_json("franka-generalisation", gen)
         cmds.append(_cmd("eval", "--mode", "generalisation", *flags))
         grows = []

@@ -15,9 +15,10 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from langcost.config import PlannerConfig, WorldConfig, as_dict
+from langcost.config import as_dict
 from langcost.evaluation.correction_runs import (
     CorrectedEpisode,
+    RunSettings,
     combined_rate,
     episode_row,
     load_planner_tasks,
@@ -28,7 +29,6 @@ from langcost.evaluation.correction_runs import (
 )
 from langcost.evaluation.speakers import ModelSpeaker, OracleSpeaker
 from langcost.language.templates import Phrasings, load_phrasings
-from langcost.rollout.corrector import CorrectorConfig
 
 
 def table1_rows(
@@ -78,38 +78,32 @@ def evaluate_corrections(
     split: str = "test",
     suite: str = "hard",
     phrasings: Phrasings | None = None,
-    seed: int = 0,
-    max_episodes: int = 0,
-    world: WorldConfig | None = None,
-    planner: PlannerConfig | None = None,
-    corrector: CorrectorConfig | None = None,
+    run: RunSettings | None = None,
     rerun_planner: bool = True,
-    progress: bool = True,
     keep: list | None = None,
-    world_kind: str = "2d",
 ) -> dict:
     """Table I's correction rows (see the module docstring); ``keep`` receives the CorrectedEpisodes."""
     t0 = time.time()
-    wcfg = world or WorldConfig()
-    ccfg = corrector or CorrectorConfig()
+    run = run or RunSettings()
+    wcfg, ccfg = run.world, run.corrector
     phr = phrasings or load_phrasings()
     tasks, counts = load_planner_tasks(data_dir, split, suite)
-    tasks = subset(tasks, max_episodes, seed)
+    tasks = subset(tasks, run.max_episodes, run.seed)
     for i, t in enumerate(tasks):
         t.index = i
-    speaker.use_world(world_kind)
+    speaker.use_world(run.world_kind)
     eps = run_corrections(
         tasks,
         speaker,
         phr,
         max_corrections,
-        seed,
+        run.seed,
         wcfg,
-        planner,
+        run.planner,
         corrector=ccfg,
-        progress=progress,
+        progress=run.progress,
         desc=f"{max_corrections}-correction ({suite})",
-        world_kind=world_kind,
+        world_kind=run.world_kind,
     )
     rerun = (
         run_corrections(
@@ -117,13 +111,13 @@ def evaluate_corrections(
             speaker,
             phr,
             0,
-            seed,
+            run.seed,
             wcfg,
-            planner,
+            run.planner,
             corrector=ccfg,
-            progress=progress,
+            progress=run.progress,
             desc="planner rerun",
-            world_kind=world_kind,
+            world_kind=run.world_kind,
         )
         if rerun_planner
         else None
@@ -145,10 +139,10 @@ def evaluate_corrections(
         keep.extend(eps)
     return {
         "mode": {1: "single-correction", 2: "two-corrections"}.get(max_corrections, f"{max_corrections}-corrections"),
-        "world": world_kind,
+        "world": run.world_kind,
         "suite": suite,
         "split": split,
-        "seed": seed,
+        "seed": run.seed,
         "data": str(data_dir),
         "phrasings": phr.name,
         **model_info(speaker),
