@@ -13,7 +13,9 @@ simulator announces (lc/alive/env/*).
 from __future__ import annotations
 
 import argparse
+import queue
 import sys
+import threading
 import time
 
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
@@ -52,6 +54,7 @@ def discover(svc: runtime.Service, timeout: float) -> list[int]:
 class ControlService:
     def __init__(self, svc: runtime.Service, core: ControlCore) -> None:
         self.svc, self.core = svc, core
+        self.regrounded: queue.SimpleQueue[tuple[int, str, str, str, bool, str | None]] = queue.SimpleQueue()
 
     def publish_status(self, envs: list[int]) -> None:
         now = time.time()
@@ -110,20 +113,33 @@ class ControlService:
             svc.reject(item, e)
 
     def reground(self) -> None:
-        """Ask inference to ground kept constraints again in envs that now show a new scene."""
+        """Ask inference, off the control loop, to ground kept constraints again in envs showing a new scene.
+
+        The answers come back through a queue and are taken here, on the loop's thread, so planning never
+        waits on inference (which may be slow, or down).
+        """
         for env, kept_id, new_id, text in self.core.due_regrounds():
-            req = protocol.CorrectRequest(id=new_id, text=text, envs=(env,), stamp=time.time(), keep=True)
+            threading.Thread(target=self._ask_inference, args=(env, kept_id, new_id, text), daemon=True).start()
+        while True:
             try:
-                replies = query(self.svc.session, protocol.key("correct"), req, protocol.CorrectReply, timeout=5.0)
-                acks = [a for rep in replies for a in rep.acks if a.env == env]
-                ok = bool(acks) and all(a.ok for a in acks)
-                why = next((a.error for a in acks if not a.ok), None) if acks else "inference did not answer"
-            except (QueryFailed, protocol.ProtocolError) as e:
-                ok, why = False, f"inference: {e}"
+                env, kept_id, new_id, text, ok, why = self.regrounded.get_nowait()
+            except queue.Empty:
+                return
             self.core.on_reground(env, kept_id, new_id, ok, why)
             self.svc.log.info(
                 "env %d: kept %s %r %s", env, kept_id, text[:60], "grounded again" if ok else f"held: {why}"
             )
+
+    def _ask_inference(self, env: int, kept_id: str, new_id: str, text: str) -> None:
+        req = protocol.CorrectRequest(id=new_id, text=text, envs=(env,), stamp=time.time(), keep=True)
+        try:
+            replies = query(self.svc.session, protocol.key("correct"), req, protocol.CorrectReply, timeout=5.0)
+            acks = [a for rep in replies for a in rep.acks if a.env == env]
+            ok = bool(acks) and all(a.ok for a in acks)
+            why = next((a.error for a in acks if not a.ok), None) if acks else "inference did not answer"
+        except Exception as e:  # a failed ask leaves the constraint held, with the reason
+            ok, why = False, f"inference: {e}"[:1000]
+        self.regrounded.put((env, kept_id, new_id, text, ok, why))
 
     def run(self) -> None:
         svc, core = self.svc, self.core

@@ -255,6 +255,7 @@ def test_report_quick(tmp_path: Path, tiny_dataset: Path) -> None:
         assert needle in text
     assert (out / "success_vs_radius.png").stat().st_size > 0
     assert (out / "table1-hard.json").exists() and (out / "composition.json").exists()
+    assert (out / "composed_episodes.png").stat().st_size > 0 and "composed_episodes.png" in text
     assert "The Franka world" in text and "Hard (Franka)" in text
     assert json.loads((out / "franka-table1-hard.json").read_text())["world"] == "franka"
     gal = json.loads((out / "franka-goal-as-language.json").read_text())

@@ -25,8 +25,8 @@ import numpy as np
 
 from langcost.config import WorldConfig
 from langcost.evaluation.language_eval import SceneCamera
+from langcost.instructions import OBJECT_TYPES
 from langcost.language.grounding import ground
-from langcost.language.intent import OBJECT_TYPES
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor
 from langcost.world.objects import OBJECT_KEYS

@@ -274,14 +274,13 @@ def composition_panels(kept: list[tuple], n: int, world: WorldConfig) -> np.ndar
         on_map = upscale(colorize(cmap)) if cmap is not None else scene.copy()
         on_map = draw_path(on_map, result.trajectory, pm, (255, 255, 255))
 
-        def mark(img: np.ndarray, task: object = task, user: object = user) -> np.ndarray:
-            for k, g in enumerate(task.directives):  # type: ignore[attr-defined]
-                reached = user.reached[k] is not None  # type: ignore[attr-defined]
-                img = draw_point(img, (g.x, g.y), pm, (255, 200, 0) if reached else (255, 60, 60), 4)
-            img = draw_point(img, (task.goal.x, task.goal.y), pm, (40, 220, 40), 4)  # type: ignore[attr-defined]
-            return draw_point(img, task.start, pm, (200, 200, 200), 4)  # type: ignore[attr-defined]
-
-        scene, on_map = mark(scene), mark(on_map)
+        marks = [
+            ((g.x, g.y), (255, 200, 0) if reached is not None else (255, 60, 60))
+            for g, reached in zip(task.directives, user.reached, strict=True)
+        ]
+        marks += [((task.goal.x, task.goal.y), (40, 220, 40)), (task.start, (200, 200, 200))]
+        for xy, colour in marks:
+            scene, on_map = draw_point(scene, xy, pm, colour, 4), draw_point(on_map, xy, pm, colour, 4)
         said = " / ".join(u.instruction.text for u in user.said)
         got = sum(x is not None for x in user.reached)
         verdict = f"{got}/{len(task.directives)} directives, goal {'reached' if result.success else 'missed'}"

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from langcost.instructions import DIRECTIONAL_TYPES, INSTRUCTION_TYPES, OBJECT_RELATIVE_TYPES
+from langcost.instructions import DIRECTIONAL_TYPES, INSTRUCTION_TYPES, OBJECT_RELATIVE_TYPES, OBJECT_TYPES
 from langcost.world.objects import OBJECT_KEYS
 
 OUT_OF_SCOPE = "none"  # the intent type of a text that is not a correction
@@ -32,8 +32,6 @@ NO_OBJECT = "-"  # the referent of a correction that names no object
 UNKNOWN_OBJECT = "?"  # the referent of a correction about an object outside OBJECT_KEYS
 REFERENTS: tuple[str, ...] = OBJECT_KEYS + (NO_OBJECT, UNKNOWN_OBJECT)
 
-OBJECT_RELATIVE = OBJECT_RELATIVE_TYPES
-DIRECTIONAL = tuple(DIRECTIONAL_TYPES)
 
 OPENINGS = [
     "",
@@ -1081,11 +1079,11 @@ class Grammar:
     # ---- sentences ---------------------------------------------------------
     def sample(self, rng: np.random.Generator, type_: str, obj: str | None = None) -> Utterance:
         """One sentence of ``type_``; ``obj`` None on an object type names an unknown object."""
-        if type_ in OBJECT_RELATIVE:
+        if type_ in OBJECT_RELATIVE_TYPES:
             core = self._relation_core(rng, type_, self._object_phrase(rng, obj))
         elif type_ == "stay_away":
             core = f"{self._pick(rng, self.stay_away)} {self._object_phrase(rng, obj)}"
-        elif type_ in DIRECTIONAL:
+        elif type_ in DIRECTIONAL_TYPES:
             core = self._directional_core(rng, type_)
         elif type_ in VELOCITY:
             core = self._pick(rng, self.velocity[type_])
@@ -1093,7 +1091,7 @@ class Grammar:
             return Utterance(self._frame(rng, self._out_of_scope_core(rng)), OUT_OF_SCOPE, NO_OBJECT)
         else:
             raise ValueError(f"unknown intent type {type_!r}")
-        referent = NO_OBJECT if type_ in DIRECTIONAL or type_ in VELOCITY else (obj or UNKNOWN_OBJECT)
+        referent = NO_OBJECT if type_ in DIRECTIONAL_TYPES or type_ in VELOCITY else (obj or UNKNOWN_OBJECT)
         return Utterance(self._frame(rng, core), type_, referent)
 
     def _out_of_scope_core(self, rng: np.random.Generator) -> str:
@@ -1112,7 +1110,7 @@ class Grammar:
         """``n`` sentences: the 13 types evenly, about ``unknown_share`` naming an unknown object, and
         ``out_of_scope_share`` that are not corrections."""
         rng = np.random.default_rng(seed)
-        object_types = OBJECT_RELATIVE + ("stay_away",)
+        object_types = OBJECT_TYPES
         out = []
         for _ in range(n):
             r = rng.random()

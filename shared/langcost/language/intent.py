@@ -32,7 +32,7 @@ import torch
 from torch import nn
 
 from langcost.encoders import CachedEncoder
-from langcost.instructions import OBJECT_TYPES as OBJECT_TYPE_NAMES
+from langcost.instructions import OBJECT_TYPES
 from langcost.language.grammar import (
     INTENT_TYPES,
     NO_OBJECT,
@@ -44,7 +44,6 @@ from langcost.language.grammar import (
 from langcost.language.templates import Phrasings, load_phrasings
 
 FORMAT = "langcost-intent/1"
-OBJECT_TYPES = OBJECT_TYPE_NAMES
 
 
 def default_intent_path() -> Path:

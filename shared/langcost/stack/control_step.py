@@ -24,7 +24,7 @@ import numpy as np
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.config.stack import ControlConfig, fmt_envs
 from langcost.planner.controller import BatchedController
-from langcost.planner.correction import LanguageCost
+from langcost.planner.correction import KIND_CONSTRAINT, LanguageCost
 from langcost.stack import protocol
 from langcost.stack.sim_step import StepError
 
@@ -134,7 +134,7 @@ class ControlCore:
             "published": msg.published_stamp,
         }
         self.changed.add(msg.env)
-        if msg.keep and lc.kind(corr.cfg) == "constraint":
+        if msg.keep and lc.kind(corr.cfg) == KIND_CONSTRAINT:
             self.kept[r][msg.id] = {"text": msg.text, "note": ""}
             old = self.regrounding[r].pop(msg.id, None)
             if old is not None:
@@ -171,16 +171,21 @@ class ControlCore:
         self.ctrl.set_goal(r, goal)
         self.changed.add(env)
 
-    def clear(self, envs: tuple[int, ...]) -> list[int]:
+    def _targets(self, envs: tuple[int, ...]) -> list[tuple[int, int]]:
+        """(env, row) for a request's envs in order without repeats (empty: all); unknown envs fail first."""
         targets = list(dict.fromkeys(envs)) if envs else list(self.envs)
-        rows = [self._row(e) for e in targets]
-        for r in rows:
+        return [(e, self._row(e)) for e in targets]
+
+    def clear(self, envs: tuple[int, ...]) -> list[int]:
+        targets = self._targets(envs)
+        for _, r in targets:
             self.ctrl.clear(r)
             self.waiting[r].clear()
             self.kept[r].clear()  # an explicit clear drops kept constraints too; a reset does not
             self.reground[r].clear()
-        self.changed.update(targets)
-        return targets
+        envs_cleared = [e for e, _ in targets]
+        self.changed.update(envs_cleared)
+        return envs_cleared
 
     def due_regrounds(self) -> list[tuple[int, str, str, str]]:
         """(env, kept id, new id, text) for kept constraints whose env now shows its new scene."""
@@ -210,10 +215,8 @@ class ControlCore:
 
     def remove(self, envs: tuple[int, ...], cid: str | None = None) -> list[protocol.Removal]:
         """Take one acting correction away per env (``cid``, or the latest); the plan changes at the next tick."""
-        targets = list(dict.fromkeys(envs)) if envs else list(self.envs)
-        rows = [self._row(e) for e in targets]
         out = []
-        for e, r in zip(targets, rows, strict=True):
+        for e, r in self._targets(envs):
             got = self.ctrl.remove(r, cid)
             if got is None and cid is not None and cid in self.kept[r]:
                 got = cid  # a held kept constraint: nothing acts, but it would come back after a reset

@@ -32,6 +32,7 @@ from langcost.language.compound import split_parts, standing_order
 from langcost.language.grounding import describe, ground
 from langcost.language.intent import Intent
 from langcost.model.inference import Prediction, validate_text
+from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL
 from langcost.stack import protocol
 
 
@@ -109,18 +110,25 @@ class InferenceCore:
         return f"unknown env {env} (known envs: {fmt_envs(self.known_envs())})"
 
     # ---- the batch --------------------------------------------------------
-    def parts(self, text: str) -> list[str]:
-        """A text's parts (``[text]`` for one correction, or a text the model would refuse anyway)."""
+    def parts(self, text: str, intents: dict[str, Intent | None] | None = None) -> list[str]:
+        """A text's parts (``[text]`` for one correction, or a text the model would refuse anyway).
+
+        ``intents`` caches the readings by validated text, so the answer does not read a part twice.
+        """
         try:
             text = validate_text(text)
         except ValueError:
             return [text]
+        cache = {} if intents is None else intents
 
         def reads(part: str) -> bool:
             try:
-                intent = self.predictor.read(part)
+                key = validate_text(part)
+                if key not in cache:
+                    cache[key] = self.predictor.read(key)
             except Exception:  # a reader failure is reported when the part is answered
                 return False
+            intent = cache[key]
             return intent is not None and intent.ok
 
         return split_parts(text, reads)
@@ -129,10 +137,11 @@ class InferenceCore:
         """Every request's parts answered together (one model call per distinct part text); an Answer per request."""
         expanded: list[Pending] = []
         owners: list[tuple[int, int, str]] = []  # (request, part, part text) per expanded entry
+        intents: dict[str, Intent | None] = {}
         for i, p in enumerate(batch):
             text, standing = standing_order(p.request.text)
             keep = p.request.keep or standing
-            parts = self.parts(text)
+            parts = self.parts(text, intents)
             for k, part in enumerate(parts):
                 cid = p.request.id if len(parts) == 1 else part_id(p.request.id, k)
                 if (cid, part, keep) == (p.request.id, p.request.text, p.request.keep):
@@ -140,18 +149,19 @@ class InferenceCore:
                 else:
                     expanded.append(Pending(p.request.replace(id=cid, text=part, keep=keep), p.received))
                 owners.append((i, k, part))
-        answers = self._answer_texts(expanded)
-        merged: list[Answer] = []
-        for i, p in enumerate(batch):
-            mine = [(k, part, ans) for (j, k, part), ans in zip(owners, answers, strict=True) if j == i]
-            merged.append(merge_parts(p, mine))
-        return merged
+        answers = self._answer_texts(expanded, intents)
+        mine: list[list[tuple[int, str, Answer]]] = [[] for _ in batch]
+        for (i, k, part), ans in zip(owners, answers, strict=True):
+            mine[i].append((k, part, ans))
+        return [merge_parts(p, m) for p, m in zip(batch, mine, strict=True)]
 
-    def _answer_texts(self, batch: list[Pending]) -> list[Answer]:
-        """One model call per distinct text over all envs the batch targets; an Answer per request."""
+    def _answer_texts(self, batch: list[Pending], intents: dict[str, Intent | None]) -> list[Answer]:
+        """One model call per distinct text over all envs the batch targets; an Answer per request.
+
+        ``intents`` holds the readings already made (by validated text) and gains the new ones.
+        """
         acks: list[dict[int, protocol.Ack]] = [{} for _ in batch]
         texts: list[str | None] = []
-        intents: dict[str, Intent | None] = {}
         groups: dict[tuple[str, float], list[int]] = {}  # (text, size_m) -> envs, in first-seen order
         for i, p in enumerate(batch):
             try:
@@ -287,7 +297,7 @@ class InferenceCore:
                         received_stamp=p.received,
                         published_stamp=now,
                         inference_ms=latency,
-                        keep=req.keep and pr.kind == "constraint",
+                        keep=req.keep and pr.kind == KIND_CONSTRAINT,
                     )
                 )
                 acks[e] = protocol.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency, reading=reading)
@@ -325,7 +335,7 @@ def merge_parts(p: Pending, parts: list[tuple[int, str, Answer]]) -> Answer:
             acks.append(a.replace(id=cid, part=k, part_text=text, waits_for=after))
             if a.env in maps:
                 lcosts.append(maps[a.env].replace(after=after))
-            if a.ok and a.kind == "goal":
+            if a.ok and a.kind == KIND_GOAL:
                 last_goal[a.env] = cid
         previews.extend(ans.reply.previews)
     first = parts[0][2].reply
