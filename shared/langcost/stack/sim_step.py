@@ -9,7 +9,6 @@ hung control service can never leave a robot coasting.
 from __future__ import annotations
 
 import time
-from collections import deque
 from typing import Any
 
 import numpy as np
@@ -17,6 +16,7 @@ import numpy as np
 from langcost.config import FrankaConfig, WorldConfig
 from langcost.config.stack import SimConfig
 from langcost.stack import protocol
+from langcost.stack.trajectory import TrajectoryRing
 from langcost.world.interface import World, make_world
 from langcost.world.render import Frame, PixelMap
 from langcost.world.scene import generate_scene
@@ -51,12 +51,11 @@ class SimCore:
         self.braked = np.ones(self.n, bool)
         self.blocked = np.zeros(self.n, bool)
         self.starts = np.array([s.starts[0] for s in world.scenes], np.float64)
-        self.trajectories: list[deque[tuple[float, float]]] = [deque(maxlen=cfg.trajectory_max) for _ in range(self.n)]
+        self.trajectories = TrajectoryRing(self.n, cfg.trajectory_max)
         self.world.set_positions(self.starts)
         for i in range(self.n):
             self.starts[i] = self.place(i)
-        for i in range(self.n):
-            self.trajectories[i].append(tuple(self.starts[i]))
+        self.trajectories.append_all(self.starts)
         self.commands_taken = 0
         self.newly_braked: list[int] = []
         self.uplink = True  # False: the token of SimConfig.brake_without is gone, every robot is braked
@@ -117,8 +116,7 @@ class SimCore:
         if stale.any():
             self.world.brake(np.flatnonzero(stale))  # stays put even if the physics drifts
         self.tick += 1
-        for i in range(self.n):
-            self.trajectories[i].append((float(self.world.states[i, 0]), float(self.world.states[i, 1])))
+        self.trajectories.append_all(self.world.states[:, 0:2])
         self.newly_braked = [self.first + int(i) for i in np.flatnonzero(newly)]
         return self.states()
 
@@ -198,19 +196,19 @@ class SimCore:
             scene = scenes[e]
             self.world.set_scene(r, scene)
             self.starts[r] = scene.starts[0]
-            self.trajectories[r].clear()
+            self.trajectories.clear(r)
             seeds.append(scene.seed)
         idx = np.asarray(rows)
         self.world.set_positions(self.starts[idx], idx)
         for r in rows:
             self.starts[r] = self.place(r)
-            self.trajectories[r].append(tuple(self.starts[r]))
+            self.trajectories.append(r, self.starts[r])
         return protocol.ResetReply(envs=tuple(envs), seeds=tuple(seeds))
 
     def scene_info(self, env: int) -> protocol.SceneInfo:
         r = self.check_env(env)
         s = self.world.scenes[r]
-        traj = np.asarray(self.trajectories[r], np.float32).reshape(-1, 2)
+        traj = self.trajectories.positions(r)
         return protocol.SceneInfo(
             env=env,
             tick=self.tick,
