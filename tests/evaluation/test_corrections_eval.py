@@ -175,6 +175,19 @@ def test_a_failed_composition_is_put_down_to_its_first_cause() -> None:
     assert failure_cause({**effect, "approach_without_m": 0.01}) == "stay_away: no measurable effect"
 
 
+def test_stay_away_is_asked_about_an_object_the_route_passes() -> None:
+    from langcost.evaluation.composition import object_on_the_way
+
+    objs = [PlacedObject("bleach", 0.25, 0.25, 0), PlacedObject("mustard", 0.25, 0.40, 0)]
+    sc = Scene(seed=1, objects=objs, starts=[(0.1, 0.1)], config=WorldConfig())
+    near = [(0.1, 0.1), (0.1, 0.38), (0.4, 0.38)]  # the last leg runs right past the mustard
+    far = [(0.1, 0.1), (0.4, 0.1), (0.4, 0.2)]  # keeps 15 cm and more below it
+    assert object_on_the_way(sc, near, around="bleach") == "mustard"
+    assert object_on_the_way(sc, far, around="bleach") is None
+    assert object_on_the_way(sc, near, around="mustard") is None  # every leg keeps 9.7 cm or more off the bleach
+    assert object_on_the_way(sc, [(0.1, 0.25), (0.18, 0.25)], around="mustard") == "bleach"  # 2 cm short of it
+
+
 def test_background_object_stays_off_the_route() -> None:
     tasks, skipped = generalisation.cluttered_tasks(hard_tasks(), seed=0)
     assert len(tasks) + skipped == 3 and tasks

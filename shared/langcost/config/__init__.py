@@ -135,9 +135,11 @@ class PlannerConfig:
 class Algorithm1Config:
     """Switching between goal directives and the task cost (paper, Algorithm 1)."""
 
-    # language cost (normalised to [0, 1]) under which a directive is done; with demo
-    # costs sqrt(r / diagonal), 0.15 means about 1.6 cm of path still to go
-    eps: float = 0.15
+    # language cost (normalised to [0, 1]) under which a directive is done; with demo costs
+    # sqrt(r / diagonal), r = eps^2 x diagonal of path still to go: 0.10 on the 0.5 m table is about 0.7 cm,
+    # so a robot handed back to its task has been within the 2 cm a person judges a waypoint reached by even
+    # when the map's goal sits a pixel off the meant one (0.15 would hand back at 1.6 cm)
+    eps: float = 0.10
     # eps is counted from the directive's own lowest cost: a training target is 0 at its goal, but a
     # predicted map's minimum sits above 0 (median 0.15 on the hard test set's corrections), and with the
     # literal L(s) < eps a robot parked on the directive's goal never handed back to the task. False: the

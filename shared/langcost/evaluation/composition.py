@@ -1,11 +1,11 @@
 """Composition in time (the paper's Fig. 7): two directives in order while a constraint holds.
 
 On test scenes the user guides the robot around one object with two directives said one after another
-(the next once the robot is within 2 cm of the current one's goal) while a constraint (``slower`` or
-``stay_away`` from the other object) is active from the start; the task goal is a third edge of that
-object. Success: both directives reached in order, the task goal reached within the budget, and the
-constraint's effect measured against the same episode without it (speed at least 20 % lower; closest
-approach to the object larger).
+(the next once the robot is within 2 cm of the current one's goal) while a constraint (``slower``, or
+``stay_away`` from another object that the route passes within reach of) is active from the start; the
+task goal is a third edge of that object. Success: both directives reached in order, the task goal
+reached within the budget, and the constraint's effect measured against the same episode without it
+(speed at least 20 % lower; closest approach to the object larger).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import numpy as np
 from langcost.evaluation.correction_runs import RunSettings, model_info, rate, subset
 from langcost.evaluation.language_eval import SPEED_MARGIN
 from langcost.evaluation.speakers import ModelSpeaker, OracleSpeaker
+from langcost.geometry import footprint_distances
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.planner.correction import CorrectionState
 from langcost.rollout.corrector import RouteUser
@@ -71,17 +72,29 @@ def route_tasks(data_dir: str | Path, split: str = "test", seed: int = 0, max_ep
                 )
 
             a, b = pair if length(pair[0], pair[1]) <= length(pair[1], pair[0]) else pair[::-1]
-            others = [o.key for o in sc.objects if o.key != obj.key]
-            constraint = "stay_away" if (len(out) % 2 and others) else "slower"
+            avoid = object_on_the_way(sc, [st, (a.x, a.y), (b.x, b.y), (goal.x, goal.y)], obj.key)
+            constraint = "stay_away" if (len(out) % 2 and avoid is not None) else "slower"
             out.append(
-                RouteTask(
-                    len(out), sc, k, st, [a, b], goal, constraint, others[0] if constraint == "stay_away" else None
-                )
+                RouteTask(len(out), sc, k, st, [a, b], goal, constraint, avoid if constraint == "stay_away" else None)
             )
     out = subset(out, max_episodes, seed)
     for i, t in enumerate(out):
         t.index = i
     return out
+
+
+def object_on_the_way(scene: Scene, legs: list[tuple[float, float]], around: str) -> str | None:
+    """The other object that the straight legs through ``legs`` pass nearest, if within STAY_AWAY_REACH_M.
+
+    A person says "stay away from X" about something the robot is about to pass; an object the route keeps
+    far from gives the constraint nothing to change, and its effect could not be measured.
+    """
+    ts = np.linspace(0.0, 1.0, 40)[:, None]
+    ends = np.asarray(legs, np.float64)
+    pts = np.concatenate([p + ts * (q - p) for p, q in zip(ends[:-1], ends[1:], strict=True)])
+    gaps = {o.key: float(footprint_distances(o, pts).min()) for o in scene.objects if o.key != around}
+    near = [k for k, d in sorted(gaps.items(), key=lambda kv: kv[1]) if d <= STAY_AWAY_REACH_M]
+    return near[0] if near else None
 
 
 def evaluate_composition(
