@@ -62,6 +62,21 @@ def test_dev_parts_share_no_referring_expression_with_train_parts() -> None:
     assert "mug" not in Grammar("all").unknown and "banana" not in Grammar("all").unknown
 
 
+def test_composed_speed_sentences_keep_their_sense() -> None:
+    """ "too fast" and "don't rush" ask for slower, "too slow" and "don't dawdle" for faster; a slower request
+    never closes with "quickly"."""
+    rng = np.random.default_rng(0)
+    g = Grammar("all")
+    for type_, wrong in (("slower", (" too slow", "dawdl", "crawl")), ("faster", (" too fast", "don't rush"))):
+        texts = [g.sample(rng, type_).text.lower() for _ in range(600)]
+        assert len(set(texts)) > 400, type_
+        assert not [t for t in texts if any(w in t for w in wrong)], type_
+    slower = [g.sample(rng, "slower").text for _ in range(600)]
+    ends_fast = [t for t in slower if t.endswith(("quickly", "asap"))]
+    closing_fast = [t for t in ends_fast if not t.endswith(("too quickly", "less quickly"))]
+    assert not closing_fast
+
+
 def test_grammar_is_deterministic_from_its_seed() -> None:
     a = [u.text for u in Grammar("train").corpus(50, seed=3)]
     assert a == [u.text for u in Grammar("train").corpus(50, seed=3)]
@@ -117,6 +132,9 @@ def test_shipped_reader_reads_every_training_phrasing(shipped) -> None:
         ("could you scoot over so you're left of the Clorox jug", "left_of", "bleach"),
         ("please keep well clear of that yellow squeezy mustard thing", "stay_away", "mustard"),
         ("a bit slower, please", "slower", None),
+        ("go a little more slowly", "slower", None),
+        ("you're going way too fast", "slower", None),
+        ("could you pick up the pace a little", "faster", None),
         ("get round the back of the cracker box", "behind", "cheezit"),
     ],
 )

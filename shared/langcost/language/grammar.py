@@ -466,6 +466,178 @@ VELOCITY: dict[str, list[str]] = {
         "slower",
     ],
 }
+# composed speed corrections: "move a bit more slowly", "pick up the pace", "you're going too fast", "don't rush"
+SPEEDY_CLOSINGS = (" quickly", " asap", " right away")
+SPEED_VERBS = [
+    "go",
+    "move",
+    "drive",
+    "travel",
+    "head over",
+    "proceed",
+    "come",
+    "run",
+    "roll",
+    "work",
+    "advance",
+    "make your way",
+    "glide",
+    "carry on",
+    "continue",
+]
+SPEED_GERUNDS = [
+    "going",
+    "moving",
+    "driving",
+    "travelling",
+    "rolling",
+    "heading",
+    "coming",
+    "working",
+    "running",
+    "doing this",
+]
+SPEED_DEGREES = [
+    "",
+    "",
+    "",
+    "a bit ",
+    "a little ",
+    "much ",
+    "a lot ",
+    "way ",
+    "even ",
+    "slightly ",
+    "far ",
+    "somewhat ",
+]
+SPEED_NOUNS = ["speed", "pace", "velocity", "tempo", "rate", "speed", "pace", "motion"]
+SPEED_POSSESSIVES = ["your ", "the ", "", "your ", "the "]
+# per type: comparatives ("more slowly"), verbs that change a speed noun ("reduce the pace"), what the robot is
+# told it is too ("too fast" means slower), what it is told not to do ("don't rush" means slower)
+SPEED_PARTS: dict[str, dict[str, list[str]]] = {
+    "faster": {
+        "comparative": [
+            "faster",
+            "quicker",
+            "more quickly",
+            "more rapidly",
+            "at a faster pace",
+            "at a higher speed",
+            "with more speed",
+            "more briskly",
+            "at a quicker pace",
+            "more swiftly",
+            "speedier",
+            "at a brisker pace",
+            "less slowly",
+            "with more pace",
+            "at a greater speed",
+        ],
+        "change": [
+            "increase",
+            "raise",
+            "boost",
+            "pick up",
+            "up",
+            "bump up",
+            "crank up",
+            "step up",
+            "turn up",
+            "push up",
+            "ramp up",
+            "double",
+            "speed up",
+            "lift",
+            "add to",
+        ],
+        "too": [
+            "slow",
+            "slowly",
+            "sluggish",
+            "sluggishly",
+            "leisurely",
+            "lazily",
+            "cautiously",
+            "slow-moving",
+            "timidly",
+            "tentatively",
+        ],
+        "dont": [
+            "dawdle",
+            "crawl",
+            "dither",
+            "hold back",
+            "linger",
+            "drag your feet",
+            "go so slowly",
+            "be so slow",
+            "take forever",
+            "hang about",
+        ],
+    },
+    "slower": {
+        "comparative": [
+            "slower",
+            "more slowly",
+            "less quickly",
+            "at a slower pace",
+            "at a lower speed",
+            "more gently",
+            "with less speed",
+            "more carefully",
+            "at a gentler pace",
+            "less fast",
+            "at a calmer pace",
+            "more calmly",
+            "at a reduced speed",
+            "less hastily",
+            "at a more relaxed pace",
+        ],
+        "change": [
+            "reduce",
+            "lower",
+            "decrease",
+            "cut",
+            "drop",
+            "bring down",
+            "turn down",
+            "ease off",
+            "dial down",
+            "halve",
+            "cut back",
+            "tone down",
+            "limit",
+            "slow",
+            "take down",
+        ],
+        "too": [
+            "fast",
+            "quickly",
+            "quick",
+            "hastily",
+            "rapidly",
+            "hurriedly",
+            "swiftly",
+            "fast for me",
+            "speedily",
+            "briskly",
+        ],
+        "dont": [
+            "rush",
+            "hurry",
+            "speed",
+            "race",
+            "go so fast",
+            "be so quick",
+            "zoom around",
+            "dash",
+            "hurry it",
+            "barrel along",
+        ],
+    },
+}
+
 STAY_AWAY = [
     "stay away from",
     "keep away from",
@@ -1024,6 +1196,9 @@ class Grammar:
         self.directions = {t: {k: s(v) for k, v in d.items()} for t, d in DIRECTIONS.items()}
         self.degrees, self.stay_away = s(DEGREES), s(STAY_AWAY)
         self.velocity = {t: s(v) for t, v in VELOCITY.items()}
+        self.speed = {t: {k: s(v) for k, v in d.items()} for t, d in SPEED_PARTS.items()}
+        self.speed_verbs, self.speed_gerunds = s(SPEED_VERBS), s(SPEED_GERUNDS)
+        self.speed_degrees, self.speed_nouns = s(SPEED_DEGREES), s(SPEED_NOUNS)
         rng = np.random.default_rng({"train": 0, "dev": 1, "all": 2}[split])
         self.expressions = {o: s(v) + composed_expressions(o, split, rng) for o, v in EXPRESSIONS.items()}
         self.unknown = s(UNKNOWN_OBJECTS)
@@ -1035,8 +1210,9 @@ class Grammar:
     def _pick(rng: np.random.Generator, items: Sequence[str]) -> str:
         return items[int(rng.integers(len(items)))]
 
-    def _frame(self, rng: np.random.Generator, core: str) -> str:
-        text = self._pick(rng, self.openings) + core + self._pick(rng, self.closings)
+    def _frame(self, rng: np.random.Generator, core: str, leave_out: Sequence[str] = ()) -> str:
+        closings = [c for c in self.closings if c not in leave_out] or [""]
+        text = self._pick(rng, self.openings) + core + self._pick(rng, closings)
         text = " ".join(text.split())
         r = rng.random()
         if r < 0.15:
@@ -1076,6 +1252,40 @@ class Grammar:
             return f"{degree}{adv}" if degree else f"{adv} a bit"
         return f"{self._pick(rng, self.verbs)} {adv} {degree}".strip()
 
+    def _speed_core(self, rng: np.random.Generator, type_: str) -> str:
+        """A speed correction: a fixed phrase, or composed from a comparative, a change of a speed noun, a
+        complaint ("you're going too fast") or a prohibition ("don't rush")."""
+        parts, pick = self.speed[type_], lambda items: self._pick(rng, items)
+        r = rng.random()
+        if r < 0.3:
+            return pick(self.velocity[type_])
+        comparative = pick(parts["comparative"])
+        degree = "" if comparative.startswith(("at ", "with ")) else pick(self.speed_degrees)  # not "far at a pace"
+        if r < 0.55:
+            return f"{pick(self.speed_verbs)} {degree}{comparative}"
+        if r < 0.65:
+            return f"{degree}{comparative}"
+        if r < 0.8:
+            noun = pick(SPEED_POSSESSIVES) + pick(self.speed_nouns)
+            return f"{pick(parts['change'])} {noun}" + pick(["", "", " a bit", " a little", " a lot", " some"])
+        if r < 0.9:
+            too = pick(parts["too"])
+            if rng.random() < 0.6:
+                subject, gerund = pick(["you are", "you're"]), pick(self.speed_gerunds)
+                return f"{subject} {gerund} {pick(['', 'way ', 'much ', 'a bit '])}too {too}"
+            adjectives = [w for w in parts["too"] if not w.endswith("ly") or w == "leisurely"] or parts["too"]
+            opener = pick(["that is", "that's", "this is", "it is", ""])
+            return f"{opener} too {pick(adjectives)}".strip()
+        dont = pick(parts["dont"])
+        return pick(
+            [
+                f"don't {dont}",
+                f"stop {dont.removesuffix('e')}ing" if " " not in dont else f"don't {dont}",
+                f"no need to {dont}",
+                f"do not {dont}",
+            ]
+        )
+
     # ---- sentences ---------------------------------------------------------
     def sample(self, rng: np.random.Generator, type_: str, obj: str | None = None) -> Utterance:
         """One sentence of ``type_``; ``obj`` None on an object type names an unknown object."""
@@ -1086,7 +1296,9 @@ class Grammar:
         elif type_ in DIRECTIONAL_TYPES:
             core = self._directional_core(rng, type_)
         elif type_ in VELOCITY:
-            core = self._pick(rng, self.velocity[type_])
+            core = self._speed_core(rng, type_)
+            if type_ == "slower":  # "slow down quickly" contradicts itself
+                return Utterance(self._frame(rng, core, SPEEDY_CLOSINGS), type_, NO_OBJECT)
         elif type_ == OUT_OF_SCOPE:
             return Utterance(self._frame(rng, self._out_of_scope_core(rng)), OUT_OF_SCOPE, NO_OBJECT)
         else:

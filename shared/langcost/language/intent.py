@@ -224,12 +224,17 @@ def accuracy(reader: IntentReader, utts: list, probs: tuple[np.ndarray, np.ndarr
     refused_right = [not g.ok and not s for g, s in zip(got, should, strict=True)]
     n_should = max(1, sum(should))
     n_not = max(1, len(utts) - sum(should))
+    by_type: dict[str, list[bool]] = {}
+    for u, ok, s, refused_ok in zip(utts, right, should, refused_right, strict=True):
+        by_type.setdefault(u.type if s else "refuse", []).append(ok if s else refused_ok)
     return {
         "texts": len(utts),
         "type": sum(type_ok) / n,
         "referent": sum(ref_ok) / n,
         "applied_right": sum(right) / n_should,
         "refused_right": sum(refused_right) / n_not,
+        # per type: in-scope texts applied with the right reading; "refuse": texts that must be refused, refused
+        "by_type": {t: sum(v) / len(v) for t, v in sorted(by_type.items())},
     }
 
 
