@@ -49,6 +49,7 @@ from honcho.manager import KILL_WAIT, Manager
 
 from langcost.config.stack import DEFAULT_PORT, WORLDS, RestartConfig, env_var, load
 from langcost.stack.launch import (
+    SERVICE_PROCESS_ENV,
     SHARDED,
     gate_argv,
     load_compose,
@@ -266,6 +267,8 @@ def main(argv: list[str] | None = None) -> int:
         if shard is not None and len(ranges) > 1:
             over = {**(over or {}), **shard_env(s.name, shard, *ranges[shard])}
         env.update(localize(s, a.port, over, trust))
+        for k, v in SERVICE_PROCESS_ENV.items():
+            env.setdefault(k, v)
         env.setdefault("PYTHONUNBUFFERED", "1")
         env.setdefault("TQDM_DISABLE", "1")
         deps = [d for d in s.depends_on if d in names]

@@ -35,6 +35,10 @@ from langcost.stack.restart import RestartPolicy, RestartTracker
 from langcost.stack.secure import TrustDir, ensure
 
 LOCAL_HOST = "127.0.0.1"
+# what every service process gets unless its environment says otherwise: glibc gives each thread that allocates
+# a malloc arena of its own, and a service whose zenoh callbacks, planner and encoder threads allocate in turn
+# keeps growing by the arenas' fragments; two arenas keep a long-running service's memory flat
+SERVICE_PROCESS_ENV = {"MALLOC_ARENA_MAX": "2"}
 
 
 @dataclass
@@ -366,7 +370,7 @@ class LocalStack:
 
     def _env(self, proc_name: str) -> dict[str, str]:
         name, shard = self._service(proc_name)
-        env = {k: v for k, v in os.environ.items() if not k.startswith("LC_")}
+        env = {**SERVICE_PROCESS_ENV, **{k: v for k, v in os.environ.items() if not k.startswith("LC_")}}
         env.update(
             {
                 "LC_ZENOH_CONNECT": self.endpoint,
