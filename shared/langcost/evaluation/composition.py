@@ -93,8 +93,8 @@ def object_on_the_way(scene: Scene, legs: list[tuple[float, float]], around: str
     ends = np.asarray(legs, np.float64)
     pts = np.concatenate([p + ts * (q - p) for p, q in zip(ends[:-1], ends[1:], strict=True)])
     gaps = {o.key: float(footprint_distances(o, pts).min()) for o in scene.objects if o.key != around}
-    near = [k for k, d in sorted(gaps.items(), key=lambda kv: kv[1]) if d <= STAY_AWAY_REACH_M]
-    return near[0] if near else None
+    nearest = min(gaps, key=gaps.__getitem__, default=None)
+    return nearest if nearest is not None and gaps[nearest] <= STAY_AWAY_REACH_M else None
 
 
 def evaluate_composition(

@@ -1199,6 +1199,7 @@ class Grammar:
         self.speed = {t: {k: s(v) for k, v in d.items()} for t, d in SPEED_PARTS.items()}
         self.speed_verbs, self.speed_gerunds = s(SPEED_VERBS), s(SPEED_GERUNDS)
         self.speed_degrees, self.speed_nouns = s(SPEED_DEGREES), s(SPEED_NOUNS)
+        self.unhurried_closings = [c for c in self.closings if c not in SPEEDY_CLOSINGS] or [""]
         rng = np.random.default_rng({"train": 0, "dev": 1, "all": 2}[split])
         self.expressions = {o: s(v) + composed_expressions(o, split, rng) for o, v in EXPRESSIONS.items()}
         self.unknown = s(UNKNOWN_OBJECTS)
@@ -1210,9 +1211,8 @@ class Grammar:
     def _pick(rng: np.random.Generator, items: Sequence[str]) -> str:
         return items[int(rng.integers(len(items)))]
 
-    def _frame(self, rng: np.random.Generator, core: str, leave_out: Sequence[str] = ()) -> str:
-        closings = [c for c in self.closings if c not in leave_out] or [""]
-        text = self._pick(rng, self.openings) + core + self._pick(rng, closings)
+    def _frame(self, rng: np.random.Generator, core: str, closings: Sequence[str] | None = None) -> str:
+        text = self._pick(rng, self.openings) + core + self._pick(rng, closings or self.closings)
         text = " ".join(text.split())
         r = rng.random()
         if r < 0.15:
@@ -1297,14 +1297,14 @@ class Grammar:
             core = self._directional_core(rng, type_)
         elif type_ in VELOCITY:
             core = self._speed_core(rng, type_)
-            if type_ == "slower":  # "slow down quickly" contradicts itself
-                return Utterance(self._frame(rng, core, SPEEDY_CLOSINGS), type_, NO_OBJECT)
         elif type_ == OUT_OF_SCOPE:
             return Utterance(self._frame(rng, self._out_of_scope_core(rng)), OUT_OF_SCOPE, NO_OBJECT)
         else:
             raise ValueError(f"unknown intent type {type_!r}")
         referent = NO_OBJECT if type_ in DIRECTIONAL_TYPES or type_ in VELOCITY else (obj or UNKNOWN_OBJECT)
-        return Utterance(self._frame(rng, core), type_, referent)
+        # "slow down quickly" contradicts itself
+        closings = self.unhurried_closings if type_ == "slower" else None
+        return Utterance(self._frame(rng, core, closings), type_, referent)
 
     def _out_of_scope_core(self, rng: np.random.Generator) -> str:
         if rng.random() < 0.6:

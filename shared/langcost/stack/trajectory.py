@@ -44,6 +44,3 @@ class TrajectoryRing:
         if k < self.capacity:
             return self._xy[row, :k].copy()
         return np.concatenate([self._xy[row, end:], self._xy[row, :end]])
-
-    def __len__(self) -> int:
-        return len(self._next)
