@@ -148,7 +148,7 @@ def test_the_chaos_bench_loses_no_acked_correction(tmp_path: Path) -> None:
 def test_a_short_soak_loses_no_ack(tmp_path: Path) -> None:
     from langcost.bench.soak import run_soak
 
-    out = run_soak(envs=2, minutes=0.1, workdir=tmp_path, clear_every=3, warmup=1)
+    out = run_soak(envs=2, minutes=0.1, workdir=tmp_path, clear_every=3, warmup_minutes=0.02)
     assert out["corrections"] >= 3 and out["acks"] >= 2 * out["corrections"] - 2, out
     assert out["acks_lost"] == 0 and out["says_failed"] == 0, out
     assert out["p99_say_to_applied_ms"] is not None and out["p99_say_to_applied_ms"] > 0
@@ -159,3 +159,4 @@ def test_a_short_soak_loses_no_ack(tmp_path: Path) -> None:
         "inference",
         "control",
     }
+    assert all(len(series) == 1 and series[0] > 0 for series in out["rss_series_mb"].values()), out

@@ -10,9 +10,10 @@ checks that every (correction, env) pair acked since the last one is listed in t
   a later status no longer listed as acting (or done / replaced, for a goal)
 * ``p99_say_to_applied_ms`` (and the median): said -> the last env's control acting on it (control's
   ``applied_stamp``), over the says applied in every env
-* ``rss_growth_fraction``: the largest over the services of its resident memory at the end over the same after
-  the first ``--warmup`` says, minus 1 (from /proc; ``rss_mb`` per service, start and end;
-  ``rss_growth_total`` for the five together)
+* ``rss_growth_fraction``: the largest over the services of its mean resident memory in the last minute over
+  the same in the first minute after ``--warmup-minutes``, minus 1 (from /proc, read every 10 s; ``rss_mb``
+  per service, those two means; ``rss_growth_total`` for the five together; ``rss_series_mb`` per service,
+  one mean a minute, so a plateau can be told from a leak). Runs under three minutes compare thirds.
 
 Example::
 
@@ -44,7 +45,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--envs", type=int, default=64, help="environments (default 64)")
     p.add_argument("--minutes", type=float, default=2.0, help="how long corrections stream in (default 2)")
     p.add_argument("--clear-every", type=int, default=12, help="clear every env's corrections after this many says")
-    p.add_argument("--warmup", type=int, default=4, help="says before the first memory reading")
+    p.add_argument(
+        "--warmup-minutes",
+        type=float,
+        default=1.0,
+        help="corrections stream in this long before memory is first read (default 1; not part of --minutes)",
+    )
     p.add_argument("--timeout", type=float, default=30.0, help="per say, seconds")
     p.add_argument("--json", dest="json_out", default=None, metavar="OUT", help="write the result here")
     p.add_argument("--workdir", default=None, help="keep the services' logs here (default: a temporary directory)")
@@ -65,6 +71,43 @@ def rss_mb(pid: int) -> float | None:
 
 def stack_rss(stack: LocalStack) -> dict[str, float | None]:
     return {n: rss_mb(stack.pid(n)) if stack.running(n) else None for n in stack.procs}
+
+
+class MemoryLog:
+    """Each service's resident memory read every ``every_s`` seconds, so growth compares windows, not two reads."""
+
+    def __init__(self, stack: LocalStack, every_s: float = 10.0) -> None:
+        self.stack, self.every_s = stack, every_s
+        self.samples: list[tuple[float, dict[str, float | None]]] = []
+
+    def sample(self, now: float, force: bool = False) -> None:
+        if force or not self.samples or now - self.samples[-1][0] >= self.every_s:
+            self.samples.append((now, stack_rss(self.stack)))
+
+    def mean(self, name: str, t0: float, t1: float) -> float | None:
+        xs = [r[name] for t, r in self.samples if t0 <= t <= t1 and r.get(name)]
+        return sum(xs) / len(xs) if xs else None  # type: ignore[arg-type]
+
+    def figures(self, t_start: float, t_end: float) -> dict[str, Any]:
+        """Growth of the last window over the first (a minute each, a third of shorter runs)."""
+        window = min(60.0, (t_end - t_start) / 3.0)
+        names = sorted({n for _, r in self.samples for n in r})
+        first = {n: self.mean(n, t_start, t_start + window) for n in names}
+        last = {n: self.mean(n, t_end - window, t_end) for n in names}
+        growth = [last[n] / first[n] - 1.0 for n in names if first[n] and last[n]]
+        both = [n for n in names if first[n] and last[n]]
+        total0, total1 = sum(first[n] for n in both), sum(last[n] for n in both)  # type: ignore[misc]
+        minutes = max(1, int(round((t_end - t_start) / 60.0)))
+        return {
+            "rss_growth_fraction": round(max(growth), 4) if growth else None,
+            "rss_growth_total": round(total1 / total0 - 1.0, 4) if total0 else None,
+            "rss_mb": {n: [round(first[n] or 0.0, 1), round(last[n] or 0.0, 1)] for n in names},
+            "rss_series_mb": {
+                n: [round(self.mean(n, t_start + 60.0 * m, t_start + 60.0 * (m + 1)) or 0.0, 1) for m in range(minutes)]
+                for n in names
+            },
+            "rss_window_s": round(window, 1),
+        }
 
 
 def missing_from_status(client: Client, pairs: dict[tuple[int, str], str]) -> int:
@@ -88,7 +131,7 @@ def run_soak(
     minutes: float,
     workdir: Path,
     clear_every: int = 12,
-    warmup: int = 4,
+    warmup_minutes: float = 1.0,
     timeout: float = 30.0,
     checkpoint: str | None = None,
     log: Any = None,
@@ -104,12 +147,13 @@ def run_soak(
         latencies: list[float] = []
         said = acks = lost = failed = 0
         since_clear: dict[tuple[int, str], str] = {}
-        rss0: dict[str, float | None] = {}
-        t_end = None
+        memory = MemoryLog(stack, every_s=min(10.0, minutes * 6.0))
+        t_start = time.monotonic() + warmup_minutes * 60.0
+        t_end = t_start + minutes * 60.0
         i = 0
-        while t_end is None or time.monotonic() < t_end:
-            if i == warmup:
-                rss0, t_end = stack_rss(stack), time.monotonic() + minutes * 60.0
+        while time.monotonic() < t_end:
+            if time.monotonic() >= t_start:
+                memory.sample(time.monotonic())
             try:
                 res = client.say(TEXTS[i % len(TEXTS)], timeout=timeout)
             except (StackError, QueryFailed, protocol.ProtocolError) as e:
@@ -132,11 +176,9 @@ def run_soak(
                 since_clear.clear()
                 client.clear(None, timeout=10.0)
             stack.check_running()
+        memory.sample(time.monotonic(), force=True)
         lost += missing_from_status(client, since_clear)
-        rss1 = stack_rss(stack)
         restarts = len(stack.restarts)
-    total0 = sum(v for v in rss0.values() if v)
-    total1 = sum(rss1[n] or 0.0 for n, v in rss0.items() if v)
     return {
         "envs": envs,
         "minutes": minutes,
@@ -146,19 +188,15 @@ def run_soak(
         "acks_lost": lost,
         "p99_say_to_applied_ms": round(percentile(latencies, 0.99), 1) if latencies else None,
         "median_say_to_applied_ms": round(statistics.median(latencies), 1) if latencies else None,
-        "rss_growth_fraction": max(
-            (round(rss1[n] / rss0[n] - 1.0, 4) for n in rss1 if rss1.get(n) and rss0.get(n)), default=None
-        ),
-        "rss_growth_total": round(total1 / total0 - 1.0, 4) if total0 else None,
-        "rss_mb": {n: [round(rss0.get(n) or 0.0, 1), round(rss1.get(n) or 0.0, 1)] for n in rss1},
+        **memory.figures(t_start, t_end),
         "restarts": restarts,
     }
 
 
 def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
-    if a.envs < 1 or a.minutes <= 0 or a.clear_every < 1 or a.warmup < 0:
-        print("langcost bench soak: --envs, --clear-every >= 1, --minutes > 0, --warmup >= 0", file=sys.stderr)
+    if a.envs < 1 or a.minutes <= 0 or a.clear_every < 1 or a.warmup_minutes < 0:
+        print("langcost bench soak: --envs, --clear-every >= 1, --minutes > 0, --warmup-minutes >= 0", file=sys.stderr)
         return 2
 
     def log(msg: str) -> None:
@@ -168,7 +206,9 @@ def main(argv: list[str] | None = None) -> int:
         "soak",
         a.workdir,
         a.json_out,
-        lambda workdir: run_soak(a.envs, a.minutes, workdir, a.clear_every, a.warmup, a.timeout, a.checkpoint, log),
+        lambda workdir: run_soak(
+            a.envs, a.minutes, workdir, a.clear_every, a.warmup_minutes, a.timeout, a.checkpoint, log
+        ),
         lambda out: out["acks_lost"] == 0,
     )
 
