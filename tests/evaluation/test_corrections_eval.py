@@ -188,6 +188,24 @@ def test_stay_away_is_asked_about_an_object_the_route_passes() -> None:
     assert object_on_the_way(sc, [(0.1, 0.25), (0.18, 0.25)], around="mustard") == "bleach"  # 2 cm short of it
 
 
+def test_route_lengths_go_round_the_object_and_no_route_ends_opposite_its_goal(tmp_path: Path) -> None:
+    from langcost.evaluation.composition import RouteLengths, route_tasks
+
+    sc = hard_scene()
+    around = RouteLengths(sc)
+    edges = {g.type: g for g in sc.edge_goals() if g.object == "cheezit"}
+    above, below = edges["above"], edges["below"]
+    straight = math.dist((above.x, above.y), (below.x, below.y))
+    assert around.between(above, (below.x, below.y)) > straight + 0.05  # round the 16 cm-wide box, not through it
+    assert around.between(above, (above.x, above.y)) < 0.01
+
+    opposite = {"above": "below", "below": "above", "left_of": "right_of", "right_of": "left_of"}
+    tasks = route_tasks(write_dataset(tmp_path / "d"), split="all", seed=0)
+    assert tasks
+    for t in tasks:
+        assert opposite[t.directives[-1].type] != t.goal.type, (t.directives, t.goal)
+
+
 def test_background_object_stays_off_the_route() -> None:
     tasks, skipped = generalisation.cluttered_tasks(hard_tasks(), seed=0)
     assert len(tasks) + skipped == 3 and tasks

@@ -171,8 +171,9 @@ def test_route_user_says_the_next_directive_on_arrival() -> None:
     assert user.observe(np.array([0.06, 0.05]), 2) is None
     second = user.observe(np.array([goals[0].x, goals[0].y]), 3)
     assert second is not None and second.goal == (goals[1].x, goals[1].y)
+    assert not user.finished  # the second directive is said, not yet reached: the user still guides
     user.observe(np.array([goals[1].x, goals[1].y]), 4)
-    assert user.reached == [3, 4] and user.in_order
+    assert user.reached == [3, 4] and user.in_order and user.finished
 
 
 def test_config_validates() -> None:

@@ -3,9 +3,13 @@
 On test scenes the user guides the robot around one object with two directives said one after another
 (the next once the robot is within 2 cm of the current one's goal) while a constraint (``slower``, or
 ``stay_away`` from another object that the route passes within reach of) is active from the start; the
-task goal is a third edge of that object. Success: both directives reached in order, the task goal
-reached within the budget, and the constraint's effect measured against the same episode without it
-(speed at least 20 % lower; closest approach to the object larger).
+task goal is a third edge of that object. The two directives are said in the order a person guiding the
+robot round would use: the second leaves the robot where the planner's own task cost reaches the task
+goal (in its basin, as the simulated corrector judges a hand-back), and of such orders the one whose route
+round the object is shorter, its legs measured through free space (:class:`RouteLengths`).
+Success: both directives reached in order, the task goal reached within the budget, and the constraint's
+effect measured against the same episode without it (speed at least 20 % lower; closest approach to the
+object larger).
 """
 
 from __future__ import annotations
@@ -23,8 +27,8 @@ from langcost.evaluation.language_eval import SPEED_MARGIN
 from langcost.evaluation.speakers import ModelSpeaker, OracleSpeaker
 from langcost.geometry import footprint_distances
 from langcost.language.templates import Phrasings, load_phrasings
-from langcost.planner.correction import CorrectionState
-from langcost.rollout.corrector import RouteUser
+from langcost.planner.correction import CorrectionState, grid_distances
+from langcost.rollout.corrector import CorrectorConfig, Grid, RouteUser, basin_share, goal_basin
 from langcost.rollout.episodes import EpisodeResult, EpisodeSpec, run_episodes
 from langcost.world.scene import Goal, Scene
 
@@ -45,6 +49,51 @@ class RouteTask:
     avoid: str | None  # the object to stay away from
 
 
+class RouteLengths:
+    """Shortest free-space distances in one scene from its edge goals (one Dijkstra per goal, kept).
+
+    A straight line between two edges of an object passes through it: ordered by straight legs, a route
+    could end on the edge opposite the task goal, from where the planner's straight-line task cost leads
+    into the object (its hard case) and no person would have left the robot there.
+    """
+
+    def __init__(self, scene: Scene, px: int | None = None) -> None:
+        self.grid = Grid.of(scene, px or CorrectorConfig().grid_px)
+        self._from: dict[tuple[float, float], np.ndarray] = {}
+
+    def guided_order(self, start: tuple[float, float], pair: list[Goal], goal: Goal) -> list[Goal]:
+        """The two directives in the order a person guiding the robot round would say them.
+
+        First the orders whose second directive hands the robot back where the planner's own task cost
+        reaches ``goal`` (its goal's basin, as the simulated corrector judges it), then the shorter route.
+        """
+        basin = goal_basin(self.grid, self.grid.cell((goal.x, goal.y)))
+        radius = CorrectorConfig().waypoint_radius_m
+
+        def cost(ab: list[Goal]) -> tuple[bool, float]:
+            hands_back = basin_share(self.grid, basin, (ab[1].x, ab[1].y), radius) >= 0.5
+            return not hands_back, self.route(start, ab, goal)
+
+        return min((list(pair), list(pair[::-1])), key=cost)
+
+    def route(self, start: tuple[float, float], directives: list[Goal], goal: Goal) -> float:
+        """Metres from ``start`` through each directive's goal in turn to ``goal``."""
+        stops = [*directives, goal]
+        legs = [self.between(stops[0], start)]
+        legs += [self.between(q, (p.x, p.y)) for p, q in zip(stops[:-1], stops[1:], strict=True)]
+        return sum(legs)
+
+    def between(self, goal: Goal, xy: tuple[float, float]) -> float:
+        """Metres from ``goal`` to ``xy`` around the objects (the straight line where no free path exists)."""
+        key = (goal.x, goal.y)
+        if key not in self._from:
+            free = ~self.grid.blocked
+            src = self.grid.nearest_free(self.grid.cell(key))
+            self._from[key] = grid_distances(free, np.ones(free.shape), src) * (self.grid.pm.size_m / self.grid.px)
+        d = float(self._from[key][self.grid.nearest_free(self.grid.cell(xy))])
+        return d if math.isfinite(d) else math.dist(key, xy)
+
+
 def route_tasks(data_dir: str | Path, split: str = "test", seed: int = 0, max_episodes: int = 0) -> list[RouteTask]:
     """Around-an-object routes on the split's scenes: two directives then the task goal, all edges of one object."""
     data_dir = Path(data_dir)
@@ -55,6 +104,7 @@ def route_tasks(data_dir: str | Path, split: str = "test", seed: int = 0, max_ep
     for k, sc in enumerate(scenes):
         if split != "all" and split_of.get(k) != split:
             continue
+        around = RouteLengths(sc)
         for st in sc.starts:
             obj = sc.objects[int(rng.integers(len(sc.objects)))]
             edges = [g for g in sc.edge_goals() if g.object == obj.key]
@@ -64,14 +114,7 @@ def route_tasks(data_dir: str | Path, split: str = "test", seed: int = 0, max_ep
             rest = [g for g in edges if g is not goal]
             pair = [rest[i] for i in rng.choice(len(rest), 2, replace=False)]
 
-            def length(a: Goal, b: Goal, goal: Goal = goal, st: tuple[float, float] = st) -> float:
-                return (
-                    math.dist(st, (a.x, a.y))
-                    + math.dist((a.x, a.y), (b.x, b.y))
-                    + math.dist((b.x, b.y), (goal.x, goal.y))
-                )
-
-            a, b = pair if length(pair[0], pair[1]) <= length(pair[1], pair[0]) else pair[::-1]
+            a, b = around.guided_order(st, pair, goal)
             avoid = object_on_the_way(sc, [st, (a.x, a.y), (b.x, b.y), (goal.x, goal.y)], obj.key)
             constraint = "stay_away" if (len(out) % 2 and avoid is not None) else "slower"
             out.append(
@@ -136,10 +179,16 @@ def evaluate_composition(
                     (t.goal.x, t.goal.y),
                     [c.cost] if with_c and c.cost is not None else [],
                     meta={"k": t.index, "with": with_c, "constraint_kind": c.kind},
+                    stop_on_success=False,  # the hook ends it: at the task goal once every directive was said
                 )
             )
 
-    def hook(slot: int, spec: EpisodeSpec, cs: CorrectionState, pos: np.ndarray, t: int) -> None:
+    def hook(slot: int, spec: EpisodeSpec, cs: CorrectionState, pos: np.ndarray, t: int) -> bool:
+        """Say the next directive when due; end the episode at the task goal only once the user is done.
+
+        Passing through the task goal on the way to a directive does not end it: the user has not handed
+        the robot back yet.
+        """
         key = (spec.meta["k"], spec.meta["with"])
         utt = users[key].observe(pos, t)
         if utt is not None:
@@ -148,6 +197,7 @@ def evaluate_composition(
             )
             if s.cost is not None:
                 cs.apply(s.cost)
+        return users[key].finished and math.dist(pos, spec.target) < wcfg.success_radius_m
 
     bar = tqdm(total=len(specs), desc="composition", unit="ep", disable=not run.progress)
     results = run_episodes(

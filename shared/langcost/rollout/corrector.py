@@ -474,6 +474,7 @@ class RouteUser:
         self.cfg = cfg or CorrectorConfig()
         self.said: list[Utterance] = []
         self.reached: list[int | None] = [None] * len(directives)
+        self.finished = False  # the last directive was reached or missed: the task goal is the robot's again
         self._stuck = StuckDetector(self.cfg.window_steps, self.cfg.progress_m, self.cfg.still_m)
 
     @property
@@ -501,6 +502,7 @@ class RouteUser:
             return None
         if k + 1 < len(self.directives):
             return self._say(k + 1, pos, t)
+        self.finished = True
         return None  # the last directive reached or missed: nothing more to say
 
     @property
