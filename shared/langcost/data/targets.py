@@ -42,7 +42,9 @@ def path_targets(
     px = pm.px
     cr = pm.to_pixel(traj)  # continuous (col, row)
     mask = np.zeros((px, px), np.uint8)
-    pts = np.round(cr * 16).astype(np.int32).reshape(-1, 1, 2)
+    # cv2 puts pixel i's centre at coordinate i, the PixelMap at i + 0.5: drawn at ``cr`` itself the line
+    # would sit half a pixel right of and below the path
+    pts = np.round((cr - 0.5) * 16).astype(np.int32).reshape(-1, 1, 2)
     cv2.polylines(mask, [pts], False, 1, thickness=width_px, lineType=cv2.LINE_8, shift=4)
     cols, rows = np.meshgrid(np.arange(px) + 0.5, np.arange(px) + 0.5)
     to_goal_px = np.hypot(cols - cr[-1, 0], rows - cr[-1, 1])
