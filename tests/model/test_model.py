@@ -132,6 +132,7 @@ def test_tiny_training_run_lowers_the_loss(tiny_dataset: Path, tmp_path: Path) -
     first, last = meta["history"][0]["train"]["loss"], meta["history"][-1]["train"]["loss"]
     assert last < first
     assert meta["encoder_id"].startswith("minilm") and meta["data_fingerprint"]
+    assert meta["path_mask_offset_px"] == 0.0  # trained on masks that lie on their paths: read as they are
     # resuming a finished run trains no further and keeps the history
     meta2 = train(
         tiny_dataset,
@@ -240,6 +241,36 @@ def test_predictor_takes_the_reading_its_checkpoint_carries(tmp_path: Path) -> N
         "go to the left of the bleach", np.zeros((2, 32, 32, 3), np.uint8), np.array([[0.1, 0.1], [0.2, 0.3]])
     )
     assert all(o.reading == p.reading for o in out)
+
+
+@pytest.mark.parametrize("kind", ["goal", "constraint"])
+def test_goal_maps_of_a_checkpoint_trained_on_offset_masks_are_moved_back(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, kind: str
+) -> None:
+    from langcost.model import inference
+    from langcost.model.inference import CostPredictor, shift_map
+
+    monkeypatch.setattr(inference, "classify_mask", lambda mask, cfg: kind)  # an untrained mask decides nothing
+
+    m = np.zeros((16, 16), np.float32)
+    m[8, 8] = 1.0
+    moved = shift_map(m, -0.5)
+    rows, cols = np.mgrid[0:16, 0:16]
+    assert np.isclose((moved * rows).sum() / moved.sum(), 7.5) and np.isclose((moved * cols).sum() / moved.sum(), 7.5)
+
+    model = LanguageCostModel(ModelConfig(px=32, base_channels=4, depth=2))
+    old = CostPredictor(save_checkpoint(tmp_path / "old.pt", model, {"encoder_id": "minilm:all-MiniLM-L6-v2"}))
+    new = CostPredictor(
+        save_checkpoint(tmp_path / "new.pt", model, {"encoder_id": "minilm:all-MiniLM-L6-v2", "path_mask_offset_px": 0})
+    )
+    assert old.map_offset_px == 0.5 and new.map_offset_px == 0.0
+    args = ("go to the left of the bleach", np.zeros((1, 32, 32, 3), np.uint8), np.array([[0.1, 0.1]]))
+    a, b = old.predict(*args)[0], new.predict(*args)[0]
+    assert a.kind == b.kind == kind
+    if kind == "goal":
+        np.testing.assert_allclose(a.mask, shift_map(b.mask, -0.5), atol=1e-6)
+    else:  # constraint maps were never offset
+        np.testing.assert_array_equal(a.mask, b.mask)
 
 
 @pytest.mark.slow

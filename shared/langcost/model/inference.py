@@ -60,6 +60,18 @@ class Prediction:
         )
 
 
+def shift_map(m: np.ndarray, px: float) -> np.ndarray:
+    """``m`` moved by ``px`` pixels along both columns and rows (bilinear; edges repeat)."""
+    warp = np.float32([[1, 0, px], [0, 1, px]])
+    return cv2.warpAffine(
+        np.asarray(m, np.float32),
+        warp,
+        (m.shape[1], m.shape[0]),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_REPLICATE,
+    )
+
+
 def validate_text(text: object) -> str:
     """Reject what a user could not have meant; returns the stripped text."""
     if not isinstance(text, str):
@@ -109,6 +121,9 @@ class CostPredictor:
         if want and want != self.encoder.id:
             raise ValueError(f"checkpoint was trained with encoder {want!r}, got {self.encoder.id!r}")
         self.reading = MaskReading.of(self.algo, self.blob["meta"].get("mask_reading"))
+        # A checkpoint that does not say was trained on demo masks drawn half a pixel right of and below their
+        # paths (cv2's pixel centres read as the PixelMap's); its goal maps are moved back by that much.
+        self.map_offset_px = float(self.blob["meta"].get("path_mask_offset_px", 0.5))
         if text_reading not in TEXT_READINGS:
             raise ValueError(f"text_reading: {text_reading!r} is not one of {TEXT_READINGS}")
         self.text_reading = text_reading
@@ -200,5 +215,8 @@ class CostPredictor:
         for i in range(n):
             mask = np.ones_like(prob[i]) if self.cfg.ablation == "no-mask" else prob[i]
             kind = classify_mask(mask, self.algo)
-            out.append(Prediction(position=cost[i, 0], velocity=cost[i, 1], mask=mask, kind=kind, reading=self.reading))
+            position = cost[i, 0]
+            if kind == "goal" and self.map_offset_px:
+                position, mask = shift_map(position, -self.map_offset_px), shift_map(mask, -self.map_offset_px)
+            out.append(Prediction(position=position, velocity=cost[i, 1], mask=mask, kind=kind, reading=self.reading))
         return out

@@ -184,6 +184,7 @@ def train(
         "val_metrics": history[-1]["val"] if history else {},
         "minutes": (time.time() - t0) / 60,
         "stopped_early": stopped_early,
+        "path_mask_offset_px": 0.0,  # its demo masks lie on their paths (see CostPredictor.map_offset_px)
     }
     save_checkpoint(out, model, meta)
     return meta
