@@ -1,11 +1,11 @@
 """all-MiniLM-L6-v2 run directly from its safetensors weights and its ``tokenizer.json``.
 
 The sentence-transformers package computes the same embeddings, but importing it
-pulls in transformers, scikit-learn and more: about 4 s of a 2-core machine's
-time before the first correction can be answered, paid again by every restarted
-inference service. The model itself is a 6-layer BERT encoder with mean pooling,
-small enough to state here over torch, ``tokenizers`` and ``safetensors``; a test
-checks it against sentence-transformers on the same texts.
+pulls in transformers, scikit-learn and more, seconds before the first correction
+can be answered, paid again by every restarted inference service. The model itself
+is a 6-layer BERT encoder with mean pooling, small enough to state here over torch,
+``tokenizers`` and ``safetensors``; a test checks it against sentence-transformers
+on the same texts.
 """
 
 from __future__ import annotations

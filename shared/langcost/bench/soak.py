@@ -94,8 +94,8 @@ class MemoryLog:
         names = sorted({n for _, r in self.samples for n in r})
         first = {n: self.mean(n, t_start, t_start + window) for n in names}
         last = {n: self.mean(n, t_end - window, t_end) for n in names}
-        growth = [last[n] / first[n] - 1.0 for n in names if first[n] and last[n]]
         both = [n for n in names if first[n] and last[n]]
+        growth = [last[n] / first[n] - 1.0 for n in both]  # type: ignore[operator]
         total0, total1 = sum(first[n] for n in both), sum(last[n] for n in both)  # type: ignore[misc]
         minutes = max(1, int(round((t_end - t_start) / 60.0)))
         return {
