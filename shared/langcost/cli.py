@@ -258,6 +258,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
             a.precision,
             a.rows,
             progress=not a.quiet,
+            former_rules=a.former_rules,
         )
         keys = ["episodes", "success_rate", "seconds"]
         if a.mode == "generalisation" and not a.json:
@@ -490,6 +491,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", dest="json_out", default=None, metavar="OUT", help="write the result JSON here")
     e.add_argument("--print-json", dest="json", action="store_true", help="print the whole result as JSON")
     e.add_argument("--rows", action="store_true", help="keep the per-episode rows in the JSON")
+    e.add_argument(
+        "--former-rules",
+        action="store_true",
+        help="composition: the former user rules (directives ordered by straight-line legs, the episode ending "
+        "whenever the task goal is reached), to count the causes of failure they made",
+    )
     e.add_argument("--quiet", action="store_true")
     e.set_defaults(func=cmd_eval)
 

@@ -206,6 +206,41 @@ def test_route_lengths_go_round_the_object_and_no_route_ends_opposite_its_goal(t
         assert opposite[t.directives[-1].type] != t.goal.type, (t.directives, t.goal)
 
 
+def test_the_former_rules_draw_the_same_tasks_and_only_reorder_them(tmp_path: Path) -> None:
+    """The report's before/after per cause compares the same routes: only the order of the two directives moves."""
+    from langcost.evaluation.composition import FORMER_RULES, route_tasks
+
+    data = write_dataset(tmp_path / "d")
+    now, former = route_tasks(data, split="all", seed=0), route_tasks(data, split="all", seed=0, rules=FORMER_RULES)
+    assert len(now) == len(former) > 0
+
+    def straight(start: tuple[float, float], stops: list) -> float:
+        pts = [start, *[(g.x, g.y) for g in stops]]
+        return sum(math.dist(p, q) for p, q in zip(pts[:-1], pts[1:], strict=True))
+
+    for a, b in zip(now, former, strict=True):
+        same = ("scene_index", "start", "goal", "constraint", "avoid")
+        assert [getattr(a, k) for k in same] == [getattr(b, k) for k in same]
+        assert {(g.x, g.y) for g in a.directives} == {(g.x, g.y) for g in b.directives}
+        ab, ba = [*b.directives, b.goal], [*b.directives[::-1], b.goal]
+        assert straight(b.start, ab) <= straight(b.start, ba) + 1e-12  # the former rule: shorter straight legs
+
+
+def test_the_report_counts_each_cause_before_and_after() -> None:
+    from langcost.evaluation.report import causes_before_after
+
+    former = {
+        "episodes": 10,
+        "success_rate": 0.5,
+        "failures_by_cause": {"task goal not reached after the directives": 4, "x": 1},
+        "rules": {"what": "old"},
+    }
+    now = {"episodes": 10, "success_rate": 0.8, "failures_by_cause": {"x": 2}, "rules": {"what": "new"}}
+    text = causes_before_after(former, now)
+    assert "| task goal not reached after the directives | 4 | 0 |" in text
+    assert "| x | 1 | 2 |" in text and "| **succeeded** | 50% | 80% |" in text and "(old)" in text and "(new)" in text
+
+
 def test_background_object_stays_off_the_route() -> None:
     tasks, skipped = generalisation.cluttered_tasks(hard_tasks(), seed=0)
     assert len(tasks) + skipped == 3 and tasks
@@ -317,6 +352,14 @@ def test_report_quick(tmp_path: Path, tiny_dataset: Path) -> None:
     assert (out / "success_vs_radius.png").stat().st_size > 0
     assert (out / "table1-hard.json").exists() and (out / "composition.json").exists()
     assert (out / "composed_episodes.png").stat().st_size > 0 and "composed_episodes.png" in text
+    assert "former rules" in text and (out / "composition-former-rules.json").exists()
+    assert "held-out phrasings" in text and "New language, goal-as-language" in text
+    held = json.loads((out / "goal-as-language-heldout.json").read_text())
+    assert held["phrasings"] == "heldout" and held["episodes"] >= 1
+    assert "Grounding: which envs a correction applies in" in text
+    for name in ("training", "heldout"):
+        g = json.loads((out / f"grounding-{name}.json").read_text())
+        assert g["episodes"] >= 1 and g["mode"] == "grounding"
     assert "The Franka world" in text and "Hard (Franka)" in text
     assert json.loads((out / "franka-table1-hard.json").read_text())["world"] == "franka"
     gal = json.loads((out / "franka-goal-as-language.json").read_text())

@@ -19,6 +19,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -35,6 +36,35 @@ from langcost.world.scene import Goal, Scene
 # a stay-away push fades out within about this distance of the object (Algorithm1Config.stay_away_length
 # of the map's span); a route that keeps farther off without it has nothing for the constraint to change
 STAY_AWAY_REACH_M = 0.07
+
+
+@dataclass(frozen=True)
+class CompositionRules:
+    """How the simulated user orders the directives and when an episode ends.
+
+    The defaults are the protocol. ``FORMER_RULES`` are the ones the evaluation used before two causes of
+    failure were found in them (see :meth:`RouteLengths.guided_order` and the hook in
+    :func:`evaluate_composition`); the report runs both, so each cause's count can be read before and after.
+    """
+
+    order: Literal["guided", "straight"] = "guided"  # straight: the shortest sum of straight-line legs
+    end: Literal["after-directives", "at-goal"] = "after-directives"  # at-goal: whenever the robot gets there
+
+    def describe(self) -> str:
+        order = (
+            "directives in the guided order: the hand-back into the task goal's basin first, then the shorter route"
+            if self.order == "guided"
+            else "directives ordered by the shortest straight-line legs"
+        )
+        end = (
+            "the episode ends at the task goal once every directive was said"
+            if self.end == "after-directives"
+            else "the episode ends whenever the robot reaches the task goal"
+        )
+        return f"{order}; {end}"
+
+
+FORMER_RULES = CompositionRules(order="straight", end="at-goal")
 
 
 @dataclass
@@ -76,6 +106,16 @@ class RouteLengths:
 
         return min((list(pair), list(pair[::-1])), key=cost)
 
+    @staticmethod
+    def straight_order(start: tuple[float, float], pair: list[Goal], goal: Goal) -> list[Goal]:
+        """The order with the shorter sum of straight-line legs (they cross the object: the former rule)."""
+
+        def length(ab: list[Goal]) -> float:
+            stops = [start, (ab[0].x, ab[0].y), (ab[1].x, ab[1].y), (goal.x, goal.y)]
+            return sum(math.dist(p, q) for p, q in zip(stops[:-1], stops[1:], strict=True))
+
+        return min((list(pair), list(pair[::-1])), key=length)
+
     def route(self, start: tuple[float, float], directives: list[Goal], goal: Goal) -> float:
         """Metres from ``start`` through each directive's goal in turn to ``goal``."""
         stops = [*directives, goal]
@@ -94,8 +134,17 @@ class RouteLengths:
         return d if math.isfinite(d) else math.dist(key, xy)
 
 
-def route_tasks(data_dir: str | Path, split: str = "test", seed: int = 0, max_episodes: int = 0) -> list[RouteTask]:
-    """Around-an-object routes on the split's scenes: two directives then the task goal, all edges of one object."""
+def route_tasks(
+    data_dir: str | Path,
+    split: str = "test",
+    seed: int = 0,
+    max_episodes: int = 0,
+    rules: CompositionRules = CompositionRules(),
+) -> list[RouteTask]:
+    """Around-an-object routes on the split's scenes: two directives then the task goal, all edges of one object.
+
+    The same seed draws the same objects, edges and constraints under any ``rules``; only the order differs.
+    """
     data_dir = Path(data_dir)
     scenes = [Scene.from_dict(d) for d in json.loads((data_dir / "planner" / "scenes.json").read_text())]
     split_of = {int(k): v for k, v in json.loads((data_dir / "planner" / "split.json").read_text()).items()}
@@ -114,7 +163,7 @@ def route_tasks(data_dir: str | Path, split: str = "test", seed: int = 0, max_ep
             rest = [g for g in edges if g is not goal]
             pair = [rest[i] for i in rng.choice(len(rest), 2, replace=False)]
 
-            a, b = around.guided_order(st, pair, goal)
+            a, b = (around.guided_order if rules.order == "guided" else RouteLengths.straight_order)(st, pair, goal)
             avoid = object_on_the_way(sc, [st, (a.x, a.y), (b.x, b.y), (goal.x, goal.y)], obj.key)
             constraint = "stay_away" if (len(out) % 2 and avoid is not None) else "slower"
             out.append(
@@ -147,6 +196,7 @@ def evaluate_composition(
     phrasings: Phrasings | None = None,
     run: RunSettings | None = None,
     keep: list | None = None,
+    rules: CompositionRules = CompositionRules(),
 ) -> dict:
     """Two directives in sequence with a constraint active throughout, paired with the same run without it."""
     from tqdm import tqdm
@@ -155,7 +205,7 @@ def evaluate_composition(
     run = run or RunSettings()
     wcfg, ccfg = run.world, run.corrector
     phr = phrasings or load_phrasings()
-    tasks = route_tasks(data_dir, split, run.seed, run.max_episodes)
+    tasks = route_tasks(data_dir, split, run.seed, run.max_episodes, rules)
     budget = wcfg.step_budget + ccfg.extra_steps * 2
     speaker.use_world(run.world_kind)
     specs: list[EpisodeSpec] = []
@@ -179,7 +229,7 @@ def evaluate_composition(
                     (t.goal.x, t.goal.y),
                     [c.cost] if with_c and c.cost is not None else [],
                     meta={"k": t.index, "with": with_c, "constraint_kind": c.kind},
-                    stop_on_success=False,  # the hook ends it: at the task goal once every directive was said
+                    stop_on_success=rules.end == "at-goal",  # else the hook ends it, once every directive was said
                 )
             )
 
@@ -197,7 +247,7 @@ def evaluate_composition(
             )
             if s.cost is not None:
                 cs.apply(s.cost)
-        return users[key].finished and math.dist(pos, spec.target) < wcfg.success_radius_m
+        return (users[key].finished or rules.end == "at-goal") and math.dist(pos, spec.target) < wcfg.success_radius_m
 
     bar = tqdm(total=len(specs), desc="composition", unit="ep", disable=not run.progress)
     results = run_episodes(
@@ -259,6 +309,7 @@ def evaluate_composition(
         "phrasings": phr.name,
         **model_info(speaker),
         "budget": {"steps": budget, "rule": "base + extra_steps per directive"},
+        "rules": {"order": rules.order, "end": rules.end, "what": rules.describe()},
         "definition": "success = every directive reached (within waypoint_radius_m) in order, then the task goal "
         "within the success radius in the budget, and the constraint measurably on (slower: mean speed <= "
         f"{1 - SPEED_MARGIN:.1f} x the run without it; stay_away: closest approach to the object grows)",

@@ -7,7 +7,7 @@ The experiments live in :mod:`~langcost.evaluation.table1`, :mod:`~langcost.eval
 from __future__ import annotations
 
 from langcost.config import WorldConfig
-from langcost.evaluation.composition import evaluate_composition
+from langcost.evaluation.composition import FORMER_RULES, CompositionRules, evaluate_composition
 from langcost.evaluation.correction_runs import RunSettings
 from langcost.evaluation.generalisation import evaluate_generalisation
 from langcost.evaluation.speakers import make_speaker
@@ -31,15 +31,18 @@ def run_corrections_mode(
     precision: str = "auto",
     rows: bool = False,
     progress: bool = True,
+    former_rules: bool = False,
 ) -> dict:
     """One corrections experiment as ``langcost eval`` runs it.
 
     ``suite`` matters to single- and two-corrections only: ``hard`` (the default) or ``all``; the
     correction tables have no solvable-only column, so ``solvable`` is an error rather than a silent
-    change of suite.
+    change of suite. ``former_rules`` is composition's only (:data:`~langcost.evaluation.composition.FORMER_RULES`).
     """
     if mode not in CORRECTION_MODES:
         raise ValueError(f"--mode {mode}: not a corrections mode ({', '.join(CORRECTION_MODES)})")
+    if former_rules and mode != "composition":
+        raise ValueError(f"--former-rules: only composition has user rules to change, not {mode}")
     suite = suite or "hard"
     if mode in ("single-correction", "two-corrections") and suite not in CORRECTION_SUITES:
         raise ValueError(f"--suite {suite}: {mode} runs over the hard episodes or all of them (--suite hard or all)")
@@ -50,7 +53,8 @@ def run_corrections_mode(
     if mode in ("single-correction", "two-corrections"):
         res = evaluate_corrections(speaker, data, 1 if mode == "single-correction" else 2, split, suite, phr, run)
     elif mode == "composition":
-        res = evaluate_composition(speaker, data, split, phr, run)
+        rules = FORMER_RULES if former_rules else CompositionRules()
+        res = evaluate_composition(speaker, data, split, phr, run, rules=rules)
     else:
         res = evaluate_generalisation(speaker, data, split, run)
     if not rows:

@@ -32,6 +32,7 @@ from langcost.evaluation import composition, generalisation, speakers, table1
 from langcost.evaluation import correction_runs as runs
 from langcost.evaluation.correction_runs import RunSettings
 from langcost.instructions import CONSTRAINT_TYPES, report_groups
+from langcost.language.templates import load_phrasings
 from langcost.rollout.planner_sweep import SPLITS
 
 # The paper's numbers (Sharma et al., RSS 2022)
@@ -86,6 +87,7 @@ class ReportConfig:
     hard_episodes: int = 0  # Table I, hard suite
     all_episodes: int = 0  # Table I, solvable + hard suite
     composition_episodes: int = 0
+    grounding_pairs: int = 0
     generalisation_episodes: int = 0
     franka_episodes: int = 0  # per Franka run (0: the hard set / the split)
     panels: int = 4
@@ -98,6 +100,7 @@ class ReportConfig:
                 hard_episodes=12,
                 all_episodes=16,
                 composition_episodes=8,
+                grounding_pairs=24,
                 generalisation_episodes=8,
                 franka_episodes=2,
             )
@@ -114,6 +117,7 @@ class ReportConfig:
                         hard_episodes=0,
                         all_episodes=0,
                         composition_episodes=0,
+                        grounding_pairs=0,
                         generalisation_episodes=0,
                         franka_episodes=0,
                     ),
@@ -230,6 +234,19 @@ def bar_plot(
         )
     cv2.putText(img, title, (x0, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
     return img
+
+
+def causes_before_after(former: dict, now: dict) -> str:
+    """The composition failures per first cause under the former user rules and today's, on the same tasks."""
+    a, b = former.get("failures_by_cause") or {}, now.get("failures_by_cause") or {}
+    causes = sorted(set(a) | set(b), key=lambda c: (-max(a.get(c, 0), b.get(c, 0)), c))
+    rows = [[c, str(a.get(c, 0)), str(b.get(c, 0))] for c in causes]
+    rows.append(["**succeeded**", pct(former["success_rate"]), pct(now["success_rate"])])
+    return (
+        f"Why episodes failed (the first cause along each episode), on the same {now['episodes']} tasks under the "
+        f"former user rules ({former['rules']['what']}) and today's ({now['rules']['what']}):\n\n"
+        + md_table(["cause", "former rules", "today"], rows)
+    )
 
 
 def success_curve(distances: list[float], radii: np.ndarray) -> np.ndarray:
@@ -382,8 +399,17 @@ class Report:
         args = dict(split=self.cfg.split, seed=self.cfg.seed, max_episodes=n)
         solv = evaluate_goal_as_language(predictor, self.data, suite="solvable", **args)  # type: ignore[arg-type]
         hard = evaluate_goal_as_language(predictor, self.data, suite="hard", **args)  # type: ignore[arg-type]
+        held = evaluate_goal_as_language(
+            predictor,  # type: ignore[arg-type]
+            self.data,
+            suite="solvable",
+            phrasings=load_phrasings("heldout"),
+            **args,
+        )
         self.save_json("goal-as-language-solvable", solv)
         self.save_json("goal-as-language-hard", hard)
+        self.save_json("goal-as-language-heldout", held)
+        self.gal_heldout = held
         self.gal_row = table1.goal_as_language_row(hard, solv, self.data, self.cfg.split)
         rows = solv["rows"]
         table = []
@@ -393,10 +419,18 @@ class Report:
             for length in ("short", "medium", "long"):
                 cells.append(runs.rate([r["success"] for r in rs if r["length"] == length]))
             paper = PAPER_TABLE3[label]
-            table.append([label, str(len(rs))] + [f"{pct(o)} ({pct(p)})" for o, p in zip(cells, paper, strict=True)])
+            hs = [r["success"] for r in held["rows"] if r["type"] in types]
+            table.append(
+                [label, str(len(rs))]
+                + [f"{pct(o)} ({pct(p)})" for o, p in zip(cells, paper, strict=True)]
+                + [f"{pct(runs.rate(hs))} of {len(hs)}"]
+            )
         body = (
             f"Solvable set, {solv['episodes']} episodes, overall {pct(solv['success_rate'])} (paper 69%); the paper's "
-            "number in brackets.\n\n" + md_table(["type", "episodes", "all", "short", "medium", "long"], table)
+            "number in brackets. The last column is the same seeded episodes with the corrections said in the held-out phrasings "
+            f"(`phrasings/heldout.json`: templates and object names never used in training), overall "
+            f"{pct(held['success_rate'])} of {held['episodes']}.\n\n"
+            + md_table(["type", "episodes", "all", "short", "medium", "long", "held-out phrasings"], table)
         )
         self.curves["goal-as-language (solvable)"] = [
             r["final_distance"] for r in rows if r["type"] not in CONSTRAINT_TYPES
@@ -419,7 +453,8 @@ class Report:
         return Section(
             "Goal-as-language by instruction type (Table III)",
             body,
-            [_cmd("eval", "--mode", "goal-as-language", "--suite", s, *flags) for s in ("solvable", "hard")],
+            [_cmd("eval", "--mode", "goal-as-language", "--suite", s, *flags) for s in ("solvable", "hard")]
+            + [_cmd("eval", "--mode", "goal-as-language", "--suite", "solvable", "--phrasings", "heldout", *flags)],
             time.time() - t0,
         )
 
@@ -562,20 +597,77 @@ class Report:
                 rows,
             )
         )
-        causes = res.get("failures_by_cause") or {}
-        if causes:
-            body += "\n\nWhy episodes failed (the first cause along each episode):\n\n" + md_table(
-                ["cause", "episodes"], [[k, str(v)] for k, v in causes.items()]
-            )
+        former = composition.evaluate_composition(  # type: ignore[arg-type]
+            speaker,
+            self.data,
+            self.cfg.split,
+            run=RunSettings(seed=self.cfg.seed, max_episodes=n),
+            rules=composition.FORMER_RULES,
+        )
+        self.save_json("composition-former-rules", former)
+        body += "\n\n" + causes_before_after(former, res)
         flags = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
         if n:
             flags += ["--max-episodes", n]
         return Section(
             "Composition in time with a constraint (Fig. 7)",
             body,
-            [_cmd("eval", "--mode", "composition", *flags)],
+            [
+                _cmd("eval", "--mode", "composition", *flags, *extra, "--json", f"{name}.json")
+                for name, extra in (("composition", []), ("composition-former-rules", ["--former-rules"]))
+            ],
             time.time() - t0,
         )
+
+    def grounding(self, predictor: object) -> Section:
+        from langcost.evaluation.grounding_eval import evaluate_grounding
+
+        t0 = time.time()
+        n = self.cfg.grounding_pairs
+        rows, cmds = [], []
+        flags = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
+        if n:
+            flags += ["--max-episodes", n]
+        for label, name in (("training", None), ("held-out", "heldout")):
+            res = evaluate_grounding(
+                predictor,  # type: ignore[arg-type]
+                self.data,
+                self.cfg.split,
+                phrasings=load_phrasings(name) if name else None,
+                seed=self.cfg.seed,
+                max_episodes=n,
+            )
+            self.save_json(f"grounding-{name or 'training'}", res)
+            cases = res["by_case"]
+            rows.append(
+                [
+                    label,
+                    str(res["episodes"]),
+                    f"{pct(res['present_accepted'])} of {cases.get('present', 0)}",
+                    f"{pct(res['absent_refused'])} of {cases.get('absent', 0)}",
+                    f"{pct(res['out_of_scope_refused'])} of {cases.get('out_of_scope', 0)}",
+                    f"{pct(res['no_object_accepted'])} of {cases.get('no_object', 0)}",
+                ]
+            )
+            cmds.append(_cmd("eval", "--mode", "grounding", *flags, *(["--phrasings", name] if name else [])))
+        body = (
+            "Each (scene, text) pair is read as a broadcast would read it in one env: a text naming an object the "
+            "scene holds must be applied, one naming an object it does not hold must be refused, and so must a "
+            "text that is no correction (the shipped out-of-scope list). Decided from the rendered image and the "
+            "text, never from the scene's object list.\n\n"
+            + md_table(
+                [
+                    "phrasings",
+                    "pairs",
+                    "named object present: applied",
+                    "named object absent: refused",
+                    "out of scope: refused",
+                    "no object named: applied",
+                ],
+                rows,
+            )
+        )
+        return Section("Grounding: which envs a correction applies in", body, cmds, time.time() - t0)
 
     def generalisation(self, speaker: object) -> Section:
         t0 = time.time()
@@ -591,6 +683,17 @@ class Report:
             paper = PAPER_TABLE4.get(key)
             ours = "not run" if not v["episodes"] else f"{v['successes']}/{v['episodes']} ({pct(v['success_rate'])})"
             rows.append([TABLE4_LABELS[key], ours, f"{paper[0]}/{paper[1]}" if paper else "–", table4_what(v)])
+            held = getattr(self, "gal_heldout", None)
+            if key == "new_language" and held is not None and held["episodes"]:
+                wins = sum(r["success"] for r in held["rows"])
+                rows.append(
+                    [
+                        "New language, goal-as-language",
+                        f"{wins}/{held['episodes']} ({pct(held['success_rate'])})",
+                        f"{paper[0]}/{paper[1]}" if paper else "–",
+                        "held-out phrasings said from the start, no corrector's waypoint (the Table III section)",
+                    ]
+                )
         body = (
             f"Protocol: {res['protocol']} (the paper's Table IV is on the real robot). Unseen poses: "
             f"{res['table4']['unseen_poses']['note']}; the Franka section below has them.\n\n"
@@ -749,7 +852,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--skip",
         nargs="*",
         default=[],
-        choices=["goal-as-language", "table1", "composition", "generalisation", "franka"],
+        choices=["goal-as-language", "grounding", "table1", "composition", "generalisation", "franka"],
         help="sections to leave out",
     )
     return p
@@ -782,6 +885,8 @@ def main(argv: list[str] | None = None) -> int:
     steps = [("planner", lambda: rep.planner())]
     if predictor is not None and "goal-as-language" not in a.skip:
         steps.append(("goal-as-language", lambda: rep.goal_as_language(predictor)))
+    if predictor is not None and predictor.intents is not None and "grounding" not in a.skip:
+        steps.append(("grounding", lambda: rep.grounding(predictor)))
     if "table1" not in a.skip:
         steps.append(("table1", lambda: rep.table1(speaker)))
     if "composition" not in a.skip:
