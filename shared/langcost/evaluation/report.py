@@ -427,8 +427,8 @@ class Report:
             )
         body = (
             f"Solvable set, {solv['episodes']} episodes, overall {pct(solv['success_rate'])} (paper 69%); the paper's "
-            "number in brackets. The last column is the same seeded episodes with the corrections said in the held-out phrasings "
-            f"(`phrasings/heldout.json`: templates and object names never used in training), overall "
+            "number in brackets. The last column is the same seeded episodes with the corrections said in the held-out "
+            "phrasings (`phrasings/heldout.json`: templates and object names never used in training), overall "
             f"{pct(held['success_rate'])} of {held['episodes']}.\n\n"
             + md_table(["type", "episodes", "all", "short", "medium", "long", "held-out phrasings"], table)
         )
