@@ -24,7 +24,7 @@ from typing import Literal
 import numpy as np
 
 from langcost.evaluation.correction_runs import RunSettings, model_info, rate, subset
-from langcost.evaluation.language_eval import SPEED_MARGIN
+from langcost.evaluation.language_eval import SPEED_MARGIN, STAY_AWAY_REACH_M
 from langcost.evaluation.speakers import ModelSpeaker, OracleSpeaker
 from langcost.geometry import footprint_distances
 from langcost.language.templates import Phrasings, load_phrasings
@@ -32,10 +32,6 @@ from langcost.planner.correction import CorrectionState, grid_distances
 from langcost.rollout.corrector import CorrectorConfig, Grid, RouteUser, basin_share, goal_basin
 from langcost.rollout.episodes import EpisodeResult, EpisodeSpec, run_episodes
 from langcost.world.scene import Goal, Scene
-
-# a stay-away push fades out within about this distance of the object (Algorithm1Config.stay_away_length
-# of the map's span); a route that keeps farther off without it has nothing for the constraint to change
-STAY_AWAY_REACH_M = 0.07
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,10 @@ Constraint types keep the xy goal and add the correction as a constraint:
 ``faster`` / ``slower`` succeed when the goal is still reached and the mean
 speed is at least 20% above / below the same episode without the correction;
 ``stay_away`` when the goal is still reached and the closest approach to the
-object grows.
+object grows. A constraint task counts only where it can be measured: its goal
+is reached without the correction, and for ``stay_away`` that run passes within
+``STAY_AWAY_REACH_M`` of the object (farther off, the push has nothing to move
+and the approach changes by planner noise alone); the JSON counts both drops.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from langcost.config import FrankaConfig, PlannerConfig, WorldConfig
-from langcost.geometry import footprint_distance
+from langcost.geometry import footprint_distance, footprint_distances
 from langcost.instructions import instruction_type
 from langcost.language.grounding import ground
 from langcost.language.templates import Phrasings, load_phrasings
@@ -35,6 +38,9 @@ from langcost.world.interface import World, check_world, make_world
 from langcost.world.scene import CONSTRAINT_TYPES, Goal, Scene
 
 SPEED_MARGIN = 0.2
+# a stay-away push fades out within about this distance of the object (Algorithm1Config.stay_away_length
+# of the map's span); a route that keeps farther off without it has nothing for the constraint to change
+STAY_AWAY_REACH_M = 0.07
 
 
 @dataclasses.dataclass
@@ -112,8 +118,9 @@ def _constraint_goal(scene: Scene, start: tuple[float, float], avoid: str | None
     """An xy goal for a constraint episode.
 
     For ``stay_away X`` it is the goal of another object whose straight route from the start passes
-    closest to X (a person asks to stay away from what the robot is about to pass); otherwise the
-    edge goal farthest from the start.
+    closest to X's footprint (a person asks to stay away from what the robot is about to pass; the
+    distance to X's centre would favour routes beside a small object over ones grazing a large one);
+    otherwise the edge goal farthest from the start.
     """
     goals = scene.edge_goals()
     if not goals:
@@ -124,9 +131,9 @@ def _constraint_goal(scene: Scene, start: tuple[float, float], avoid: str | None
             obj = scene.object(avoid)
             ts = np.linspace(0, 1, 50)[:, None]
 
-            def route_gap(g: object) -> float:
-                pts = np.asarray(start) + ts * (np.array([g.x, g.y]) - np.asarray(start))  # type: ignore[attr-defined]
-                return float(np.hypot(pts[:, 0] - obj.x, pts[:, 1] - obj.y).min())
+            def route_gap(g: Goal) -> float:
+                pts = np.asarray(start) + ts * (np.array([g.x, g.y]) - np.asarray(start))
+                return float(footprint_distances(obj, pts).min())
 
             return min(others, key=route_gap)
     return max(goals, key=lambda g: np.hypot(g.x - start[0], g.y - start[1]))
@@ -140,6 +147,20 @@ def route_clearance(r: EpisodeResult, key: str, margin_m: float = 0.02) -> float
     keep = (np.linalg.norm(traj - start, axis=1) > margin_m) & (np.linalg.norm(traj - goal, axis=1) > margin_m)
     pts = traj[keep] if keep.any() else traj
     return footprint_distance(r.spec.scene, pts)[key]
+
+
+def unmeasurable_constraint(task: LanguageTask, base: EpisodeResult) -> str | None:
+    """Why a constraint task cannot measure its correction (None: it can), judged on the run without it.
+
+    ``unsolvable``: the planner alone misses the goal. ``out_of_reach``: a stay-away route that keeps farther
+    than ``STAY_AWAY_REACH_M`` from the object anyway, where the closest approach moves by planner noise only.
+    """
+    if not base.success:
+        return "unsolvable"
+    clearance = instruction_type(task.type).scoring == "clearance" and task.object is not None
+    if clearance and route_clearance(base, task.object) > STAY_AWAY_REACH_M:  # type: ignore[arg-type]
+        return "out_of_reach"
+    return None
 
 
 def sample_tasks(
@@ -259,11 +280,12 @@ def evaluate_goal_as_language(
     for i in refused_rows:
         paired[i] = {}
     rows = []
-    unsolvable_constraint_tasks = 0
+    dropped = {"unsolvable": 0, "out_of_reach": 0}
     for i, pair in sorted(paired.items()):
         t = tasks[i]
-        if t.type in CONSTRAINT_TYPES and not pair[False].success:
-            unsolvable_constraint_tasks += 1  # the planner alone misses this goal: not a solvable task
+        why = unmeasurable_constraint(t, pair[False]) if t.type in CONSTRAINT_TYPES else None
+        if why is not None:
+            dropped[why] += 1
             continue
         row = {"scene_seed": t.scene.seed, "type": t.type, "object": t.object, "text": t.text, "length": t.length}
         if refused[i] is not None:  # a correction wrongly refused is a failed episode
@@ -311,7 +333,8 @@ def evaluate_goal_as_language(
         "text_reading": predictor.text_reading,
         "refused": sum(1 for r in rows if r.get("refused")),
         **arm_rates(rows),
-        "constraint_tasks_dropped_unsolvable": unsolvable_constraint_tasks,
+        "constraint_tasks_dropped_unsolvable": dropped["unsolvable"],
+        "constraint_tasks_dropped_out_of_reach": dropped["out_of_reach"],
         "tasks_dropped_arm_does_not_fit": dropped_for_arm,
         "seconds": time.time() - t0,
         "rows": rows,

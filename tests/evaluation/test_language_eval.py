@@ -1,0 +1,53 @@
+"""Goal-as-language's constraint tasks: which goal a stay-away task drives to, and which tasks can measure it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from langcost.config import WorldConfig
+from langcost.evaluation.language_eval import (
+    STAY_AWAY_REACH_M,
+    LanguageTask,
+    _constraint_goal,
+    unmeasurable_constraint,
+)
+from langcost.geometry import footprint_distances
+from langcost.rollout.episodes import EpisodeResult, EpisodeSpec
+from langcost.world.scene import Goal, PlacedObject, Scene, generate_scene
+
+
+def _result(scene: Scene, traj: list[tuple[float, float]], success: bool = True) -> EpisodeResult:
+    pts = np.asarray(traj, np.float64)
+    spec = EpisodeSpec(scene, traj[0], traj[-1], traj[-1])
+    return EpisodeResult(spec, success, len(traj) - 1, pts, 0.1, {}, 0.0)
+
+
+def _route_gap(obj: PlacedObject, start: tuple[float, float], goal: Goal) -> float:
+    ts = np.linspace(0, 1, 50)[:, None]
+    pts = np.asarray(start) + ts * (np.array([goal.x, goal.y]) - np.asarray(start))
+    return float(footprint_distances(obj, pts).min())
+
+
+def test_stay_away_goal_is_the_one_whose_route_passes_nearest_the_footprint() -> None:
+    for seed in range(6):
+        sc = generate_scene(seed, WorldConfig())
+        avoid, start = sc.objects[0], sc.starts[0]
+        g = _constraint_goal(sc, start, avoid.key)
+        assert g is not None and g.object != avoid.key
+        others = [o for o in sc.edge_goals() if o.object != avoid.key]
+        assert _route_gap(avoid, start, g) == min(_route_gap(avoid, start, o) for o in others)
+
+
+def test_a_stay_away_task_counts_only_where_the_route_comes_within_the_push() -> None:
+    sc = Scene(seed=1, objects=[PlacedObject("mustard", 0.25, 0.25, 0)], starts=[(0.05, 0.05)], config=WorldConfig())
+    hx, _ = sc.objects[0].half_extents
+    task = LanguageTask(sc, (0.05, 0.05), "stay_away", "mustard", (np.nan, np.nan), None)
+    past = 0.25 - hx - 0.03  # 3 cm off the mustard's left side
+    grazing = [(0.05, 0.05), (past, 0.15), (past, 0.25), (past, 0.35), (0.05, 0.45)]
+    far = [(0.05, 0.05), (0.05, 0.15), (0.05, 0.25), (0.05, 0.35), (0.05, 0.45)]
+    assert 0.25 - hx - 0.05 > STAY_AWAY_REACH_M  # the far route keeps outside the push's reach
+    assert unmeasurable_constraint(task, _result(sc, grazing)) is None
+    assert unmeasurable_constraint(task, _result(sc, far)) == "out_of_reach"
+    assert unmeasurable_constraint(task, _result(sc, grazing, success=False)) == "unsolvable"
+    slower = LanguageTask(sc, (0.05, 0.05), "slower", None, (np.nan, np.nan), None)
+    assert unmeasurable_constraint(slower, _result(sc, far)) is None  # speed needs no object nearby
