@@ -115,6 +115,22 @@ def test_batched_episodes_report_each_environment() -> None:
     assert sum(r.success for r in res) >= len(res) - 1
 
 
+def test_a_slot_refilled_in_the_same_scene_plans_for_its_own_goal() -> None:
+    """Each episode of a batch heads for its own goal, whatever ran in its slot before.
+
+    One slot runs three episodes in one free scene one after another: the same collision mask each time and a
+    fresh, unchanged Algorithm 1 state (version 0 like the last one's), so nothing but the state object itself
+    tells the planner that its goal changed.
+    """
+    s = Scene(seed=0, objects=[PlacedObject("spam", 0.45, 0.45, 0)], starts=[(0.25, 0.25)], config=W)
+    goals = [(0.1, 0.1), (0.4, 0.1), (0.1, 0.4)]
+    specs = [EpisodeSpec(s, (0.25, 0.25), g, g, meta={"goal": g}) for g in goals]
+    res = run_episodes(specs, batch=1)
+    for r in res:
+        assert r.success, r.spec.meta
+        assert np.linalg.norm(r.trajectory[-1] - np.asarray(r.spec.meta["goal"])) < 0.02
+
+
 def test_slower_and_faster_change_speed_and_still_reach_the_goal() -> None:
     from langcost.planner.correction import LanguageCost
 

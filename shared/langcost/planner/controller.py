@@ -67,6 +67,8 @@ class BatchedController:
         self.cost_state = CostState.empty(n, px, self.device)
         self.cost_state.maps[:, CH["collision"]] = torch.from_numpy(self.collision).to(self.device)
         self._versions = [-1] * n  # the correction version the planner's maps hold, per env
+        # and of which CorrectionState: a new episode in a slot brings a new one, whose version can equal the last's
+        self._synced: list[CorrectionState | None] = [None] * n
         self._channels = np.ones(n, np.int64)  # leading map channels holding anything, per env
         self._installed = [0] * n  # how many history entries the planner's maps hold, per env
         self._collision_version = [0] * n
@@ -150,7 +152,7 @@ class BatchedController:
         cs = self.cost_state
         installed = []
         for i, corr in enumerate(self.corrections):
-            if corr.version == self._versions[i]:
+            if corr is self._synced[i] and corr.version == self._versions[i]:
                 continue
             goal = self._goal_for(i, corr) if corr.directive is not None else None
             if corr.directive is not None and goal is None:
@@ -162,6 +164,8 @@ class BatchedController:
                 cs.goal[i] = torch.tensor(corr.task_goal, device=self.device)
             cs.task_on[i] = 1.0 if corr.task_active else 0.0
             cs.goal_on[i] = 1.0 if corr.directive is not None else 0.0
+            if corr is not self._synced[i]:
+                self._synced[i], self._installed[i] = corr, 0
             self._versions[i] = corr.version
             new = [h["id"] for h in corr.history[self._installed[i] :]]
             self._installed[i] = len(corr.history)
@@ -179,7 +183,7 @@ class BatchedController:
         lang_np = np.where(self.cost_state.goal_on.cpu().numpy() > 0, lang.cpu().numpy(), 1.0)
         done = np.zeros(self.n, bool)
         for i, corr in enumerate(self.corrections):
-            if corr.directive is not None and self._versions[i] == corr.version:  # not while its map is built
+            if corr.directive is not None and self._synced[i] is corr and self._versions[i] == corr.version:  # built
                 done[i] = corr.update(float(lang_np[i]))
         if done.any():
             self._sync()
