@@ -225,7 +225,8 @@ def evaluate_composition(
                     (t.goal.x, t.goal.y),
                     [c.cost] if with_c and c.cost is not None else [],
                     meta={"k": t.index, "with": with_c, "constraint_kind": c.kind},
-                    stop_on_success=rules.end == "at-goal",  # else the hook ends it, once every directive was said
+                    # at-goal: the runner ends it at the goal; else the hook, once every directive was said
+                    stop_on_success=rules.end == "at-goal",
                 )
             )
 
@@ -243,7 +244,7 @@ def evaluate_composition(
             )
             if s.cost is not None:
                 cs.apply(s.cost)
-        return (users[key].finished or rules.end == "at-goal") and math.dist(pos, spec.target) < wcfg.success_radius_m
+        return users[key].finished and math.dist(pos, spec.target) < wcfg.success_radius_m
 
     bar = tqdm(total=len(specs), desc="composition", unit="ep", disable=not run.progress)
     results = run_episodes(

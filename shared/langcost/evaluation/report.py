@@ -323,6 +323,7 @@ class Report:
         self.json: dict[str, dict] = {}
         self.kept: list[runs.CorrectedEpisode] = []
         self.curves: dict[str, list[float]] = {}
+        self.gal_heldout: dict | None = None  # goal-as-language with held-out phrasings, for Table IV's row
 
     @property
     def data(self) -> Path:
@@ -331,6 +332,11 @@ class Report:
 
     def model_flag(self) -> list[str]:
         return ["--model", self.cfg.model] if self.cfg.model else []
+
+    def eval_flags(self, episodes: int) -> list[object]:
+        """The ``langcost eval`` flags that reproduce a section: split, data, seed, model, episode cap."""
+        flags: list[object] = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed]
+        return flags + self.model_flag() + (["--max-episodes", episodes] if episodes else [])
 
     def save_json(self, name: str, res: dict) -> str:
         path = self.cfg.out / f"{name}.json"
@@ -447,9 +453,7 @@ class Report:
             ),
             "Goal-as-language success by path length (short < 40 steps, medium 40-60, long > 60).",
         )
-        flags = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
-        if n:
-            flags += ["--max-episodes", n]
+        flags = self.eval_flags(n)
         return Section(
             "Goal-as-language by instruction type (Table III)",
             body,
@@ -606,9 +610,7 @@ class Report:
         )
         self.save_json("composition-former-rules", former)
         body += "\n\n" + causes_before_after(former, res)
-        flags = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
-        if n:
-            flags += ["--max-episodes", n]
+        flags = self.eval_flags(n)
         return Section(
             "Composition in time with a constraint (Fig. 7)",
             body,
@@ -625,9 +627,7 @@ class Report:
         t0 = time.time()
         n = self.cfg.grounding_pairs
         rows, cmds = [], []
-        flags = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
-        if n:
-            flags += ["--max-episodes", n]
+        flags = self.eval_flags(n)
         for label, name in (("training", None), ("held-out", "heldout")):
             res = evaluate_grounding(
                 predictor,  # type: ignore[arg-type]
@@ -683,7 +683,7 @@ class Report:
             paper = PAPER_TABLE4.get(key)
             ours = "not run" if not v["episodes"] else f"{v['successes']}/{v['episodes']} ({pct(v['success_rate'])})"
             rows.append([TABLE4_LABELS[key], ours, f"{paper[0]}/{paper[1]}" if paper else "–", table4_what(v)])
-            held = getattr(self, "gal_heldout", None)
+            held = self.gal_heldout
             if key == "new_language" and held is not None and held["episodes"]:
                 wins = sum(r["success"] for r in held["rows"])
                 rows.append(
@@ -699,9 +699,7 @@ class Report:
             f"{res['table4']['unseen_poses']['note']}; the Franka section below has them.\n\n"
             + md_table(["generalisation", "ours", "paper", "what"], rows)
         )
-        flags = ["--split", self.cfg.split, "--data", self.data, "--seed", self.cfg.seed, *self.model_flag()]
-        if self.cfg.generalisation_episodes:
-            flags += ["--max-episodes", self.cfg.generalisation_episodes]
+        flags = self.eval_flags(self.cfg.generalisation_episodes)
         return Section(
             "Generalisation (Table IV, 2-D)", body, [_cmd("eval", "--mode", "generalisation", *flags)], time.time() - t0
         )

@@ -146,13 +146,17 @@ class BatchedController:
                 del self._building[env]
                 self._goal_maps[env] = (key, fut.result())
 
+    def _holds(self, env: int, corr: CorrectionState) -> bool:
+        """The planner's maps of ``env`` are this state's, at its current version."""
+        return corr is self._synced[env] and corr.version == self._versions[env]
+
     def _sync(self) -> None:
         """Copy changed Algorithm 1 states into the planner's tensors (where their goal maps are ready)."""
         self._harvest()
         cs = self.cost_state
         installed = []
         for i, corr in enumerate(self.corrections):
-            if corr is self._synced[i] and corr.version == self._versions[i]:
+            if self._holds(i, corr):
                 continue
             goal = self._goal_for(i, corr) if corr.directive is not None else None
             if corr.directive is not None and goal is None:
@@ -183,7 +187,7 @@ class BatchedController:
         lang_np = np.where(self.cost_state.goal_on.cpu().numpy() > 0, lang.cpu().numpy(), 1.0)
         done = np.zeros(self.n, bool)
         for i, corr in enumerate(self.corrections):
-            if corr.directive is not None and self._synced[i] is corr and self._versions[i] == corr.version:  # built
+            if corr.directive is not None and self._holds(i, corr):  # not while its map is built
                 done[i] = corr.update(float(lang_np[i]))
         if done.any():
             self._sync()
