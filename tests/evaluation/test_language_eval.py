@@ -29,9 +29,11 @@ def _route_gap(obj: PlacedObject, start: tuple[float, float], goal: Goal) -> flo
 
 
 def test_stay_away_goal_is_the_one_whose_route_passes_nearest_the_footprint() -> None:
-    for seed in range(6):
+    # in these (scene, object) pairs the route nearest the object's centre keeps at least 1 mm farther from its
+    # footprint than the nearest route does: the centre would pick another goal
+    for seed, k in ((3, 1), (47, 1), (155, 0), (173, 0), (0, 0), (1, 0)):
         sc = generate_scene(seed, WorldConfig())
-        avoid, start = sc.objects[0], sc.starts[0]
+        avoid, start = sc.objects[k], sc.starts[0]
         g = _constraint_goal(sc, start, avoid.key)
         assert g is not None and g.object != avoid.key
         others = [o for o in sc.edge_goals() if o.object != avoid.key]
