@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
         core = InferenceCore(predictor, cfg)
         with runtime.Service("inference", cfg.instance, zc, log) as svc:
             svc.subscribe("observation", depth=cfg.observation_queue)
-            svc.subscribe("state", depth=1)
+            svc.subscribe("state", depth=1, check=protocol.EnvState)
             svc.serve("correct")
             service = InferenceService(svc, core, cfg)
             service.fetch(list(range(5)))  # whatever perception already has (wildcard)

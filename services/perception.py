@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         core = PerceptionCore(cfg, load(FrankaConfig, "franka") if cfg.arm == "franka" else None)
         with runtime.Service("perception", cfg.instance, zc, log) as svc:
             svc.subscribe("camera", depth=cfg.camera_queue, envs=mine)
-            svc.subscribe("state", depth=1, envs=mine)
+            svc.subscribe("state", depth=1, envs=mine, check=protocol.EnvState)
             svc.serve("latest")
             svc.announce()
             try:  # frames now rather than at the simulator's next camera step

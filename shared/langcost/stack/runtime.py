@@ -100,14 +100,21 @@ class Inbox:
         self.counters, self.bad = counters, bad
         self.max_keys, self.max_queries = max_keys, max_queries
 
-    def sample_callback(self, tag: str, depth: int, lossless: bool = False) -> Any:
-        """A subscriber callback keeping the last ``depth`` samples per key; ``lossless``: overflow is an error."""
+    def sample_callback(
+        self, tag: str, depth: int, lossless: bool = False, check: type[protocol.Message] | None = None
+    ) -> Any:
+        """A subscriber callback keeping the last ``depth`` samples per key; ``lossless``: overflow is an error.
+
+        ``check``: a sample pushed out unhandled by a newer one is still decoded as this type, so malformed
+        input is reported even when the worker only ever sees the latest sample (small messages only).
+        """
 
         def cb(sample: Any) -> None:
             key = str(sample.key_expr)
             item = Item(tag, key, sample.payload.to_bytes(), time.time())
             slot = (tag, key)
             lost = False
+            evicted: Item | None = None
             with self._lock:
                 q = self._slots.get(slot)
                 if q is None:
@@ -118,11 +125,17 @@ class Inbox:
                 if q is not None:
                     if len(q) == depth:
                         lost = lossless
+                        evicted = q[0]
                     q.append(item)
                     self._ready[slot] = None
                     self._cond.notify()
             if lost:
                 self.bad(tag, key, f"queue of {depth} full: an older message was dropped")
+            elif evicted is not None and check is not None:
+                try:
+                    check.decode(evicted.payload)
+                except protocol.ProtocolError as e:
+                    self.bad(tag, key, f"{e} (superseded by a newer sample before it was handled)")
 
         return cb
 
@@ -227,12 +240,20 @@ class Service:
         self._tokens.clear()
 
     # ---- wiring -----------------------------------------------------------
-    def subscribe(self, name: str, depth: int = 1, lossless: bool = False, envs: list[int] | None = None) -> None:
+    def subscribe(
+        self,
+        name: str,
+        depth: int = 1,
+        lossless: bool = False,
+        envs: list[int] | None = None,
+        check: type[protocol.Message] | None = None,
+    ) -> None:
         """Samples of ``name`` into the inbox: every env's, or (``envs``) only those of a shard's own envs.
 
         A shard subscribes to its envs' keys one by one, so the router never sends it another shard's data.
+        ``check``: see ``Inbox.sample_callback``.
         """
-        cb = self.inbox.sample_callback(name, depth, lossless)
+        cb = self.inbox.sample_callback(name, depth, lossless, check)
         keys = [protocol.pattern(name)] if envs is None else [protocol.key(name, env=e) for e in envs]
         for k in keys:
             self._decls.append(self.session.declare_subscriber(k, cb))
