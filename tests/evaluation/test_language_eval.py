@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from langcost.config import WorldConfig
 from langcost.evaluation.language_eval import (
     STAY_AWAY_REACH_M,
     LanguageTask,
     _constraint_goal,
+    route_clearance,
     unmeasurable_constraint,
 )
 from langcost.geometry import footprint_distances
@@ -53,3 +55,15 @@ def test_a_stay_away_task_counts_only_where_the_route_comes_within_the_push() ->
     assert unmeasurable_constraint(task, _result(sc, grazing, success=False)) == "unsolvable"
     slower = LanguageTask(sc, (0.05, 0.05), "slower", None, (np.nan, np.nan), None)
     assert unmeasurable_constraint(slower, _result(sc, far)) is None  # speed needs no object nearby
+
+
+def test_the_route_clearance_leaves_out_the_start_the_goal_and_the_waypoints_the_robot_was_sent_to() -> None:
+    sc = Scene(seed=1, objects=[PlacedObject("mustard", 0.25, 0.25, 0)], starts=[(0.05, 0.05)], config=WorldConfig())
+    hx, _ = sc.objects[0].half_extents
+    beside = (0.25 - hx - 0.01, 0.25)  # a directive's goal 1 cm off the mustard
+    route = [(0.05, 0.05), (0.1, 0.15), beside, (0.1, 0.35), (0.05, 0.45)]
+    r = _result(sc, route)
+    assert route_clearance(r, "mustard") == pytest.approx(0.01, abs=1e-6)  # the route's nearest point is the goal
+    # sent there, the 1 cm is the task's; the route's own closest approach is a leg's
+    legs = float(footprint_distances(sc.objects[0], np.array([route[1], route[3]])).min())
+    assert route_clearance(r, "mustard", waypoints=[beside]) == pytest.approx(legs, abs=1e-6)

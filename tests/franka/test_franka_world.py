@@ -341,6 +341,29 @@ def test_goals_move_out_until_the_arm_fits_and_the_radius_stays() -> None:
         assert np.hypot(moved[0] - obj.x, moved[1] - obj.y) > np.hypot(g.x - obj.x, g.y - obj.y)
 
 
+def test_a_start_the_arm_map_calls_free_but_where_the_posed_hand_is_in_an_object_is_not_a_start() -> None:
+    """The cross-section map is a pixel coarse: scene 300027's fourth start is free on it, yet the hand posed
+    there is inside an object. Every start the fit accepts is clear of every body with the arm really posed."""
+    from langcost.franka.fit import ArmFit
+
+    fit = ArmFit(FrankaConfig(), WorldConfig())
+    scene = generate_scene(300027)
+    start = scene.starts[3]
+    mask = fit.blocked(scene)
+    col, row = PixelMap(scene.config.size_m, mask.shape[0]).to_pixel(np.array([start]))[0]
+    assert mask[int(row), int(col)] == 0  # free on the map
+    assert not fit.fits(scene, start)
+    w = FrankaWorld([scene])
+    try:
+        accepted = [s for s in scene.starts if fit.fits(scene, s)]
+        assert accepted, "no start of the scene fits"
+        for s in accepted:
+            w.set_positions(np.array([s]))
+            assert w.object_gap(0, 0.01) > 0
+    finally:
+        w.close()
+
+
 def test_perception_recognises_the_objects_in_the_camera_frame(world: FrankaWorld) -> None:
     """The same catalogue match that grounds 2-D corrections names the Panda world's objects from its RGB-D frame."""
     from langcost.perception.objects import objects_in_view

@@ -9,7 +9,8 @@ goal (in its basin, as the simulated corrector judges a hand-back), and of such 
 round the object is shorter, its legs measured through free space (:class:`RouteLengths`).
 Success: both directives reached in order, the task goal reached within the budget, and the constraint's
 effect measured against the same episode without it (speed at least 20 % lower; closest approach to the
-object larger).
+object along the route larger, leaving out the start, the directives' goals and the task goal as
+goal-as-language does).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from typing import Literal
 import numpy as np
 
 from langcost.evaluation.correction_runs import RunSettings, model_info, rate, subset
-from langcost.evaluation.language_eval import SPEED_MARGIN, STAY_AWAY_REACH_M
+from langcost.evaluation.language_eval import SPEED_MARGIN, STAY_AWAY_REACH_M, route_clearance
 from langcost.evaluation.speakers import ModelSpeaker, OracleSpeaker
 from langcost.geometry import footprint_distances
 from langcost.language.templates import Phrasings, load_phrasings
@@ -268,9 +269,17 @@ def evaluate_composition(
             effect, measure = ratio <= 1 - SPEED_MARGIN, {"speed_ratio": ratio}
         else:
             assert t.avoid is not None
-            grow = r.min_object_distance[t.avoid] - base.min_object_distance[t.avoid]
+            # as goal-as-language measures it: near the start, a directive's goal or the task goal the gap is
+            # the task's, not the route's
+            waypoints = [(g.x, g.y) for g in t.directives]
+            without = route_clearance(base, t.avoid, waypoints=waypoints)
+            grow = route_clearance(r, t.avoid, waypoints=waypoints) - without
             effect = grow > 0
-            measure = {"approach_growth_m": grow, "approach_without_m": base.min_object_distance[t.avoid]}
+            measure = {
+                "approach_growth_m": grow,
+                "approach_without_m": without,
+                "closest_growth_m": r.min_object_distance[t.avoid] - base.min_object_distance[t.avoid],
+            }
         if keep is not None:
             keep.append((t, r, user, constraint_map[t.index]))
         rows.append(
@@ -309,7 +318,8 @@ def evaluate_composition(
         "rules": {"order": rules.order, "end": rules.end, "what": rules.describe()},
         "definition": "success = every directive reached (within waypoint_radius_m) in order, then the task goal "
         "within the success radius in the budget, and the constraint measurably on (slower: mean speed <= "
-        f"{1 - SPEED_MARGIN:.1f} x the run without it; stay_away: closest approach to the object grows)",
+        f"{1 - SPEED_MARGIN:.1f} x the run without it; stay_away: closest approach to the object along the route, "
+        "away from the start and the goals the robot is sent to, grows)",
         "waypoint_radius_m": ccfg.waypoint_radius_m,
         "episodes": len(rows),
         "success_rate": rate([r["success"] for r in rows]) or 0.0,

@@ -21,6 +21,7 @@ import dataclasses
 import json
 import time
 from collections import defaultdict
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -139,12 +140,15 @@ def _constraint_goal(scene: Scene, start: tuple[float, float], avoid: str | None
     return max(goals, key=lambda g: np.hypot(g.x - start[0], g.y - start[1]))
 
 
-def route_clearance(r: EpisodeResult, key: str, margin_m: float = 0.02) -> float:
-    """Closest approach to an object's footprint along the route, leaving out the first and last
-    ``margin_m`` (near the start and the goal the distance is fixed by the task, not the route)."""
+def route_clearance(
+    r: EpisodeResult, key: str, margin_m: float = 0.02, waypoints: Sequence[tuple[float, float]] = ()
+) -> float:
+    """Closest approach to an object's footprint along the route, leaving out the points within ``margin_m``
+    of the start, the goal and any ``waypoints`` the robot was sent to (there the distance is fixed by the
+    task, not by the route)."""
     traj = r.trajectory
-    start, goal = traj[0], np.asarray(r.spec.target)
-    keep = (np.linalg.norm(traj - start, axis=1) > margin_m) & (np.linalg.norm(traj - goal, axis=1) > margin_m)
+    fixed = np.array([traj[0], r.spec.target, *waypoints], dtype=float)
+    keep = (np.linalg.norm(traj[:, None, :] - fixed[None], axis=2) > margin_m).all(axis=1)
     pts = traj[keep] if keep.any() else traj
     return footprint_distance(r.spec.scene, pts)[key]
 

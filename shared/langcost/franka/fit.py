@@ -7,13 +7,14 @@ until the arm fits there (by the measured cross-section below the object's top,
 :mod:`langcost.franka.footprint`) and then the 2-D goal offset further, so it lies as far off the arm's edge
 as a 2-D goal lies off the footprint; the success radius stays the paper's. A start, or a goal with no object,
 where the arm does not fit, or a goal that would leave the table, drops the task. The fit is judged on the
-scene's true geometry (its rendered height), which the planner never sees.
+scene's true geometry (its rendered height, then the arm posed there in the simulator), which the planner
+never sees.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
@@ -21,9 +22,13 @@ from langcost.config import FrankaConfig, WorldConfig
 from langcost.world.render import PixelMap, render_frame
 from langcost.world.scene import Goal, Scene
 
+if TYPE_CHECKING:
+    from langcost.franka.env import FrankaWorld
+
 T = TypeVar("T")  # a task with scene, start, goal and object fields
 STEP_M = 1e-3
 MAX_SHIFT_M = 0.2
+CLEARANCE_M = 2e-3  # a start or goal keeps the posed arm this far from every body
 
 
 class ArmFit:
@@ -36,19 +41,13 @@ class ArmFit:
         self.franka = franka or FrankaConfig()
         self.footprint = measure_footprint(self.franka, self.world)
         self._blocked: dict[tuple, np.ndarray] = {}
-        self._sim = None  # a Franka world to measure turned objects and clutter in, made when first needed
+        self._sim: FrankaWorld | None = None  # a one-env world to measure in, made when first needed
 
     def _height(self, scene: Scene) -> np.ndarray:
         """The table's true height map: the 2-D render, or the pybullet scene's where poses turn or clutter stands."""
         if not (self.franka.unseen_poses or self.franka.clutter):
             return render_frame(scene, self.world.image_px).height
-        from langcost.franka.env import FrankaWorld
-
-        if self._sim is None:
-            self._sim = FrankaWorld([scene], self.world, self.franka)
-        else:
-            self._sim.set_scene(0, scene)
-        return self._sim.frame(0).height
+        return self._world(scene).frame(0).height
 
     def blocked(self, scene: Scene) -> np.ndarray:
         """(px, px) 1 where the hand cannot be, from the scene's true geometry (cached by what the scene holds)."""
@@ -58,6 +57,8 @@ class ArmFit:
         return self._blocked[key]
 
     def fits(self, scene: Scene, xy: tuple[float, float]) -> bool:
+        """The hand may stand at ``xy``: free on the measured cross-section's map, and the arm posed there in the
+        simulator clear of every body (the map is one pixel coarse: near an edge the arm can still be in it)."""
         size = scene.config.size_m
         if not (0.0 <= xy[0] <= size and 0.0 <= xy[1] <= size):
             return False
@@ -65,7 +66,23 @@ class ArmFit:
         col, row = PixelMap(size, mask.shape[0]).to_pixel(np.array([xy]))[0]
         r = min(max(int(row), 0), mask.shape[0] - 1)
         c = min(max(int(col), 0), mask.shape[1] - 1)
-        return not bool(mask[r, c])
+        return not bool(mask[r, c]) and self.clear_in_sim(scene, xy)
+
+    def clear_in_sim(self, scene: Scene, xy: tuple[float, float]) -> bool:
+        """The arm posed with the hand at ``xy`` (as an episode starts) keeps ``CLEARANCE_M`` from every body."""
+        sim = self._world(scene)
+        sim.set_positions(np.array([xy], np.float64))
+        return sim.object_gap(0, CLEARANCE_M) > CLEARANCE_M
+
+    def _world(self, scene: Scene) -> FrankaWorld:
+        """The one-env Franka world this fit measures in, showing ``scene``."""
+        from langcost.franka.env import FrankaWorld
+
+        if self._sim is None:
+            self._sim = FrankaWorld([scene], self.world, self.franka)
+        elif self._sim.scenes[0] is not scene:
+            self._sim.set_scene(0, scene)
+        return self._sim
 
     def goal(self, scene: Scene, goal: tuple[float, float], obj: str | None) -> tuple[float, float] | None:
         """The goal moved out from its object until the arm fits with the 2-D goal offset to spare (None: the table

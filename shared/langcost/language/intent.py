@@ -257,29 +257,26 @@ def choose_thresholds(reader: IntentReader, dev: list, min_refused: float = 0.95
     return best
 
 
-def train_intent(
-    encoder: CachedEncoder,
-    n: int = 30_000,
-    seed: int = 0,
+def fit_intent_net(
+    x: torch.Tensor,
+    mask: torch.Tensor,
+    utts: list,
     epochs: int = 20,
     lr: float = 2e-3,
     hidden: int = 256,
-    parts: str = "train",
-    thresholds: IntentThresholds | None = None,
+    seed: int = 0,
+    word_dropout: float = 0.0,
     progress: bool = True,
-) -> IntentReader:
-    """Train on ``n`` grammar sentences from ``parts`` (train, or all for a final reader) and the cost network's
-    own phrasings; thresholds are chosen on the dev parts unless given. Dev figures are held out only with
-    ``parts="train"``."""
+) -> IntentNet:
+    """Fit one intent network on token embeddings ``x`` (N, T, D) with ``mask`` and the labels of ``utts``.
+
+    ``word_dropout``: the share of a sentence's word pieces hidden from the pooling at each step (never all), so
+    the reading cannot hang on one familiar word and still has the others when a new word is not understood.
+    """
     from tqdm import tqdm
 
     torch.manual_seed(seed)
-    t0 = time.time()
-    train = Grammar(parts).corpus(n, seed)
-    dev = Grammar("dev").corpus(max(2000, n // 5), seed + 1)
-    train += phrasing_utterances(load_phrasings(None)) * 3  # the cost network's own phrasings must read right
-    x, mask = token_batch(encoder, [u.text for u in train], progress=progress)
-    yt, yr = (torch.from_numpy(a) for a in _labels(train))
+    yt, yr = (torch.from_numpy(a) for a in _labels(utts))
     net = IntentNet(int(x.shape[2]), hidden)
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-2)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, epochs)
@@ -294,13 +291,39 @@ def train_intent(
             b = perm[i : i + bs]
             xb = x[b].float()
             xb = xb + 0.02 * torch.randn_like(xb)  # a little noise: new wording lands near, not on, the old
-            lt, lr_ = net(xb, mask[b])
+            mb = mask[b]
+            if word_dropout > 0:
+                kept = mb & (torch.rand(mb.shape) >= word_dropout)
+                mb = torch.where(kept.any(1, keepdim=True), kept, mb)
+            lt, lr_ = net(xb, mb)
             loss = loss_fn(lt, yt[b]).mean() + (loss_fn(lr_, yr[b]) * ref_weight[b]).mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
         sched.step()
     net.eval()
+    return net
+
+
+def train_intent(
+    encoder: CachedEncoder,
+    n: int = 30_000,
+    seed: int = 0,
+    epochs: int = 20,
+    lr: float = 2e-3,
+    hidden: int = 256,
+    parts: str = "train",
+    thresholds: IntentThresholds | None = None,
+    word_dropout: float = 0.0,
+    progress: bool = True,
+) -> IntentReader:
+    """Train on ``n`` grammar sentences from ``parts`` (train, or all for a final reader) and the cost network's
+    own phrasings; thresholds are chosen on the dev parts unless given. Dev figures are held out only with
+    ``parts="train"``."""
+    t0 = time.time()
+    train, dev = intent_corpora(n, seed, parts)
+    x, mask = token_batch(encoder, [u.text for u in train], progress=progress)
+    net = fit_intent_net(x, mask, train, epochs, lr, hidden, seed, word_dropout, progress)
     reader = IntentReader(net, encoder, load_phrasings(None))
     if thresholds is None:
         choose_thresholds(reader, dev)
@@ -315,12 +338,21 @@ def train_intent(
         "seed": seed,
         "epochs": epochs,
         "hidden": hidden,
+        "word_dropout": word_dropout,
         "minutes": (time.time() - t0) / 60,
         "dev": accuracy(reader, dev),
         "train_phrasings": accuracy(reader, phrasing_utterances(load_phrasings(None))),
     }
     reader.meta = meta
     return reader
+
+
+def intent_corpora(n: int, seed: int, parts: str) -> tuple[list, list]:
+    """(training sentences from ``parts`` plus the cost network's own phrasings, dev sentences)."""
+    train = Grammar(parts).corpus(n, seed)
+    dev = Grammar("dev").corpus(max(2000, n // 5), seed + 1)
+    train += phrasing_utterances(load_phrasings(None)) * 3  # the cost network's own phrasings must read right
+    return train, dev
 
 
 def save_intent(reader: IntentReader, path: str | Path) -> Path:
