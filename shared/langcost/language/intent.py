@@ -265,14 +265,9 @@ def fit_intent_net(
     lr: float = 2e-3,
     hidden: int = 256,
     seed: int = 0,
-    word_dropout: float = 0.0,
     progress: bool = True,
 ) -> IntentNet:
-    """Fit one intent network on token embeddings ``x`` (N, T, D) with ``mask`` and the labels of ``utts``.
-
-    ``word_dropout``: the share of a sentence's word pieces hidden from the pooling at each step (never all), so
-    the reading cannot hang on one familiar word and still has the others when a new word is not understood.
-    """
+    """Fit one intent network on token embeddings ``x`` (N, T, D) with ``mask`` and the labels of ``utts``."""
     from tqdm import tqdm
 
     torch.manual_seed(seed)
@@ -291,11 +286,7 @@ def fit_intent_net(
             b = perm[i : i + bs]
             xb = x[b].float()
             xb = xb + 0.02 * torch.randn_like(xb)  # a little noise: new wording lands near, not on, the old
-            mb = mask[b]
-            if word_dropout > 0:
-                kept = mb & (torch.rand(mb.shape) >= word_dropout)
-                mb = torch.where(kept.any(1, keepdim=True), kept, mb)
-            lt, lr_ = net(xb, mb)
+            lt, lr_ = net(xb, mask[b])
             loss = loss_fn(lt, yt[b]).mean() + (loss_fn(lr_, yr[b]) * ref_weight[b]).mean()
             opt.zero_grad()
             loss.backward()
@@ -314,7 +305,6 @@ def train_intent(
     hidden: int = 256,
     parts: str = "train",
     thresholds: IntentThresholds | None = None,
-    word_dropout: float = 0.0,
     progress: bool = True,
 ) -> IntentReader:
     """Train on ``n`` grammar sentences from ``parts`` (train, or all for a final reader) and the cost network's
@@ -323,7 +313,7 @@ def train_intent(
     t0 = time.time()
     train, dev = intent_corpora(n, seed, parts)
     x, mask = token_batch(encoder, [u.text for u in train], progress=progress)
-    net = fit_intent_net(x, mask, train, epochs, lr, hidden, seed, word_dropout, progress)
+    net = fit_intent_net(x, mask, train, epochs, lr, hidden, seed, progress)
     reader = IntentReader(net, encoder, load_phrasings(None))
     if thresholds is None:
         choose_thresholds(reader, dev)
@@ -338,7 +328,6 @@ def train_intent(
         "seed": seed,
         "epochs": epochs,
         "hidden": hidden,
-        "word_dropout": word_dropout,
         "minutes": (time.time() - t0) / 60,
         "dev": accuracy(reader, dev),
         "train_phrasings": accuracy(reader, phrasing_utterances(load_phrasings(None))),
