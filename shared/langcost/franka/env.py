@@ -136,7 +136,10 @@ class FrankaWorld:
         self.contacts[env], self.entered[env] = 0, False
 
     def set_positions(self, xy: np.ndarray, env_ids: np.ndarray | None = None) -> None:
-        """Put the hands at ``xy`` (M, 2) at once: IK from the home posture, joints reset, velocity zero."""
+        """Put the hands at ``xy`` (M, 2) at once: IK from the home posture, joints reset, velocity zero.
+
+        A posture that puts the arm inside an object is taken but recorded in ``entered`` at once.
+        """
         idx = np.arange(self.n) if env_ids is None else np.asarray(env_ids)
         xy = np.asarray(xy, np.float64).reshape(len(idx), 2)
         for i, target in zip(idx, xy, strict=True):
@@ -148,7 +151,8 @@ class FrankaWorld:
             self.targets[i] = target
             self._read_state(int(i))
             self.states[i, 2:4] = 0.0
-            self.contacts[i], self.entered[i] = 0, False
+            self.contacts[i] = 0
+            self.entered[i] = self.object_gap(int(i)) < -PENETRATION_M
 
     def _reset_joints(self, env: int, q: np.ndarray) -> None:
         client, robot = self.clients[env], self.bodies[env].robot
