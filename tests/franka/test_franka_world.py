@@ -357,12 +357,11 @@ def test_a_start_the_arm_map_calls_free_but_where_the_posed_hand_is_in_an_object
     try:
         w.set_positions(np.array([start]))
         assert w.entered[0]  # placed there anyway, the world says so at once
-
         accepted = [s for s in scene.starts if fit.fits(scene, s)]
         assert accepted, "no start of the scene fits"
         for s in accepted:
             w.set_positions(np.array([s]))
-            assert w.object_gap(0, 0.01) > 0
+            assert w.object_gap(0, 0.01) > 0 and not w.entered[0]
     finally:
         w.close()
 
