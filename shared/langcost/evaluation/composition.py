@@ -275,11 +275,7 @@ def evaluate_composition(
             without = route_clearance(base, t.avoid, waypoints=waypoints)
             grow = route_clearance(r, t.avoid, waypoints=waypoints) - without
             effect = grow > 0
-            measure = {
-                "approach_growth_m": grow,
-                "approach_without_m": without,
-                "closest_growth_m": r.min_object_distance[t.avoid] - base.min_object_distance[t.avoid],
-            }
+            measure = {"approach_growth_m": grow, "approach_without_m": without}
         if keep is not None:
             keep.append((t, r, user, constraint_map[t.index]))
         rows.append(
