@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from langcost.config import Algorithm1Config, WorldConfig
+from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.planner.controller import BatchedController
 from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL, CorrectionState, LanguageCost, classify_mask
 from langcost.planner.costs import CH
@@ -354,6 +354,54 @@ def test_a_goal_drawn_inside_a_blocked_region_moves_out_on_the_same_side() -> No
     directive = LanguageCost("g", "go above it", position, np.ones_like(position), np.ones_like(position))
     geo = geodesic_goal_cost(directive, (~free).astype(np.float32), 5.0)
     assert np.unravel_index(int(np.argmin(geo)), geo.shape) == (7, 16)
+
+
+def test_a_goal_the_robot_cannot_reach_moves_into_its_free_region_on_the_mask() -> None:
+    from langcost.planner.correction import geodesic_goal_cost, reachable_goal
+
+    free = np.ones((32, 32), bool)
+    free[4:12, 4] = free[4:12, 11] = free[4, 4:12] = free[11, 4:12] = False  # a closed ring: its inside is a pocket
+    on = np.zeros((32, 32), bool)
+    on[5:14, :] = True  # the mask: a band over the pocket and just under the ring (row 3, above it, is off it)
+    assert reachable_goal(free, on, (6, 7)) == (6, 7)  # the robot's place unknown: the drawn cell stays
+    # into the robot's region: the nearest cell on the mask (left of the ring), not the nearer one above it
+    assert reachable_goal(free, on, (6, 7), robot=(25.0, 25.0)) == (6, 3)
+    assert reachable_goal(free, on, (20, 20), robot=(25.0, 25.0)) == (20, 20)  # reachable already: unchanged
+    position = np.ones((32, 32), np.float32)
+    position[6, 7] = 0.0
+    directive = LanguageCost("g", "go into the ring", position, np.ones_like(position), on.astype(np.float32))
+    geo = geodesic_goal_cost(directive, (~free).astype(np.float32), 4.0, robot=(25.0, 25.0))
+    assert geo[25, 25] < 1.0  # a way to the goal: the robot is pulled
+    assert np.unravel_index(int(np.argmin(geo)), geo.shape) == (6, 3)
+
+
+def test_a_long_way_round_still_pulls_the_robot() -> None:
+    """A goal behind a wide blocked region, reached only round it and off the mask, costs under 1 at the robot."""
+    from langcost.planner.correction import ROBOT_HEADROOM, geodesic_goal_cost
+
+    free = np.ones((64, 64), bool)
+    free[2:64, 20:24] = False  # a wall open only at the top
+    position = np.ones((64, 64), np.float32)
+    position[60, 2] = 0.0  # the goal: at the bottom, on the wall's far side
+    mask = np.zeros((64, 64), np.float32)
+    mask[50:64, :] = 1.0  # the mask: the bottom band, straight through the wall
+    directive = LanguageCost("g", "go left of it", position, np.ones_like(position), mask)
+    robot = (60.0, 60.0)
+    blind = geodesic_goal_cost(directive, (~free).astype(np.float32), 4.0)
+    seen = geodesic_goal_cost(directive, (~free).astype(np.float32), 4.0, robot=robot)
+    assert blind[60, 60] == 1.0 and blind[60, 50] == 1.0  # flat at the robot: nothing to follow
+    assert seen[60, 60] == pytest.approx(1 / np.sqrt(ROBOT_HEADROOM), abs=1e-3)
+    assert seen[40, 60] < seen[60, 60]  # lower toward the way round (up, off the mask), not toward the wall
+    assert np.unravel_index(int(np.argmin(seen)), seen.shape) == (60, 2)
+    # the controller builds the goal channel from where the robot stands at its step
+    from langcost.world.render import PixelMap
+
+    w = WorldConfig()
+    ctl = BatchedController((~free).astype(np.float32)[None], planner=PlannerConfig(particles=16), world=w)
+    ctl.apply(0, directive)
+    x, y = PixelMap(w.size_m, 64).to_world(np.array([60.5, 60.5]))
+    ctl.step(np.array([[x, y, 0.0, 0.0]]))
+    assert ctl.cost_state.maps[0, 1, 60, 60].item() == pytest.approx(seen[60, 60], abs=1e-3)
 
 
 def test_goal_maps_built_off_the_tick_take_effect_when_ready_and_match_the_inline_build() -> None:

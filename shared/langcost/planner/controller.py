@@ -21,6 +21,7 @@ from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.planner.correction import CorrectionState, LanguageCost, goal_map
 from langcost.planner.costs import CH, CostState, RunningCost, sample_maps_at
 from langcost.planner.mppi import BatchedMPPI
+from langcost.world.render import PixelMap
 
 
 @dataclass
@@ -76,6 +77,7 @@ class BatchedController:
         self._goal_maps: list[tuple[tuple[LanguageCost, int], np.ndarray] | None] = [None] * n
         self._building: dict[int, tuple[tuple[LanguageCost, int], Future]] = {}
         self._events: list[tuple[int, list[str]]] = []
+        self._robot_xy: np.ndarray | None = None  # (N, 2) positions of the last step, where goal maps are built from
         self._pool = ThreadPoolExecutor(map_workers, thread_name_prefix="goal-map") if map_workers > 0 else None
         self.cost = RunningCost(self.planner_cfg.weights, self.world, self.cost_state)
         if self.planner_cfg.fused:  # compiled (or loaded from the cache) now, not at the first tick
@@ -130,15 +132,23 @@ class BatchedController:
         cached = self._goal_maps[env]
         if cached is not None and _same(cached[0], key):
             return cached[1]
+        robot = self._robot_cell(env, corr.directive.position.shape[0])
         if self._pool is None:
-            built = goal_map(corr.directive, self.collision[env], corr.cfg)
+            built = goal_map(corr.directive, self.collision[env], corr.cfg, robot)
             self._goal_maps[env] = (key, built)
             return built
         job = self._building.get(env)
         if job is None or not _same(job[0], key):  # an older build still running is left to finish and dropped
-            job = (key, self._pool.submit(goal_map, corr.directive, self.collision[env].copy(), corr.cfg))
+            job = (key, self._pool.submit(goal_map, corr.directive, self.collision[env].copy(), corr.cfg, robot))
             self._building[env] = job
         return None
+
+    def _robot_cell(self, env: int, px: int) -> tuple[float, float] | None:
+        """The robot's (row, col) in a px-sided map, from the last step's states (None before the first)."""
+        if self._robot_xy is None:
+            return None
+        col, row = PixelMap(self.world.size_m, px).to_pixel(self._robot_xy[env])
+        return float(row), float(col)
 
     def _harvest(self) -> None:
         for env, (key, fut) in list(self._building.items()):
@@ -181,6 +191,7 @@ class BatchedController:
     # ---- the loop -----------------------------------------------------
     def step(self, states: np.ndarray) -> ControlStep:
         """states (N, 4) -> one action per environment, after Algorithm 1's switch."""
+        self._robot_xy = np.asarray(states, np.float64)[:, :2].copy()
         self._sync()
         st = torch.as_tensor(np.asarray(states), dtype=torch.float32, device=self.device)
         lang = sample_maps_at(self.cost_state.maps[:, CH["goal"] : CH["goal"] + 1], st[:, 0:2], self.world.size_m)[:, 0]

@@ -34,6 +34,8 @@ KIND_GOAL = "goal"
 # exp(-(C - C_min) / temperature); a wider, warmer window places the goal in the open rather than on one noisy cell
 SOFT_GOAL_RADIUS_PX = 5
 SOFT_GOAL_TEMPERATURE = 0.02
+# the geodesic C at the robot stays under 1 / sqrt(this) however long the way round is (see geodesic_goal_cost)
+ROBOT_HEADROOM = 1.5
 MIN_CONSTRAINT_SLOPE = 0.25  # a constraint map spanning less than this is flat (a speed constraint)
 
 
@@ -96,7 +98,11 @@ class MaskReading:
 
 
 def geodesic_goal_cost(
-    directive: LanguageCost, collision: np.ndarray, off_factor: float, fallback: Algorithm1Config | None = None
+    directive: LanguageCost,
+    collision: np.ndarray,
+    off_factor: float,
+    fallback: Algorithm1Config | None = None,
+    robot: tuple[float, float] | None = None,
 ) -> np.ndarray:
     """A goal directive's C rebuilt from its corridor and goal as its training target is made.
 
@@ -107,6 +113,10 @@ def geodesic_goal_cost(
     ``off_factor`` times more off the mask than on it (:func:`grid_distances`), and the result has no
     minimum but the goal. States with no way to it cost 1. An empty mask or a table with no free cell
     falls back to the mask reading of ``fallback``.
+
+    ``robot`` is the robot's (row, col) in this map's pixels when known: a goal the robot has no way to
+    through free cells then moves to one it has (:func:`reachable_goal`), since a goal it cannot reach
+    leaves it no pull at all.
     """
     fallback = fallback or Algorithm1Config()
     cost, on = directive.position, directive.mask > 0.5
@@ -117,27 +127,62 @@ def geodesic_goal_cost(
     if not on.any() or not free.any():
         return directive.masked_cost(fallback)
     rr, cc = np.mgrid[0:h, 0:w]
-    goal = np.unravel_index(int(np.argmin(np.where(on, cost, np.inf))), cost.shape)
-    if not free[goal]:
-        # a goal drawn inside what the robot cannot enter (a pixel into an object, or beside a bottle the Franka
-        # arm's hand does not fit at): the first free cell outward from that blocked region's centre, the same
-        # side of the same object; failing that the nearest free cell, on the mask where it can
-        out = outward_free_cell(free, (int(goal[0]), int(goal[1])))
-        if out is not None:
-            goal = out
-        else:
-            pool = free & on if (free & on).any() else free
-            goal = np.unravel_index(
-                int(np.argmin(np.where(pool, np.hypot(rr - goal[0], cc - goal[1]), np.inf))), cost.shape
-            )
-    r = grid_distances(free, np.where(on, 1.0, off_factor), (int(goal[0]), int(goal[1])))
+    drawn = np.unravel_index(int(np.argmin(np.where(on, cost, np.inf))), cost.shape)
+    goal = reachable_goal(free, on, (int(drawn[0]), int(drawn[1])), robot)
+    r = grid_distances(free, np.where(on, 1.0, off_factor), goal)
     # the goal between pixel centres: r corrected by the straight-line difference from the cell to the soft
     # minimum, so the planner settles where C's smooth minimum is, not on a cell centre
-    sub = soft_minimum(cost, on, (int(goal[0]), int(goal[1])))
+    sub = soft_minimum(cost, on, goal)
     r = r - np.hypot(rr - goal[0], cc - goal[1]) + np.hypot(rr - sub[0], cc - sub[1])
-    out = np.sqrt(np.clip(r / np.hypot(h, w), 0.0, 1.0))
+    scale = np.hypot(h, w)
+    if robot is not None:  # a way round longer than the diagonal would flatten C to 1 at the robot: no pull
+        at = r[min(max(int(robot[0]), 0), h - 1), min(max(int(robot[1]), 0), w - 1)]
+        scale = max(scale, float(at) * ROBOT_HEADROOM) if np.isfinite(at) else scale
+    out = np.sqrt(np.clip(r / scale, 0.0, 1.0))
     out[~np.isfinite(r)] = 1.0
     return out.astype(np.float32)
+
+
+def reachable_goal(
+    free: np.ndarray, on: np.ndarray, goal: tuple[int, int], robot: tuple[float, float] | None = None
+) -> tuple[int, int]:
+    """Where a goal drawn at ``goal`` is planned to: the cell itself when the robot can get there.
+
+    A goal drawn inside what the robot cannot enter (a pixel into an object, or beside a bottle the Franka
+    arm's hand does not fit at) goes to the first free cell outward from that blocked region's centre, the
+    same side of the same object. With ``robot`` given, the goal must also lie in the robot's free region
+    (8-connected); one that does not goes to the nearest cell of that region, on the mask where the mask
+    reaches it: the mask is the corridor toward the goal's side.
+    """
+    h, w = free.shape
+    rr, cc = np.mgrid[0:h, 0:w]
+    if not free[goal]:
+        out = outward_free_cell(free, goal)
+        goal = out if out is not None else goal
+    region = robot_region(free, robot) if robot is not None else None
+    if region is not None:
+        if region[goal]:
+            return goal
+        pool = region & on if (region & on).any() else region
+    elif free[goal]:
+        return goal
+    else:
+        pool = free & on if (free & on).any() else free
+    near = np.where(pool, np.hypot(rr - goal[0], cc - goal[1]), np.inf)
+    idx = np.unravel_index(int(np.argmin(near)), near.shape)
+    return int(idx[0]), int(idx[1])
+
+
+def robot_region(free: np.ndarray, robot: tuple[float, float]) -> np.ndarray:
+    """The free cells 8-connected to the robot's (or to the free cell nearest it, when it stands on a blocked one)."""
+    h, w = free.shape
+    r, c = min(max(int(robot[0]), 0), h - 1), min(max(int(robot[1]), 0), w - 1)
+    if not free[r, c]:
+        rr, cc = np.mgrid[0:h, 0:w]
+        near = np.where(free, np.hypot(rr - r, cc - c), np.inf)
+        r, c = (int(v) for v in np.unravel_index(int(np.argmin(near)), near.shape))
+    _, labels = cv2.connectedComponents(free.astype(np.uint8), connectivity=8)
+    return labels == labels[r, c]
 
 
 def outward_free_cell(free: np.ndarray, cell: tuple[int, int]) -> tuple[int, int] | None:
@@ -352,10 +397,15 @@ class MapInputs:
     cfg: Algorithm1Config
 
 
-def goal_map(directive: LanguageCost, collision: np.ndarray, cfg: Algorithm1Config) -> np.ndarray:
-    """A directive's goal channel: the geodesic reading (the costly part of a map stack), or the mask reading."""
+def goal_map(
+    directive: LanguageCost, collision: np.ndarray, cfg: Algorithm1Config, robot: tuple[float, float] | None = None
+) -> np.ndarray:
+    """A directive's goal channel: the geodesic reading (the costly part of a map stack), or the mask reading.
+
+    ``robot``: the robot's (row, col) in the directive map's pixels, where known (see :func:`reachable_goal`).
+    """
     if cfg.goal_geodesic_off_factor > 0:
-        return geodesic_goal_cost(directive, collision, cfg.goal_geodesic_off_factor, cfg)
+        return geodesic_goal_cost(directive, collision, cfg.goal_geodesic_off_factor, cfg, robot)
     return directive.masked_cost(cfg)
 
 
