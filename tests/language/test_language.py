@@ -62,6 +62,28 @@ def test_dev_parts_share_no_referring_expression_with_train_parts() -> None:
     assert "mug" not in Grammar("all").unknown and "banana" not in Grammar("all").unknown
 
 
+def test_train_only_words_join_the_train_parts_and_never_the_dev_parts() -> None:
+    from langcost.language.grammar import STAY_AWAY, _split
+    from langcost.language.train_words import TRAIN_ONLY
+
+    train, dev, every = Grammar("train"), Grammar("dev"), Grammar("all")
+    extra = TRAIN_ONLY["stay_away"]
+    assert set(extra) <= set(train.stay_away) and set(extra) <= set(every.stay_away)
+    assert dev.stay_away == _split(STAY_AWAY, "dev")  # the dev share is what it was without them
+    assert set(TRAIN_ONLY["relations.left_of"]) <= set(train.relations["left_of"])
+    assert not set(TRAIN_ONLY["relations.left_of"]) & set(dev.relations["left_of"])
+    dev_words = set(dev.openings + dev.closings + dev.verbs + dev.degrees + dev.stay_away + dev.unknown)
+    for parts in (dev.relations, dev.sides, dev.velocity):
+        dev_words |= {w for v in parts.values() for w in v}
+    for d in (*dev.directions.values(), *dev.speed.values()):
+        dev_words |= {w for v in d.values() for w in v}
+    for obj in EXPRESSIONS:
+        dev_words |= set(dev.expressions[obj])
+    leaked = {k: sorted(set(v) & dev_words) for k, v in TRAIN_ONLY.items() if set(v) & dev_words}
+    assert not leaked
+    assert "mug" not in every.unknown and "banana" not in every.unknown
+
+
 def test_composed_speed_sentences_keep_their_sense() -> None:
     """ "too fast" and "don't rush" ask for slower, "too slow" and "don't dawdle" for faster; a slower request
     never closes with "quickly"."""

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from langcost.instructions import DIRECTIONAL_TYPES, INSTRUCTION_TYPES, OBJECT_RELATIVE_TYPES, OBJECT_TYPES
+from langcost.language.train_words import TRAIN_ONLY
 from langcost.world.objects import OBJECT_KEYS
 
 OUT_OF_SCOPE = "none"  # the intent type of a text that is not a correction
@@ -887,7 +888,7 @@ COMPOSED: dict[str, dict[str, list[str]]] = {
 def composed_expressions(obj: str, split: str, rng: np.random.Generator, n: int = 60) -> list[str]:
     """Up to ``n`` seeded referring expressions for ``obj`` from its split's colour, size, material, head and
     name parts."""
-    parts = {k: _split(v, split) for k, v in COMPOSED[obj].items()}
+    parts = {k: _split(v, split, f"composed.{obj}.{k}") for k, v in COMPOSED[obj].items()}
 
     def pick(k: str) -> str:
         return parts[k][int(rng.integers(len(parts[k])))]
@@ -1167,12 +1168,14 @@ _SKILLS = [
 ]
 
 
-def _split(items: Sequence[str], split: str) -> list[str]:
-    """Every fifth entry is dev; ``all`` keeps everything."""
+def _split(items: Sequence[str], split: str, key: str | None = None) -> list[str]:
+    """Every fifth entry is dev; ``all`` keeps everything. ``key`` names the part in
+    :data:`~langcost.language.train_words.TRAIN_ONLY`, whose entries join train and all, never dev."""
+    extra = [] if key is None or split == "dev" else list(TRAIN_ONLY.get(key, ()))
     if split == "all":
-        return list(items)
+        return list(items) + extra
     keep = [x for i, x in enumerate(items) if (i % 5 == 4) == (split == "dev")]
-    return keep or list(items)
+    return (keep or list(items)) + extra
 
 
 @dataclass(frozen=True)
@@ -1189,22 +1192,27 @@ class Grammar:
         if split not in ("train", "dev", "all"):
             raise ValueError(f"split: {split!r} is not train, dev or all")
         self.split = split
-        s = lambda items: _split(items, split)  # noqa: E731
-        self.openings, self.closings, self.verbs = s(OPENINGS), s(CLOSINGS), s(VERBS)
-        self.relations = {t: s(v) for t, v in RELATIONS.items()}
-        self.sides = {t: s(v) for t, v in SIDES.items()}
-        self.directions = {t: {k: s(v) for k, v in d.items()} for t, d in DIRECTIONS.items()}
-        self.degrees, self.stay_away = s(DEGREES), s(STAY_AWAY)
-        self.velocity = {t: s(v) for t, v in VELOCITY.items()}
-        self.speed = {t: {k: s(v) for k, v in d.items()} for t, d in SPEED_PARTS.items()}
-        self.speed_verbs, self.speed_gerunds = s(SPEED_VERBS), s(SPEED_GERUNDS)
-        self.speed_degrees, self.speed_nouns = s(SPEED_DEGREES), s(SPEED_NOUNS)
+        s = lambda items, key: _split(items, split, key)  # noqa: E731
+        self.openings, self.closings = s(OPENINGS, "openings"), s(CLOSINGS, "closings")
+        self.verbs = s(VERBS, "verbs")
+        self.relations = {t: s(v, f"relations.{t}") for t, v in RELATIONS.items()}
+        self.sides = {t: s(v, f"sides.{t}") for t, v in SIDES.items()}
+        self.directions = {t: {k: s(v, f"directions.{t}.{k}") for k, v in d.items()} for t, d in DIRECTIONS.items()}
+        self.degrees, self.stay_away = s(DEGREES, "degrees"), s(STAY_AWAY, "stay_away")
+        self.velocity = {t: s(v, f"velocity.{t}") for t, v in VELOCITY.items()}
+        self.speed = {t: {k: s(v, f"speed.{t}.{k}") for k, v in d.items()} for t, d in SPEED_PARTS.items()}
+        self.speed_verbs, self.speed_gerunds = s(SPEED_VERBS, "speed_verbs"), s(SPEED_GERUNDS, "speed_gerunds")
+        self.speed_degrees, self.speed_nouns = s(SPEED_DEGREES, "speed_degrees"), s(SPEED_NOUNS, "speed_nouns")
         self.unhurried_closings = [c for c in self.closings if c not in SPEEDY_CLOSINGS] or [""]
         rng = np.random.default_rng({"train": 0, "dev": 1, "all": 2}[split])
-        self.expressions = {o: s(v) + composed_expressions(o, split, rng) for o, v in EXPRESSIONS.items()}
-        self.unknown = s(UNKNOWN_OBJECTS)
-        self.out_of_scope = s(_CHORES) + s(_QUESTIONS) + s(_CHATTER) + s(_GIBBERISH)
-        self.skills = s(_SKILLS)
+        self.expressions = {
+            o: s(v, f"expressions.{o}") + composed_expressions(o, split, rng) for o, v in EXPRESSIONS.items()
+        }
+        self.unknown = s(UNKNOWN_OBJECTS, "unknown")
+        self.out_of_scope = (
+            s(_CHORES, "chores") + s(_QUESTIONS, "questions") + s(_CHATTER, "chatter") + s(_GIBBERISH, "gibberish")
+        )
+        self.skills = s(_SKILLS, "skills")
 
     # ---- parts -------------------------------------------------------------
     @staticmethod
