@@ -136,7 +136,7 @@ def geodesic_goal_cost(
     r = r - np.hypot(rr - goal[0], cc - goal[1]) + np.hypot(rr - sub[0], cc - sub[1])
     scale = np.hypot(h, w)
     if robot is not None:  # a way round longer than the diagonal would flatten C to 1 at the robot: no pull
-        at = r[min(max(int(robot[0]), 0), h - 1), min(max(int(robot[1]), 0), w - 1)]
+        at = r[_cell_in(robot, cost.shape)]
         scale = max(scale, float(at) * ROBOT_HEADROOM) if np.isfinite(at) else scale
     out = np.sqrt(np.clip(r / scale, 0.0, 1.0))
     out[~np.isfinite(r)] = 1.0
@@ -154,35 +154,33 @@ def reachable_goal(
     (8-connected); one that does not goes to the nearest cell of that region, on the mask where the mask
     reaches it: the mask is the corridor toward the goal's side.
     """
-    h, w = free.shape
-    rr, cc = np.mgrid[0:h, 0:w]
     if not free[goal]:
-        out = outward_free_cell(free, goal)
-        goal = out if out is not None else goal
-    region = robot_region(free, robot) if robot is not None else None
-    if region is not None:
-        if region[goal]:
-            return goal
-        pool = region & on if (region & on).any() else region
-    elif free[goal]:
+        goal = outward_free_cell(free, goal) or goal
+    allowed = robot_region(free, robot) if robot is not None else free
+    if allowed[goal]:
         return goal
-    else:
-        pool = free & on if (free & on).any() else free
-    near = np.where(pool, np.hypot(rr - goal[0], cc - goal[1]), np.inf)
-    idx = np.unravel_index(int(np.argmin(near)), near.shape)
-    return int(idx[0]), int(idx[1])
+    return _nearest(allowed & on if (allowed & on).any() else allowed, goal)
 
 
 def robot_region(free: np.ndarray, robot: tuple[float, float]) -> np.ndarray:
     """The free cells 8-connected to the robot's (or to the free cell nearest it, when it stands on a blocked one)."""
-    h, w = free.shape
-    r, c = min(max(int(robot[0]), 0), h - 1), min(max(int(robot[1]), 0), w - 1)
-    if not free[r, c]:
-        rr, cc = np.mgrid[0:h, 0:w]
-        near = np.where(free, np.hypot(rr - r, cc - c), np.inf)
-        r, c = (int(v) for v in np.unravel_index(int(np.argmin(near)), near.shape))
+    cell = _cell_in(robot, free.shape)
+    if not free[cell]:
+        cell = _nearest(free, cell)
     _, labels = cv2.connectedComponents(free.astype(np.uint8), connectivity=8)
-    return labels == labels[r, c]
+    return labels == labels[cell]
+
+
+def _cell_in(rc: tuple[float, float], shape: tuple[int, ...]) -> tuple[int, int]:
+    """The map cell holding a (row, col) point, clamped onto the map."""
+    return min(max(int(rc[0]), 0), shape[0] - 1), min(max(int(rc[1]), 0), shape[1] - 1)
+
+
+def _nearest(pool: np.ndarray, cell: tuple[int, int]) -> tuple[int, int]:
+    """The cell of ``pool`` (bool, not empty) nearest ``cell`` in straight-line distance."""
+    rows, cols = np.nonzero(pool)
+    k = int(np.argmin(np.hypot(rows - cell[0], cols - cell[1])))
+    return int(rows[k]), int(cols[k])
 
 
 def outward_free_cell(free: np.ndarray, cell: tuple[int, int]) -> tuple[int, int] | None:
