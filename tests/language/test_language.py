@@ -81,6 +81,16 @@ def test_train_only_words_join_the_train_parts_and_never_the_dev_parts() -> None
         dev_words |= set(dev.expressions[obj])
     leaked = {k: sorted(set(v) & dev_words) for k, v in TRAIN_ONLY.items() if set(v) & dev_words}
     assert not leaked
+    # every key names a part the grammar reads: a misspelt one would add nothing, silently
+    train_words = set(train.openings + train.closings + train.verbs + train.degrees + train.stay_away + train.unknown)
+    train_words |= set(train.speed_verbs + train.speed_gerunds + train.speed_degrees + train.speed_nouns)
+    train_words |= set(train.out_of_scope + train.skills)
+    for parts in (train.relations, train.sides, train.velocity, train.expressions):
+        train_words |= {w for v in parts.values() for w in v}
+    for d in (*train.directions.values(), *train.speed.values()):
+        train_words |= {w for v in d.values() for w in v}
+    unused = {k: sorted(set(v) - train_words) for k, v in TRAIN_ONLY.items() if set(v) - train_words}
+    assert not unused
     assert "mug" not in every.unknown and "banana" not in every.unknown
 
 
