@@ -81,7 +81,12 @@ def test_a_killed_control_comes_back_with_every_correction_and_the_robots_brake_
     restarted(st, "control", 1)
     assert "died (rc=-9); restart 1 in 2.0 s" in st.log("control")
     assert "corrections back in 2 envs" in st.log("control")
+    # restored corrections are acted on from control's first tick after the restart, which may not have run yet
+    deadline = time.monotonic() + 30
     after = {s.env: s for s in Client(st.session()).statuses()}
+    while not all(slower in s.active for s in after.values()) and time.monotonic() < deadline:
+        time.sleep(0.2)
+        after = {s.env: s for s in Client(st.session()).statuses()}
     for e, s in after.items():
         assert slower in s.active and s.goal == before[e].goal, s
         assert [(c.id, c.kind) for c in s.corrections] == [(c.id, c.kind) for c in before[e].corrections]
