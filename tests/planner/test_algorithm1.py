@@ -343,17 +343,46 @@ def test_grid_distances_go_round_walls_and_charge_off_mask_steps() -> None:
 
 
 def test_a_goal_drawn_inside_a_blocked_region_moves_out_on_the_same_side() -> None:
-    from langcost.planner.correction import geodesic_goal_cost, outward_free_cell
+    from langcost.planner.correction import geodesic_goal_cost, outward_goal
+
+    def cell(p: np.ndarray | None) -> tuple[int, int] | None:
+        return None if p is None else (int(round(p[0])), int(round(p[1])))
 
     free = np.ones((32, 32), bool)
     free[8:24, 10:22] = False  # a wide blocked region, as the Franka arm makes round a tall bottle
-    assert outward_free_cell(free, (16, 19)) == (16, 22)  # right of its centre: out through the right side
-    assert outward_free_cell(free, (9, 16)) == (7, 16)  # above it: out through the top, not the nearer side
+    assert cell(outward_goal(free, (16, 19))) == (16, 22)  # right of its centre: out through the right side
+    assert cell(outward_goal(free, (9, 16))) == (7, 16)  # above it: out through the top, not the nearer side
     position = np.ones((32, 32), np.float32)
     position[9, 16] = 0.0  # the network's goal, inside the region
     directive = LanguageCost("g", "go above it", position, np.ones_like(position), np.ones_like(position))
     geo = geodesic_goal_cost(directive, (~free).astype(np.float32), 5.0)
     assert np.unravel_index(int(np.argmin(geo)), geo.shape) == (7, 16)
+
+
+def test_a_goal_drawn_where_the_arm_cannot_be_moves_out_from_the_object_and_past_the_edge() -> None:
+    """The arm's blocked region round an object is lopsided (here it runs to the map's top edge, as the links
+    reaching over a box do); the way out is the one from the object's own centre, as a task's goal moves."""
+    from langcost.planner.correction import geodesic_goal_cost, outward_goal
+
+    free = np.ones((48, 48), bool)
+    free[0:30, 14:34] = False  # the arm's region: from the top edge down past the box at rows 18-24
+    centre = np.array([[21.0, 23.5]])  # the box's centre as perception sees it
+    drawn = (26, 24)  # the network's goal just under the box, inside the arm's region
+    blind = outward_goal(free, drawn)  # from the region's centre (row 14.5): down too, but only by chance
+    seen = outward_goal(free, drawn, centre)
+    assert seen is not None and blind is not None
+    assert int(round(seen[0])) == 30 and abs(seen[1] - 24.1) < 0.5  # straight down, out of the region's bottom
+    past = outward_goal(free, drawn, centre, past_px=1.25)
+    assert past is not None and past[0] == pytest.approx(seen[0] + 1.25, abs=0.05)
+    # a goal drawn on the box's left: the region's centre sends it down and left, the box's straight left
+    aslant, left = outward_goal(free, (21, 16)), outward_goal(free, (21, 16), centre)
+    assert aslant is not None and left is not None
+    assert aslant[0] > 23 and int(round(left[0])) == 21 and int(round(left[1])) == 13
+    position = np.ones((48, 48), np.float32)
+    position[drawn] = 0.0
+    directive = LanguageCost("g", "go below it", position, np.ones_like(position), np.ones_like(position))
+    geo = geodesic_goal_cost(directive, (~free).astype(np.float32), 5.0, None, (40.0, 24.0), centre, 1.25)
+    assert np.unravel_index(int(np.argmin(geo)), geo.shape) in {(31, 24), (32, 24)}  # one offset past the edge
 
 
 def test_a_goal_the_robot_cannot_reach_moves_into_its_free_region_on_the_mask() -> None:
@@ -363,10 +392,10 @@ def test_a_goal_the_robot_cannot_reach_moves_into_its_free_region_on_the_mask() 
     free[4:12, 4] = free[4:12, 11] = free[4, 4:12] = free[11, 4:12] = False  # a closed ring: its inside is a pocket
     on = np.zeros((32, 32), bool)
     on[5:14, :] = True  # the mask: a band over the pocket and just under the ring (row 3, above it, is off it)
-    assert reachable_goal(free, on, (6, 7)) == (6, 7)  # the robot's place unknown: the drawn cell stays
+    assert reachable_goal(free, on, (6, 7)) == ((6, 7), None)  # the robot's place unknown: the drawn cell stays
     # into the robot's region: the nearest cell on the mask (left of the ring), not the nearer one above it
-    assert reachable_goal(free, on, (6, 7), robot=(25.0, 25.0)) == (6, 3)
-    assert reachable_goal(free, on, (20, 20), robot=(25.0, 25.0)) == (20, 20)  # reachable already: unchanged
+    assert reachable_goal(free, on, (6, 7), robot=(25.0, 25.0)) == ((6, 3), None)
+    assert reachable_goal(free, on, (20, 20), robot=(25.0, 25.0)) == ((20, 20), None)  # reachable: unchanged
     position = np.ones((32, 32), np.float32)
     position[6, 7] = 0.0
     directive = LanguageCost("g", "go into the ring", position, np.ones_like(position), on.astype(np.float32))

@@ -6,7 +6,8 @@ a goal beside an object moves outward from it, along the line from the object's 
 until the arm fits there (by the measured cross-section below the object's top,
 :mod:`langcost.franka.footprint`) and then the 2-D goal offset further, so it lies as far off the arm's edge
 as a 2-D goal lies off the footprint; the success radius stays the paper's. A start, or a goal with no object,
-where the arm does not fit, or a goal that would leave the table, drops the task. The fit is judged on the
+where the arm does not fit, a goal that would leave the table, or one the arm's blocked regions wall off from
+the start (no way to it for the hand), drops the task. The fit is judged on the
 scene's true geometry (its rendered height, then the arm posed there in the simulator), which the planner
 never sees.
 """
@@ -16,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 from typing import TYPE_CHECKING, TypeVar
 
+import cv2
 import numpy as np
 
 from langcost.config import FrankaConfig, WorldConfig
@@ -41,6 +43,7 @@ class ArmFit:
         self.franka = franka or FrankaConfig()
         self.footprint = measure_footprint(self.franka, self.world)
         self._blocked: dict[tuple, np.ndarray] = {}
+        self._regions: dict[int, np.ndarray] = {}  # id of a cached blocked map -> its free regions' labels
         self._sim: FrankaWorld | None = None  # a one-env world to measure in, made when first needed
 
     def _height(self, scene: Scene) -> np.ndarray:
@@ -116,13 +119,28 @@ class ArmFit:
     def task_goal(
         self, scene: Scene, start: tuple[float, float], goal: tuple[float, float], obj: str | None
     ) -> tuple[float, float] | None:
-        """A task's goal where the arm fits, or None where the arm fits at its start or at no such goal.
+        """A task's goal where the arm fits, or None where the arm fits at its start or at no such goal, or the
+        goal is walled off from the start (the arm's blocked regions join each other or the table's edge round it).
 
         A goal of NaN (a constraint task whose goal is chosen later) passes through.
         """
         if not self.fits(scene, start):
             return None
-        return goal if np.isnan(goal[0]) else self.goal(scene, goal, obj)
+        if np.isnan(goal[0]):
+            return goal
+        fitted = self.goal(scene, goal, obj)
+        return fitted if fitted is not None and self.connected(scene, start, fitted) else None
+
+    def connected(self, scene: Scene, a: tuple[float, float], b: tuple[float, float]) -> bool:
+        """The hand can move from ``a`` to ``b`` without entering the arm's blocked map (8-connected free cells)."""
+        mask = self.blocked(scene)
+        labels = self._regions.get(id(mask))
+        if labels is None:
+            labels = cv2.connectedComponents((~(mask > 0.5)).astype(np.uint8), connectivity=8)[1]
+            self._regions[id(mask)] = labels
+        pm = PixelMap(scene.config.size_m, mask.shape[0])
+        (ca, ra), (cb, rb) = (np.clip(pm.to_pixel(np.array(p)), 0, mask.shape[0] - 1).astype(int) for p in (a, b))
+        return bool(labels[ra, ca]) and labels[ra, ca] == labels[rb, cb]
 
     def tasks(self, tasks: list[T]) -> tuple[list[T], int]:
         """The tasks the arm can do, goals moved where it fits; and how many were dropped."""

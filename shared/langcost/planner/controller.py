@@ -64,6 +64,7 @@ class BatchedController:
         self.device = torch.device(self.planner_cfg.device)
         self.mppi = BatchedMPPI(self.planner_cfg, self.world, n)
         self.collision = np.asarray(collision_maps, np.float32)
+        self.objects: list[np.ndarray] = [np.zeros((0, 2)) for _ in range(n)]  # perceived centres, xy metres
         self.corrections = [CorrectionState(cfg=self.algo) for _ in range(n)]
         self.cost_state = CostState.empty(n, px, self.device)
         self.cost_state.maps[:, CH["collision"]] = torch.from_numpy(self.collision).to(self.device)
@@ -99,12 +100,16 @@ class BatchedController:
     def remove(self, env: int, cid: str | None = None) -> str | None:
         return self.corrections[env].remove(cid)
 
-    def set_collision(self, env: int, collision: np.ndarray) -> None:
-        """A new collision mask; the same mask again changes nothing (no goal map is rebuilt for it)."""
+    def set_collision(self, env: int, collision: np.ndarray, objects: np.ndarray | None = None) -> None:
+        """A new collision mask and the perceived objects' centres (xy metres, (K, 2)), which place a goal drawn
+        on a blocked cell (:func:`~langcost.planner.correction.outward_goal`); the same again changes nothing
+        (no goal map is rebuilt for it)."""
         collision = np.asarray(collision, np.float32)
-        if np.array_equal(collision, self.collision[env]):
+        objects = np.zeros((0, 2)) if objects is None else np.asarray(objects, np.float64).reshape(-1, 2)
+        if np.array_equal(collision, self.collision[env]) and np.array_equal(objects, self.objects[env]):
             return
         self.collision[env] = collision
+        self.objects[env] = objects
         self._collision_version[env] += 1
         self._versions[env] = -1
 
@@ -132,14 +137,20 @@ class BatchedController:
         cached = self._goal_maps[env]
         if cached is not None and _same(cached[0], key):
             return cached[1]
-        robot = self._robot_cell(env, corr.directive.position.shape[0])
+        px = corr.directive.position.shape[0]
+        args = (
+            corr.cfg,
+            self._robot_cell(env, px),
+            self._object_cells(env, px),
+            self.world.goal_offset_m / self.world.size_m * px,
+        )
         if self._pool is None:
-            built = goal_map(corr.directive, self.collision[env], corr.cfg, robot)
+            built = goal_map(corr.directive, self.collision[env], *args)
             self._goal_maps[env] = (key, built)
             return built
         job = self._building.get(env)
         if job is None or not _same(job[0], key):  # an older build still running is left to finish and dropped
-            job = (key, self._pool.submit(goal_map, corr.directive, self.collision[env].copy(), corr.cfg, robot))
+            job = (key, self._pool.submit(goal_map, corr.directive, self.collision[env].copy(), *args))
             self._building[env] = job
         return None
 
@@ -149,6 +160,11 @@ class BatchedController:
             return None
         col, row = PixelMap(self.world.size_m, px).to_pixel(self._robot_xy[env])
         return float(row), float(col)
+
+    def _object_cells(self, env: int, px: int) -> np.ndarray:
+        """The perceived objects' centres as (row, col) between the cell centres of a px-sided map."""
+        colrow = PixelMap(self.world.size_m, px).to_pixel(self.objects[env]) - 0.5
+        return colrow[:, ::-1].reshape(-1, 2)
 
     def _harvest(self) -> None:
         for env, (key, fut) in list(self._building.items()):

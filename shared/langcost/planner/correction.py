@@ -103,6 +103,8 @@ def geodesic_goal_cost(
     off_factor: float,
     fallback: Algorithm1Config | None = None,
     robot: tuple[float, float] | None = None,
+    centres: np.ndarray | None = None,
+    past_px: float = 0.0,
 ) -> np.ndarray:
     """A goal directive's C rebuilt from its corridor and goal as its training target is made.
 
@@ -116,7 +118,8 @@ def geodesic_goal_cost(
 
     ``robot`` is the robot's (row, col) in this map's pixels when known: a goal the robot has no way to
     through free cells then moves to one it has (:func:`reachable_goal`), since a goal it cannot reach
-    leaves it no pull at all.
+    leaves it no pull at all. ``centres`` (the perceived objects' (row, col)) and ``past_px`` place a goal
+    drawn on a blocked cell (:func:`outward_goal`).
     """
     fallback = fallback or Algorithm1Config()
     cost, on = directive.position, directive.mask > 0.5
@@ -128,11 +131,11 @@ def geodesic_goal_cost(
         return directive.masked_cost(fallback)
     rr, cc = np.mgrid[0:h, 0:w]
     drawn = np.unravel_index(int(np.argmin(np.where(on, cost, np.inf))), cost.shape)
-    goal = reachable_goal(free, on, (int(drawn[0]), int(drawn[1])), robot)
+    goal, moved = reachable_goal(free, on, (int(drawn[0]), int(drawn[1])), robot, centres, past_px)
     r = grid_distances(free, np.where(on, 1.0, off_factor), goal)
     # the goal between pixel centres: r corrected by the straight-line difference from the cell to the soft
-    # minimum, so the planner settles where C's smooth minimum is, not on a cell centre
-    sub = soft_minimum(cost, on, goal)
+    # minimum of C (or to the moved goal), so the planner settles there, not on a cell centre
+    sub = moved if moved is not None else soft_minimum(cost, on & free, goal)
     r = r - np.hypot(rr - goal[0], cc - goal[1]) + np.hypot(rr - sub[0], cc - sub[1])
     scale = np.hypot(h, w)
     if robot is not None:  # a way round longer than the diagonal would flatten C to 1 at the robot: no pull
@@ -144,22 +147,28 @@ def geodesic_goal_cost(
 
 
 def reachable_goal(
-    free: np.ndarray, on: np.ndarray, goal: tuple[int, int], robot: tuple[float, float] | None = None
-) -> tuple[int, int]:
+    free: np.ndarray,
+    on: np.ndarray,
+    goal: tuple[int, int],
+    robot: tuple[float, float] | None = None,
+    centres: np.ndarray | None = None,
+    past_px: float = 0.0,
+) -> tuple[tuple[int, int], np.ndarray | None]:
     """Where a goal drawn at ``goal`` is planned to: the cell itself when the robot can get there.
 
     A goal drawn inside what the robot cannot enter (a pixel into an object, or beside a bottle the Franka
-    arm's hand does not fit at) goes to the first free cell outward from that blocked region's centre, the
-    same side of the same object. With ``robot`` given, the goal must also lie in the robot's free region
-    (8-connected); one that does not goes to the nearest cell of that region, on the mask where the mask
-    reaches it: the mask is the corridor toward the goal's side.
+    arm's hand does not fit at) moves out on the same side of the same object (:func:`outward_goal`); the
+    moved goal is returned too, between cell centres, for the cost's minimum. With ``robot`` given, the goal
+    must also lie in the robot's free region (8-connected); one that does not goes to the nearest cell of that
+    region, on the mask where the mask reaches it: the mask is the corridor toward the goal's side.
     """
-    if not free[goal]:
-        goal = outward_free_cell(free, goal) or goal
+    moved = outward_goal(free, goal, centres, past_px) if not free[goal] else None
+    if moved is not None:
+        goal = _cell_in(moved + 0.5, free.shape)
     allowed = robot_region(free, robot) if robot is not None else free
     if allowed[goal]:
-        return goal
-    return _nearest(allowed & on if (allowed & on).any() else allowed, goal)
+        return goal, moved
+    return _nearest(allowed & on if (allowed & on).any() else allowed, goal), None
 
 
 def robot_region(free: np.ndarray, robot: tuple[float, float]) -> np.ndarray:
@@ -171,7 +180,7 @@ def robot_region(free: np.ndarray, robot: tuple[float, float]) -> np.ndarray:
     return labels == labels[cell]
 
 
-def _cell_in(rc: tuple[float, float], shape: tuple[int, ...]) -> tuple[int, int]:
+def _cell_in(rc: tuple[float, float] | np.ndarray, shape: tuple[int, ...]) -> tuple[int, int]:
     """The map cell holding a (row, col) point, clamped onto the map."""
     return min(max(int(rc[0]), 0), shape[0] - 1), min(max(int(rc[1]), 0), shape[1] - 1)
 
@@ -183,23 +192,40 @@ def _nearest(pool: np.ndarray, cell: tuple[int, int]) -> tuple[int, int]:
     return int(rows[k]), int(cols[k])
 
 
-def outward_free_cell(free: np.ndarray, cell: tuple[int, int]) -> tuple[int, int] | None:
-    """The first free cell on the ray from the centre of the blocked region holding ``cell`` through it."""
-    n, labels = cv2.connectedComponents((~free).astype(np.uint8), connectivity=8)
-    region = labels == labels[cell]
-    rows, cols = np.nonzero(region)
-    d = np.array([cell[0] - rows.mean(), cell[1] - cols.mean()])
+def outward_goal(
+    free: np.ndarray, cell: tuple[int, int], centres: np.ndarray | None = None, past_px: float = 0.0
+) -> np.ndarray | None:
+    """(row, col) between cell centres: a goal drawn on a blocked cell, moved out as a task's goal is for the arm.
+
+    The ray runs from the centre of the perceived object nearest the cell (``centres``: (K, 2) rows and cols;
+    without any, the centre of the blocked region holding the cell) through the cell, to where it first enters
+    a free cell, then ``past_px`` further where that is free too: a goal lies as far off the edge of where the
+    robot can be as a goal beside an object lies off the object. None where the ray leaves the map first.
+    """
+    if centres is not None and len(centres):
+        origin = centres[int(np.argmin(np.hypot(centres[:, 0] - cell[0], centres[:, 1] - cell[1])))]
+    else:
+        _, labels = cv2.connectedComponents((~free).astype(np.uint8), connectivity=8)
+        rows, cols = np.nonzero(labels == labels[cell])
+        origin = np.array([rows.mean(), cols.mean()])
+    d = np.asarray(cell, np.float64) - origin
     norm = float(np.linalg.norm(d))
     if norm < 0.5:
         return None
     d /= norm
-    h, w = free.shape
-    for k in np.arange(1, 2 * (h + w)) * 0.5:
-        r, c = int(round(cell[0] + k * d[0])), int(round(cell[1] + k * d[1]))
-        if not (0 <= r < h and 0 <= c < w):
+
+    def free_at(p: np.ndarray) -> bool | None:
+        r, c = int(round(p[0])), int(round(p[1]))
+        return bool(free[r, c]) if 0 <= r < free.shape[0] and 0 <= c < free.shape[1] else None
+
+    for k in np.arange(1, 8 * sum(free.shape)) * 0.25:
+        p = np.asarray(cell, np.float64) + k * d
+        here = free_at(p)
+        if here is None:
             return None
-        if free[r, c]:
-            return r, c
+        if here:
+            past = p + past_px * d
+            return past if past_px > 0 and free_at(past) else p
     return None
 
 
@@ -396,14 +422,20 @@ class MapInputs:
 
 
 def goal_map(
-    directive: LanguageCost, collision: np.ndarray, cfg: Algorithm1Config, robot: tuple[float, float] | None = None
+    directive: LanguageCost,
+    collision: np.ndarray,
+    cfg: Algorithm1Config,
+    robot: tuple[float, float] | None = None,
+    centres: np.ndarray | None = None,
+    past_px: float = 0.0,
 ) -> np.ndarray:
     """A directive's goal channel: the geodesic reading (the costly part of a map stack), or the mask reading.
 
-    ``robot``: the robot's (row, col) in the directive map's pixels, where known (see :func:`reachable_goal`).
+    ``robot``: the robot's (row, col) in the directive map's pixels, where known; ``centres``, ``past_px``:
+    the perceived objects' (row, col) and the goal offset in those pixels (see :func:`reachable_goal`).
     """
     if cfg.goal_geodesic_off_factor > 0:
-        return geodesic_goal_cost(directive, collision, cfg.goal_geodesic_off_factor, cfg, robot)
+        return geodesic_goal_cost(directive, collision, cfg.goal_geodesic_off_factor, cfg, robot, centres, past_px)
     return directive.masked_cost(cfg)
 
 

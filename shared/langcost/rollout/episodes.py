@@ -14,10 +14,11 @@ import numpy as np
 
 from langcost.config import Algorithm1Config, FrankaConfig, PlannerConfig, WorldConfig
 from langcost.geometry import footprint_distance, segment_distance
+from langcost.perception.objects import objects_seen
 from langcost.planner.controller import BatchedController
 from langcost.planner.correction import CorrectionState, LanguageCost
 from langcost.world.interface import make_world
-from langcost.world.render import collision_mask
+from langcost.world.render import Frame, collision_mask
 from langcost.world.scene import Scene
 
 
@@ -59,6 +60,12 @@ class EpisodeResult:
             "contact_steps": int(self.contact_steps),
             "entered_object": bool(self.entered_object),
         }
+
+
+def seen_centres(frame: Frame) -> np.ndarray:
+    """(K, 2) xy of the known objects the camera shows, as perception hands them to control."""
+    seen = objects_seen(frame.rgb, frame.height, frame.pixel_map.size_m)
+    return np.array(list(seen.values()), np.float64).reshape(-1, 2)
 
 
 StepHook = Callable[[int, EpisodeSpec, CorrectionState, np.ndarray, int], "bool | None"]
@@ -112,7 +119,7 @@ def run_episodes(
         slot_spec[slot] = i
         sim.set_scene(slot, sp.scene)
         sim.set_positions(np.array([sp.start]), np.array([slot]))
-        ctl.set_collision(slot, sim.collision(slot))
+        ctl.set_collision(slot, sim.collision(slot), seen_centres(sim.frame(slot)))
         ctl.corrections[slot] = CorrectionState(cfg=ctl.algo, task_goal=sp.task_goal)
         for lc in sp.corrections:
             ctl.apply(slot, lc)

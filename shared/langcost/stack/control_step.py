@@ -106,7 +106,8 @@ class ControlCore:
         st = self.states[r]
         if st is not None and st.scene_seed != obs.scene_seed:
             return False
-        self.ctrl.set_collision(r, (resize_map(obs.collision, self.cfg.map_px, nearest=True) > 0.5).astype(np.float32))
+        mask = (resize_map(obs.collision, self.cfg.map_px, nearest=True) > 0.5).astype(np.float32)
+        self.ctrl.set_collision(r, mask, np.array(obs.object_xy, np.float64).reshape(-1, 2))
         if not self.observed[r]:
             self.changed.add(obs.env)
         self.observed[r] = True
