@@ -449,3 +449,30 @@ def test_the_arm_map_of_a_scene_is_its_own_even_for_scenes_made_and_dropped_in_t
         for s, want in fresh.items():
             scene = generate_scene(s, WCFG)
             assert shared.goal(scene, true_goal(scene, "left_of", "bleach"), "bleach") == want, s
+
+
+def test_a_goal_the_arm_regions_wall_off_from_the_start_drops_the_task() -> None:
+    """Right of the mustard, between its arm region (which runs to the table's far edge) and the cracker box's
+    (which runs to the right edge), is a pocket: the hand fits there, but no way leads in from the left."""
+    from langcost.franka.fit import ArmFit
+
+    fit = ArmFit(FCFG, WCFG)
+    scene = Scene.from_dict(
+        {
+            "seed": 500029,
+            "objects": [
+                {"key": "mustard", "x": 0.385, "y": 0.368, "yaw_deg": 270},
+                {"key": "cheezit", "x": 0.398, "y": 0.136, "yaw_deg": 180},
+            ],
+            "starts": [[0.0155, 0.2987], [0.48, 0.40]],
+            "size_m": 0.5,
+        }
+    )
+    goal = next(g for g in scene.edge_goals() if g.object == "mustard" and g.type == "right_of")
+    moved = fit.goal(scene, (goal.x, goal.y), "mustard")
+    left, inside = (0.0155, 0.2987), (0.48, 0.40)  # a start left of the mustard; one in the pocket
+    assert moved is not None and fit.fits(scene, moved) and fit.fits(scene, left)
+    assert not fit.connected(scene, left, moved)
+    assert fit.task_goal(scene, left, (goal.x, goal.y), "mustard") is None
+    assert fit.connected(scene, inside, moved)
+    assert fit.task_goal(scene, inside, (goal.x, goal.y), "mustard") == moved
