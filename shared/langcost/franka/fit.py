@@ -43,7 +43,7 @@ class ArmFit:
         self.franka = franka or FrankaConfig()
         self.footprint = measure_footprint(self.franka, self.world)
         self._blocked: dict[tuple, np.ndarray] = {}
-        self._regions: dict[int, np.ndarray] = {}  # id of a cached blocked map -> its free regions' labels
+        self._regions: dict[tuple, np.ndarray] = {}  # the free regions' labels of each cached blocked map
         self._sim: FrankaWorld | None = None  # a one-env world to measure in, made when first needed
 
     def _height(self, scene: Scene) -> np.ndarray:
@@ -52,12 +52,23 @@ class ArmFit:
             return render_frame(scene, self.world.image_px).height
         return self._world(scene).frame(0).height
 
+    @staticmethod
+    def _key(scene: Scene) -> tuple:
+        """What the arm's map of a scene depends on: the objects where they stand."""
+        return scene.seed, scene.config.size_m, tuple((o.key, o.x, o.y, o.yaw_deg) for o in scene.objects)
+
     def blocked(self, scene: Scene) -> np.ndarray:
         """(px, px) 1 where the hand cannot be, from the scene's true geometry (cached by what the scene holds)."""
-        key = (scene.seed, scene.config.size_m, tuple((o.key, o.x, o.y, o.yaw_deg) for o in scene.objects))
+        key = self._key(scene)
         if key not in self._blocked:
             self._blocked[key] = self.footprint.blocked(self._height(scene))
         return self._blocked[key]
+
+    def _cell(self, scene: Scene, xy: tuple[float, float]) -> tuple[int, int]:
+        """The (row, col) of the arm's map holding ``xy``, clamped onto it."""
+        px = self.blocked(scene).shape[0]
+        col, row = PixelMap(scene.config.size_m, px).to_pixel(np.array([xy]))[0]
+        return min(max(int(row), 0), px - 1), min(max(int(col), 0), px - 1)
 
     def fits(self, scene: Scene, xy: tuple[float, float]) -> bool:
         """The hand may stand at ``xy``: free on the measured cross-section's map, and the arm posed there in the
@@ -65,11 +76,7 @@ class ArmFit:
         size = scene.config.size_m
         if not (0.0 <= xy[0] <= size and 0.0 <= xy[1] <= size):
             return False
-        mask = self.blocked(scene)
-        col, row = PixelMap(size, mask.shape[0]).to_pixel(np.array([xy]))[0]
-        r = min(max(int(row), 0), mask.shape[0] - 1)
-        c = min(max(int(col), 0), mask.shape[1] - 1)
-        return not bool(mask[r, c]) and self.clear_in_sim(scene, xy)
+        return not bool(self.blocked(scene)[self._cell(scene, xy)]) and self.clear_in_sim(scene, xy)
 
     def clear_in_sim(self, scene: Scene, xy: tuple[float, float]) -> bool:
         """The arm posed with the hand at ``xy`` (as an episode starts) keeps ``CLEARANCE_M`` from every body."""
@@ -119,8 +126,9 @@ class ArmFit:
     def task_goal(
         self, scene: Scene, start: tuple[float, float], goal: tuple[float, float], obj: str | None
     ) -> tuple[float, float] | None:
-        """A task's goal where the arm fits, or None where the arm fits at its start or at no such goal, or the
-        goal is walled off from the start (the arm's blocked regions join each other or the table's edge round it).
+        """A task's goal where the arm fits, or None where the arm does not fit at its start or at any such goal,
+        or the goal is walled off from the start (the arm's blocked regions join each other or the table's edge
+        round it).
 
         A goal of NaN (a constraint task whose goal is chosen later) passes through.
         """
@@ -133,14 +141,13 @@ class ArmFit:
 
     def connected(self, scene: Scene, a: tuple[float, float], b: tuple[float, float]) -> bool:
         """The hand can move from ``a`` to ``b`` without entering the arm's blocked map (8-connected free cells)."""
-        mask = self.blocked(scene)
-        labels = self._regions.get(id(mask))
-        if labels is None:
-            labels = cv2.connectedComponents((~(mask > 0.5)).astype(np.uint8), connectivity=8)[1]
-            self._regions[id(mask)] = labels
-        pm = PixelMap(scene.config.size_m, mask.shape[0])
-        (ca, ra), (cb, rb) = (np.clip(pm.to_pixel(np.array(p)), 0, mask.shape[0] - 1).astype(int) for p in (a, b))
-        return bool(labels[ra, ca]) and labels[ra, ca] == labels[rb, cb]
+        key = self._key(scene)
+        if key not in self._regions:
+            free = ~(self.blocked(scene) > 0.5)
+            self._regions[key] = cv2.connectedComponents(free.astype(np.uint8), connectivity=8)[1]
+        labels = self._regions[key]
+        la, lb = labels[self._cell(scene, a)], labels[self._cell(scene, b)]
+        return bool(la) and la == lb
 
     def tasks(self, tasks: list[T]) -> tuple[list[T], int]:
         """The tasks the arm can do, goals moved where it fits; and how many were dropped."""

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from numpy.typing import ArrayLike
 
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.planner.correction import CorrectionState, LanguageCost, goal_map
@@ -100,7 +101,7 @@ class BatchedController:
     def remove(self, env: int, cid: str | None = None) -> str | None:
         return self.corrections[env].remove(cid)
 
-    def set_collision(self, env: int, collision: np.ndarray, objects: np.ndarray | None = None) -> None:
+    def set_collision(self, env: int, collision: np.ndarray, objects: ArrayLike | None = None) -> None:
         """A new collision mask and the perceived objects' centres (xy metres, (K, 2)), which place a goal drawn
         on a blocked cell (:func:`~langcost.planner.correction.outward_goal`); the same again changes nothing
         (no goal map is rebuilt for it)."""
@@ -164,7 +165,7 @@ class BatchedController:
     def _object_cells(self, env: int, px: int) -> np.ndarray:
         """The perceived objects' centres as (row, col) between the cell centres of a px-sided map."""
         colrow = PixelMap(self.world.size_m, px).to_pixel(self.objects[env]) - 0.5
-        return colrow[:, ::-1].reshape(-1, 2)
+        return colrow[:, ::-1]
 
     def _harvest(self) -> None:
         for env, (key, fut) in list(self._building.items()):

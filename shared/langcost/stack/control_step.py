@@ -107,7 +107,7 @@ class ControlCore:
         if st is not None and st.scene_seed != obs.scene_seed:
             return False
         mask = (resize_map(obs.collision, self.cfg.map_px, nearest=True) > 0.5).astype(np.float32)
-        self.ctrl.set_collision(r, mask, np.array(obs.object_xy, np.float64).reshape(-1, 2))
+        self.ctrl.set_collision(r, mask, obs.object_xy)
         if not self.observed[r]:
             self.changed.add(obs.env)
         self.observed[r] = True
