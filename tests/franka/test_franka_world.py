@@ -476,3 +476,28 @@ def test_a_goal_the_arm_regions_wall_off_from_the_start_drops_the_task() -> None
     assert fit.task_goal(scene, left, (goal.x, goal.y), "mustard") is None
     assert fit.connected(scene, inside, moved)
     assert fit.task_goal(scene, inside, (goal.x, goal.y), "mustard") == moved
+
+
+def test_the_oracle_routes_where_the_arm_can_be_in_the_franka_world() -> None:
+    """Ground truth in the arm's world is the way the hand can take: the point robot's shortest path to the
+    right of the bleach runs through where the arm cannot be, the arm's goes round it."""
+    import cv2
+
+    from langcost.evaluation.speakers import OracleSpeaker
+    from langcost.franka.fit import ArmFit
+    from langcost.language.templates import load_phrasings
+
+    fit = ArmFit(FCFG, WCFG)
+    scene = generate_scene(2, WCFG)
+    start = next(tuple(s) for s in scene.starts if fit.fits(scene, tuple(s)))
+    goal = fit.fit_goal(scene, next(g for g in scene.edge_goals() if (g.type, g.object) == ("right_of", "bleach")))
+    assert goal is not None and fit.connected(scene, start, (goal.x, goal.y))
+    ins = load_phrasings().make("right_of", "bleach", np.random.default_rng(0))
+    inside = {}
+    for kind in ("2d", "franka"):
+        speaker = OracleSpeaker(WCFG)
+        speaker.use_world(kind)
+        mask = speaker(ins, (goal.x, goal.y), scene, start, "c").mask > 0.5
+        blocked = cv2.resize(fit.blocked(scene).astype(np.uint8), mask.shape[::-1], interpolation=cv2.INTER_NEAREST)
+        inside[kind] = float((mask & (blocked > 0)).sum() / mask.sum())
+    assert inside["2d"] > 0.3 and inside["franka"] < 0.05

@@ -1,8 +1,8 @@
 """Who turns a said instruction into costs: the learned model, or ground truth.
 
 ``--model oracle`` replaces the model with ground truth: a goal directive's C and M are the training
-targets of the A* path from the robot to the instruction's true goal. It measures the corrector and
-Algorithm 1 alone.
+targets of the A* path from the robot to the instruction's true goal (in the Franka world, on the arm's
+map). It measures the corrector and Algorithm 1 alone.
 """
 
 from __future__ import annotations
@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,6 +29,9 @@ from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL, LanguageCost
 from langcost.rollout.corrector import CorrectorConfig, Grid, route
 from langcost.world.render import PixelMap, render_frame
 from langcost.world.scene import CONSTRAINT_TYPES, Scene
+
+if TYPE_CHECKING:
+    from langcost.franka.fit import ArmFit
 
 ORACLE = "oracle"
 
@@ -92,9 +96,24 @@ class OracleSpeaker:
         self.px = px
         self.cfg = cfg or CorrectorConfig()
         self._grids: dict[int, Grid] = {}
+        self._arm: ArmFit | None = None
 
     def use_world(self, kind: str, franka: FrankaConfig | None = None) -> None:
-        """Ground truth does not depend on the camera."""
+        """Ground truth routes where the robot can be: round the footprints in 2-D, on the arm's map (from the
+        scene's true geometry) in the Franka world. It does not depend on the camera."""
+        from langcost.franka.fit import ArmFit
+
+        self._arm = ArmFit(franka, self.world) if kind == "franka" else None
+        self._grids.clear()
+
+    def _grid(self, scene: Scene) -> Grid:
+        if id(scene) not in self._grids:
+            self._grids[id(scene)] = (
+                Grid.from_blocked(self._arm.blocked(scene), self.world.size_m)
+                if self._arm is not None
+                else Grid.of(scene, self.cfg.grid_px)
+            )
+        return self._grids[id(scene)]
 
     def __call__(
         self, ins: Instruction, goal: tuple[float, float] | None, scene: Scene, robot: tuple[float, float], cid: str
@@ -112,8 +131,7 @@ class OracleSpeaker:
         else:
             if goal is None:
                 raise ValueError("the oracle needs the instruction's true goal")
-            grid = self._grids.setdefault(id(scene), Grid.of(scene, self.cfg.grid_px))
-            c, m = path_targets(route(grid, robot, goal, self.cfg), pm)
+            c, m = path_targets(route(self._grid(scene), robot, goal, self.cfg), pm)
             p = Prediction(position=c, velocity=ones, mask=m, kind=KIND_GOAL)
         image = render_frame(scene, px=self.world.image_px).rgb
         return Spoken(p.language_cost(cid, ins.text, self.world.image_px), p.kind, image, p.position, p.mask)
