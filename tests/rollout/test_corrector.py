@@ -146,6 +146,37 @@ def test_second_correction_tries_something_else() -> None:
     assert said[0].goal != said[1].goal
 
 
+def test_after_a_directive_the_user_waits_while_the_robot_creeps_to_the_named_place() -> None:
+    """Slow progress toward the place just named counts, even along a circle round the task goal (no nearer it)."""
+    start, goal = behind_box()
+    cfg = CorrectorConfig(max_corrections=2)
+    user = Corrector(box_scene(), goal, load_phrasings(), np.random.default_rng(0), cfg)
+    t, first = 0, None
+    while first is None:
+        t += 1
+        first = user.observe(np.array(start), t)
+    named = np.asarray(first.goal)
+    radius = math.dist(start, goal)
+    angle = math.atan2(start[1] - goal[1], start[0] - goal[0])
+    arrival = math.atan2(named[1] - goal[1], named[0] - goal[0])
+    step = 0.0003 / radius * np.sign(math.remainder(arrival - angle, math.tau))  # 0.3 mm a step
+    pos = np.array(start, np.float64)
+    creep: list[np.ndarray] = []
+    while math.dist(pos, named) >= cfg.waypoint_radius_m:
+        angle += step
+        pos = np.array(goal) + radius * np.array([math.cos(angle), math.sin(angle)])
+        creep.append(pos)
+        assert len(creep) < 2000, "the circle never passes within the waypoint radius of the named place"
+    assert len(creep) > 3 * cfg.window_steps
+    per_window = math.dist(creep[0], named) - math.dist(creep[cfg.window_steps], named)
+    assert cfg.progress_m < per_window and 0.0003 * cfg.window_steps < cfg.still_m  # creeping, not moving
+    half = len(creep) // 2
+    assert all(user.observe(p, t + k) is None for k, p in enumerate(creep[:half], 1))
+    # it stops short of the named place: within a window without progress toward either point, the user speaks
+    t += half
+    assert any(user.observe(creep[half - 1], t + k) for k in range(1, cfg.window_steps + 1))
+
+
 def test_corrector_is_silent_when_the_robot_progresses() -> None:
     start, goal = behind_box()
     user = Corrector(box_scene(), goal, load_phrasings(), np.random.default_rng(0))

@@ -366,25 +366,32 @@ class Utterance:
 
 @dataclass
 class StuckDetector:
-    """No progress toward a point and (almost) no motion over a window of steps."""
+    """No progress toward any of the watched points and (almost) no motion over a window of steps."""
 
     window: int
     progress_m: float
     still_m: float
     positions: list[np.ndarray] = field(default_factory=list)
-    distances: list[float] = field(default_factory=list)
+    distances: list[np.ndarray] = field(default_factory=list)
 
     def reset(self) -> None:
         self.positions.clear()
         self.distances.clear()
 
-    def push(self, pos: np.ndarray, target: tuple[float, float]) -> bool:
+    def push(self, pos: np.ndarray, *targets: tuple[float, float]) -> bool:
+        """Stuck: over the window, no target came ``progress_m`` closer and the robot moved under ``still_m``.
+
+        The window restarts when the set of targets changes length (a person watching a new point)."""
+        if not targets:
+            raise ValueError("push: need at least one target")
+        if self.distances and len(self.distances[-1]) != len(targets):
+            self.reset()
         self.positions.append(np.asarray(pos, np.float64).copy())
-        self.distances.append(float(np.hypot(pos[0] - target[0], pos[1] - target[1])))
+        self.distances.append(np.array([math.hypot(pos[0] - x, pos[1] - y) for x, y in targets]))
         if len(self.distances) <= self.window:
             return False
         then = self.distances[-self.window - 1]
-        progress = then - min(self.distances[-self.window :])
+        progress = float(np.max(then - np.min(self.distances[-self.window :], axis=0)))
         moved = float(np.linalg.norm(self.positions[-1] - self.positions[-self.window - 1]))
         return progress < self.progress_m and moved < self.still_m
 
@@ -423,6 +430,7 @@ class Corrector:
         self.choices: list[Choice] = []
         self._stuck = StuckDetector(self.cfg.window_steps, self.cfg.progress_m, self.cfg.still_m)
         self._grid: Grid | None = grid
+        self._named_reached = False  # the robot came within the success radius of the place last named
 
     @property
     def budget(self) -> int:
@@ -431,8 +439,21 @@ class Corrector:
             return self.base_steps
         return max(self.base_steps, self.said[-1].t + self.cfg.extra_steps)
 
+    def _watched(self, pos: np.ndarray) -> tuple[tuple[float, float], ...]:
+        """The task goal, and the place last named until the robot arrived there (within the success radius).
+
+        A person who just told the robot where to go waits while it closes on that place, however slowly,
+        even when that takes it no nearer the task goal; once it is there, a fresh window watches it go home."""
+        if self.said and not self._named_reached:
+            named = self.said[-1].goal
+            if math.hypot(pos[0] - named[0], pos[1] - named[1]) < self.radius:
+                self._named_reached = True
+            else:
+                return self.goal, named
+        return (self.goal,)
+
     def observe(self, pos: np.ndarray, t: int) -> Utterance | None:
-        stuck = self._stuck.push(np.asarray(pos), self.goal)
+        stuck = self._stuck.push(np.asarray(pos), *self._watched(pos))
         if not stuck or len(self.said) >= self.cfg.max_corrections or t >= self.budget:
             return None
         if math.hypot(pos[0] - self.goal[0], pos[1] - self.goal[1]) < self.radius:
@@ -451,6 +472,7 @@ class Corrector:
         )
         self.said.append(utt)
         self.choices.append(choice)
+        self._named_reached = False
         return utt
 
 
