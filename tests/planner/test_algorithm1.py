@@ -374,10 +374,16 @@ def test_a_goal_drawn_where_the_arm_cannot_be_moves_out_from_the_object_and_past
     assert int(round(seen[0])) == 30 and abs(seen[1] - 24.1) < 0.5  # straight down, out of the region's bottom
     past = outward_goal(free, drawn, centre, past_px=1.25)
     assert past is not None and past[0] == pytest.approx(seen[0] + 1.25, abs=0.05)
-    # a goal drawn on the box's left: the region's centre sends it down and left, the box's straight left
-    aslant, left = outward_goal(free, (21, 16)), outward_goal(free, (21, 16), centre)
-    assert aslant is not None and left is not None
-    assert aslant[0] > 23 and int(round(left[0])) == 21 and int(round(left[1])) == 13
+    # a goal drawn below and left of the box, nearer its left side: the region's centre (far above) sends it out
+    # through the bottom, the box's own centre out through the left side
+    blind_left, left = outward_goal(free, (26, 17)), outward_goal(free, (26, 17), centre)
+    assert blind_left is not None and left is not None
+    assert int(round(blind_left[0])) == 30 and int(round(blind_left[1])) == 17
+    assert int(round(left[0])) == 26 and int(round(left[1])) == 13
+    # a pixel and a half off the box's centre line: straight out along the table's axis, not aslant across the
+    # region (a ray from the centre would drift a pixel and more over these four rows)
+    off_line = outward_goal(free, (26, 25), centre)
+    assert off_line is not None and off_line[1] == pytest.approx(25.0) and int(round(off_line[0])) == 30
     position = np.ones((48, 48), np.float32)
     position[drawn] = 0.0
     directive = LanguageCost("g", "go below it", position, np.ones_like(position), np.ones_like(position))

@@ -197,10 +197,12 @@ def outward_goal(
 ) -> np.ndarray | None:
     """(row, col) between cell centres: a goal drawn on a blocked cell, moved out as a task's goal is for the arm.
 
-    The ray runs from the centre of the perceived object nearest the cell (``centres``: (K, 2) rows and cols;
-    without any, the centre of the blocked region holding the cell) through the cell, to where it first enters
-    a free cell, then ``past_px`` further where that is free too: a goal lies as far off the edge of where the
-    robot can be as a goal beside an object lies off the object. None where the ray leaves the map first.
+    The way out is the table axis nearest the direction from the centre of the perceived object nearest the cell
+    (``centres``: (K, 2) rows and cols; without any, the centre of the blocked region holding the cell) to the
+    cell: every goal the language places beside an object lies along a table axis from it, so a goal drawn a
+    pixel off that line moves straight out rather than aslant. It runs to where it first enters a free cell,
+    then ``past_px`` further where that is free too: a goal lies as far off the edge of where the robot can be as
+    a goal beside an object lies off the object. None where the ray leaves the map first.
     """
     if centres is not None and len(centres):
         origin = centres[int(np.argmin(np.hypot(centres[:, 0] - cell[0], centres[:, 1] - cell[1])))]
@@ -209,10 +211,10 @@ def outward_goal(
         rows, cols = np.nonzero(labels == labels[cell])
         origin = np.array([rows.mean(), cols.mean()])
     d = np.asarray(cell, np.float64) - origin
-    norm = float(np.linalg.norm(d))
-    if norm < 0.5:
+    if float(np.linalg.norm(d)) < 0.5:
         return None
-    d /= norm
+    axis = int(abs(d[1]) > abs(d[0]))
+    d = np.where(np.arange(2) == axis, np.sign(d), 0.0)
 
     def free_at(p: np.ndarray) -> bool | None:
         r, c = int(round(p[0])), int(round(p[1]))
