@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from langcost.config import FrankaConfig, PlannerConfig, WorldConfig
-from langcost.franka.assets import SceneBuilder, clutter_positions, object_poses
+from langcost.franka.assets import ObjectPose, SceneBuilder, clutter_positions, object_poses
 from langcost.franka.camera import TopDownCamera
 from langcost.franka.env import FrankaWorld
 from langcost.franka.kinematics import DOWN, PANDA_URDF, PandaKinematics
@@ -327,6 +327,39 @@ def test_the_arm_footprint_is_measured_by_height() -> None:
         w.close()
 
 
+@pytest.mark.parametrize("key", ["mustard", "cheezit"])
+def test_an_object_is_solid_exactly_where_the_camera_sees_it(key: str) -> None:
+    """The collision shape is the visual's primitives: 5 mm inside the corner of its footprint's box a probe is in
+    the box (the Cheez-It) but clear of the stadium (the mustard), and the camera sees object or table there to
+    match; inside the outline it is in both."""
+    client = p.connect(p.DIRECT)
+    try:
+        builder = SceneBuilder(client, FCFG, WCFG.size_m)
+        builder.table()
+        spec = OBJECTS[key]
+        x0, y0 = WCFG.size_m / 2, WCFG.size_m / 2
+        body = builder.object_body(ObjectPose(key, x0, y0, 0.0))
+        probe_r = 0.001
+        sphere = p.createCollisionShape(p.GEOM_SPHERE, radius=probe_r, physicsClientId=client)
+
+        def gap(dx: float, dy: float) -> float:
+            probe = p.createMultiBody(
+                0, sphere, -1, builder.table_pos(x0 + dx, y0 + dy, spec.height_m / 2), physicsClientId=client
+            )
+            pts = p.getClosestPoints(probe, body, 0.05, physicsClientId=client)
+            p.removeBody(probe, physicsClientId=client)
+            return min(float(pt[8]) for pt in pts) if pts else np.inf
+
+        corner = (spec.width_m / 2 - 0.005, spec.depth_m / 2 - 0.005)
+        _, height, _ = TopDownCamera(WCFG, FCFG).capture_raw(client)
+        col, row = PixelMap(WCFG.size_m, WCFG.image_px).to_pixel(np.array([x0 + corner[0], y0 + corner[1]]))
+        seen = float(height[int(row), int(col)]) > 0.02
+        assert gap(0.0, 0.0) < 0 and gap(spec.width_m / 4, 0.0) < 0
+        assert (gap(*corner) < 0) == (spec.shape == "box") == seen
+    finally:
+        p.disconnect(client)
+
+
 def test_goals_move_out_until_the_arm_fits_and_the_radius_stays() -> None:
     from langcost.franka.fit import ArmFit
 
@@ -342,12 +375,12 @@ def test_goals_move_out_until_the_arm_fits_and_the_radius_stays() -> None:
 
 
 def test_a_start_the_arm_map_calls_free_but_where_the_posed_hand_is_in_an_object_is_not_a_start() -> None:
-    """The cross-section map is a pixel coarse: scene 300027's fourth start is free on it, yet the hand posed
+    """The cross-section map is a pixel coarse: scene 300112's fourth start is free on it, yet the hand posed
     there is inside an object. Every start the fit accepts is clear of every body with the arm really posed."""
     from langcost.franka.fit import ArmFit
 
     fit = ArmFit(FrankaConfig(), WorldConfig())
-    scene = generate_scene(300027)
+    scene = generate_scene(300112)
     start = scene.starts[3]
     mask = fit.blocked(scene)
     col, row = PixelMap(scene.config.size_m, mask.shape[0]).to_pixel(np.array([start]))[0]

@@ -9,8 +9,8 @@ camera sees the same thing the model was trained on.
 Objects and clutter are solid and static (mass 0): every link of the arm,
 fingers included, collides with them and with the table, and they never move,
 so the scene stays exactly where the camera saw it. An object's collision shape
-is the box of its footprint and height (the rounded bottles' corners included:
-a little conservative). The world refuses a step that would bring the arm into
+is made of the same primitives as what the camera sees (rounded corners and
+stadium ends included, label and cap on top). The world refuses a step that would bring the arm into
 contact with one (``FrankaWorld``), as the 2-D world refuses a step into a
 footprint.
 """
@@ -295,16 +295,24 @@ class SceneBuilder:
         return parts
 
     def _object_shapes(self, key: str) -> tuple[int, list[int]]:
-        """(collision box, visual parts) of one object kind, made on first use."""
+        """(collision shape, visual parts) of one object kind, made on first use.
+
+        The collision shape is made of the same primitives as the visual, so the arm hits exactly what the
+        camera sees: a box round a rounded bottle would stick out at its corners, where the height map shows
+        table and the planner's map lets the hand go."""
         if key not in self._shapes:
-            spec = OBJECTS[key]
-            half = [spec.width_m / 2, spec.depth_m / 2, spec.height_m / 2]
-            col = p.createCollisionShape(
-                p.GEOM_BOX, halfExtents=half, collisionFramePosition=[0, 0, half[2]], physicsClientId=self.client
+            parts = self._parts(key)
+            col = p.createCollisionShapeArray(
+                shapeTypes=[kind for kind, *_ in parts],
+                halfExtents=[dims.get("halfExtents", [0.0, 0.0, 0.0]) for *_, dims in parts],
+                radii=[dims.get("radius", 0.0) for *_, dims in parts],
+                lengths=[dims.get("length", 0.0) for *_, dims in parts],
+                collisionFramePositions=[pos for _, _, pos, _ in parts],
+                physicsClientId=self.client,
             )
             # every part is a visual shape placed by its visual frame; the first is the base's (a base
             # without one would be drawn from its collision box), the rest become fixed links
-            self._shapes[key] = (col, [self._visual(kind, rgb, pos, dims) for kind, rgb, pos, dims in self._parts(key)])
+            self._shapes[key] = (col, [self._visual(kind, rgb, pos, dims) for kind, rgb, pos, dims in parts])
         return self._shapes[key]
 
     def object_body(self, pose: ObjectPose) -> int:
