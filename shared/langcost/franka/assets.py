@@ -10,9 +10,9 @@ Objects and clutter are solid and static (mass 0): every link of the arm,
 fingers included, collides with them and with the table, and they never move,
 so the scene stays exactly where the camera saw it. An object's collision shape
 is made of the same primitives as what the camera sees (rounded corners and
-stadium ends included, label and cap on top). The world refuses a step that would bring the arm into
-contact with one (``FrankaWorld``), as the 2-D world refuses a step into a
-footprint.
+stadium ends included, label and cap on top). The world refuses a step that
+would bring the arm into contact with one (``FrankaWorld``), as the 2-D world
+refuses a step into a footprint.
 """
 
 from __future__ import annotations

@@ -439,21 +439,20 @@ class Corrector:
             return self.base_steps
         return max(self.base_steps, self.said[-1].t + self.cfg.extra_steps)
 
-    def _watched(self, pos: np.ndarray) -> tuple[tuple[float, float], ...]:
+    @property
+    def _watched(self) -> tuple[tuple[float, float], ...]:
         """The task goal, and the place last named until the robot arrived there (within the success radius).
 
         A person who just told the robot where to go waits while it closes on that place, however slowly,
         even when that takes it no nearer the task goal; once it is there, a fresh window watches it go home."""
         if self.said and not self._named_reached:
-            named = self.said[-1].goal
-            if math.hypot(pos[0] - named[0], pos[1] - named[1]) < self.radius:
-                self._named_reached = True
-            else:
-                return self.goal, named
+            return self.goal, self.said[-1].goal
         return (self.goal,)
 
     def observe(self, pos: np.ndarray, t: int) -> Utterance | None:
-        stuck = self._stuck.push(np.asarray(pos), *self._watched(pos))
+        if self.said and math.dist(pos, self.said[-1].goal) < self.radius:
+            self._named_reached = True
+        stuck = self._stuck.push(np.asarray(pos), *self._watched)
         if not stuck or len(self.said) >= self.cfg.max_corrections or t >= self.budget:
             return None
         if math.hypot(pos[0] - self.goal[0], pos[1] - self.goal[1]) < self.radius:
