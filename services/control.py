@@ -233,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
                 )
             for name, depth, lossless, check in (
                 ("state", 1, False, protocol.EnvState),
-                ("observation", cfg.observation_queue, False, None),
+                ("observation", cfg.observation_queue, False, protocol.Observation),
                 ("lcost", cfg.lcost_queue, True, None),
             ):
                 svc.subscribe(name, depth=depth, lossless=lossless, envs=envs, check=check)  # its own envs' keys only

@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         runtime.log_config(log, zenoh=zc, perception=cfg)
         core = PerceptionCore(cfg, load(FrankaConfig, "franka") if cfg.arm == "franka" else None)
         with runtime.Service("perception", cfg.instance, zc, log) as svc:
-            svc.subscribe("camera", depth=cfg.camera_queue, envs=mine)
+            svc.subscribe("camera", depth=cfg.camera_queue, envs=mine, check=protocol.CameraFrame)
             svc.subscribe("state", depth=1, envs=mine, check=protocol.EnvState)
             svc.serve("latest")
             svc.announce()

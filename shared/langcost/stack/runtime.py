@@ -106,7 +106,9 @@ class Inbox:
         """A subscriber callback keeping the last ``depth`` samples per key; ``lossless``: overflow is an error.
 
         ``check``: a sample pushed out unhandled by a newer one is still decoded as this type, so malformed
-        input is reported even when the worker only ever sees the latest sample (small messages only).
+        input is reported even when the worker only ever sees the latest sample. Every stream that keeps only
+        its latest samples passes one: a decode is cheap next to handling the message, and without it junk
+        followed by a good sample would vanish uncounted.
         """
 
         def cb(sample: Any) -> None:
