@@ -502,3 +502,39 @@ def test_goal_maps_built_off_the_tick_take_effect_when_ready_and_match_the_inlin
         events = ctl.install_ready()
         time.sleep(0.01)
     assert events == [(1, [])] and ctl.cost_state.maps[1, CH["collision"], 3, 3] == 1.0
+
+
+def test_a_robot_beside_the_end_of_the_corridor_has_arrived() -> None:
+    """The geodesic reading charges steps off the mask; at the goal that must not keep a robot a few mm off it
+    from handing back: within the hand-back distance the cost is the straight line to the goal."""
+    import torch
+
+    from langcost.planner.correction import goal_map
+    from langcost.planner.costs import sample_maps_at
+    from langcost.world.render import PixelMap
+
+    w = WorldConfig()
+    px = w.image_px
+    pm = PixelMap(w.size_m, px)
+    goal = (0.3, 0.2)
+    gc, gr = (int(v) for v in pm.to_pixel(np.array(goal)))
+    mask = np.zeros((px, px), np.float32)
+    mask[gr - 1 : gr + 2, : gc + 1] = 1  # a corridor coming in from the left and ending at the goal
+    cols = np.arange(px, dtype=np.float32)[None, :].repeat(px, 0)
+    position = np.sqrt(np.abs(cols - gc) / px).astype(np.float32)
+    directive = LanguageCost("g", "go right of it", position, np.ones((px, px), np.float32), mask)
+    free = np.zeros((px, px), np.float32)
+    st = CorrectionState(task_goal=(0.45, 0.45))
+    st.apply(directive)
+    maps = st.composed_maps(free, goal_map(directive, free, ALGO, robot=(gr + 0.5, 20.5)))
+    centre = pm.to_world(np.array([[gc + 0.5, gr + 0.5]]))[0]
+    grid = torch.from_numpy(maps[None])
+
+    def cost_at(dx: float, dy: float) -> float:
+        at = torch.from_numpy(np.array([centre + (dx, dy)], np.float32))
+        return float(sample_maps_at(grid, at, w.size_m)[0, CH["goal"]])
+
+    for dx, dy in ((0.0, -0.004), (0.004, 0.0), (0.0, 0.004)):  # below, past and above the corridor's end, 4 mm
+        assert cost_at(dx, dy) - st.directive_floor < ALGO.eps, (dx, dy)
+    assert cost_at(0.0, -0.012) - st.directive_floor > ALGO.eps  # 12 mm below: not there yet
+    assert st.update(cost_at(0.0, -0.004)) and st.task_active

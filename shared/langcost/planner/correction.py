@@ -113,7 +113,8 @@ def geodesic_goal_cost(
     short of the goal, where the planner stops. Here the goal is a soft minimum of C on the mask
     (:func:`soft_minimum`), r the shortest 8-connected distance to it through free cells, a step costing
     ``off_factor`` times more off the mask than on it (:func:`grid_distances`), and the result has no
-    minimum but the goal. States with no way to it cost 1. An empty mask or a table with no free cell
+    minimum but the goal. States with no way to it cost 1. Within the distance at which Algorithm 1 hands
+    back (``fallback.eps``) r is the straight line to the goal. An empty mask or a table with no free cell
     falls back to the mask reading of ``fallback``.
 
     ``robot`` is the robot's (row, col) in this map's pixels when known: a goal the robot has no way to
@@ -141,6 +142,10 @@ def geodesic_goal_cost(
     if robot is not None:  # a way round longer than the diagonal would flatten C to 1 at the robot: no pull
         at = r[_cell_in(robot, cost.shape)]
         scale = max(scale, float(at) * ROBOT_HEADROOM) if np.isfinite(at) else scale
+    # where Algorithm 1 hands back (C under eps: r under eps^2 x scale) a robot has arrived from whatever side:
+    # there r is the straight line to the goal, so one beside the corridor's end is not held off by its steps
+    straight = np.hypot(rr - sub[0], cc - sub[1])
+    r = np.where(free & (straight < fallback.eps**2 * scale), np.minimum(r, straight), r)
     out = np.sqrt(np.clip(r / scale, 0.0, 1.0))
     out[~np.isfinite(r)] = 1.0
     return out.astype(np.float32)
