@@ -26,6 +26,10 @@ CONSTRAINT = "constraint"
 FAMILIES = ("edge", "robot_relative", "directional", "velocity", "stay_away")
 # how an episode of the type succeeds in goal-as-language (language_eval)
 SCORING = ("reach", "speed_up", "slow_down", "clearance")
+# "clearance" scoring: a stay-away push fades out within about this distance of the object
+# (Algorithm1Config.stay_away_length of the map's span); a route that keeps farther off without the
+# correction has nothing for it to change, and is not counted (goal-as-language, composition, stack-eval)
+STAY_AWAY_REACH_M = 0.07
 
 
 @dataclass(frozen=True)

@@ -151,6 +151,10 @@ def test_stay_away_summary_and_comparison() -> None:
     assert not acceptance.compare_stay_away(b, a)["increased"]
     none = acceptance.summarise_stay_away([], np.zeros((0, 2)), sc, "mustard", goal, 0.02)
     assert none["closest"] is None and not acceptance.compare_stay_away(none, b)["increased"]
+    # a route already farther off than the push reaches has nothing to move: counted neither way
+    far = acceptance.compare_stay_away(b, {**b, "route_closest": b["route_closest"] + 0.02}, reach_m=0.02)
+    assert not far["measurable"] and not far["increased"] and far["increase"] == pytest.approx(0.02)
+    assert acceptance.compare_stay_away(a, b, reach_m=0.02)["measurable"]
 
 
 def test_run_summary_counts() -> None:
@@ -162,12 +166,12 @@ def test_run_summary_counts() -> None:
     stay = [
         {"comparison": {"increase": 0.02, "increased": True, "reached_both": True}},
         {"comparison": {"increase": -0.01, "increased": False, "reached_both": False}},
+        {"comparison": {"increase": 0.3, "measurable": False, "increased": False, "reached_both": True}},
     ]
     s = acceptance.summarise_run(rows, stay, 2)
     assert s["successes"] == 2 and s["scenes"] == 3 and s["passed"] and s["median_closest_distance"] == 0.01
-    assert (
-        s["stay_away_increased"] == 1 and s["stay_away_reached_both"] == 1 and s["median_stay_away_increase"] == 0.005
-    )
+    assert s["stay_away_scenes"] == 3 and s["stay_away_measurable"] == 2 and s["stay_away_increased"] == 1
+    assert s["stay_away_reached_both"] == 2 and s["median_stay_away_increase"] == 0.005  # the far scene left out
     assert not acceptance.summarise_run(rows, [], 3)["passed"]
     assert acceptance.summarise_run([], [], 0)["success_rate"] == 0.0
 

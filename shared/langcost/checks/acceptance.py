@@ -311,15 +311,22 @@ def summarise_stay_away(
     }
 
 
-def compare_stay_away(without: dict, with_: dict, min_increase: float = 1e-3) -> dict:
-    """Increase of the route's closest approach with the correction; ``increased``: by more than ``min_increase``."""
+def compare_stay_away(without: dict, with_: dict, min_increase: float = 1e-3, reach_m: float | None = None) -> dict:
+    """Increase of the route's closest approach with the correction; ``increased``: by more than ``min_increase``.
+
+    ``reach_m``: a route that keeps farther than this from the object without the correction gives the push nothing
+    to move (the rule goal-as-language and composition drop such tasks by); it is ``measurable`` False and counts
+    neither way.
+    """
     a, b = without.get("route_closest"), with_.get("route_closest")
     ca, cb = without.get("closest"), with_.get("closest")
     inc = None if a is None or b is None else round(b - a, 4)
+    measurable = reach_m is None or a is None or a <= reach_m
     return {
         "increase": inc,
         "closest_increase": None if ca is None or cb is None else round(cb - ca, 4),
-        "increased": inc is not None and inc > min_increase,
+        "measurable": measurable,
+        "increased": measurable and inc is not None and inc > min_increase,
         "reached_both": bool(without.get("reached")) and bool(with_.get("reached")),
     }
 
@@ -328,7 +335,8 @@ def summarise_run(directive_rows: Sequence[dict], stay_rows: Sequence[dict], min
     """The run's totals: successes of the directive, and scenes where the stay-away increased the clearance."""
     ok = sum(1 for r in directive_rows if r.get("success"))
     closest = [r["closest_distance"] for r in directive_rows if r.get("closest_distance") is not None]
-    inc = [r["comparison"]["increase"] for r in stay_rows if r.get("comparison", {}).get("increase") is not None]
+    measured = [r for r in stay_rows if r.get("comparison", {}).get("measurable", True)]
+    inc = [r["comparison"]["increase"] for r in measured if r["comparison"].get("increase") is not None]
     return {
         "scenes": len(directive_rows),
         "successes": ok,
@@ -337,6 +345,7 @@ def summarise_run(directive_rows: Sequence[dict], stay_rows: Sequence[dict], min
         "passed": ok >= min_success,
         "median_closest_distance": round(float(np.median(closest)), 4) if closest else None,
         "stay_away_scenes": len(stay_rows),
+        "stay_away_measurable": len(measured),
         "stay_away_increased": sum(1 for r in stay_rows if r.get("comparison", {}).get("increased")),
         "stay_away_reached_both": sum(1 for r in stay_rows if r.get("comparison", {}).get("reached_both")),
         "median_stay_away_increase": round(float(np.median(inc)), 4) if inc else None,

@@ -30,7 +30,9 @@ on two envs at once where it can: a task goal alone, and the same goal with
 --stay-away-text said first. Per run: the hand's closest approach to the
 object's footprint (``route_closest`` leaves out the first and last 2 cm of
 the path, ``closest`` is all of it) and whether it came within --radius of
-the goal; per scene the increase, and the count of scenes where it grew.
+the goal; per scene the increase, and the count of scenes where it grew. A
+scene whose route keeps farther than STAY_AWAY_REACH_M from the object without
+the constraint has nothing for it to move: reported, counted neither way.
 
 Prints a line per scene and a summary; --json writes everything. Exit codes:
 0 passed, 1 fewer than --min-success scenes succeeded (or fewer than
@@ -58,6 +60,7 @@ import numpy as np
 
 from langcost.checks import acceptance
 from langcost.config import WorldConfig
+from langcost.instructions import STAY_AWAY_REACH_M
 from langcost.stack import protocol
 from langcost.stack.clientlib import Client, SayResult, StackError
 from langcost.stack.launch import LocalStack, workdir_or_temp
@@ -396,7 +399,12 @@ def stay_away_rounds(
             runs[(t.scene_seed, variant)] = run
     for t in tasks:
         wo, wi = runs[(t.scene_seed, "without")], runs[(t.scene_seed, "with")]
-        row = {**t.as_dict(), "without": wo, "with": wi, "comparison": acceptance.compare_stay_away(wo, wi)}
+        row = {
+            **t.as_dict(),
+            "without": wo,
+            "with": wi,
+            "comparison": acceptance.compare_stay_away(wo, wi, reach_m=STAY_AWAY_REACH_M),
+        }
         if not wi.get("ack", {}).get("ok", False):  # the constraint was not applied: nothing to compare
             row["comparison"]["increased"] = False
         rows.append(row)
@@ -417,7 +425,12 @@ def stay_away_line(r: dict) -> str:
         f"straight route {fmt(r['straight_clearance'])}): "
         f"{ack.get('kind')}; closest to the {r['avoid']} {fmt(wo['route_closest'])} -> {fmt(wi['route_closest'])} "
         f"({'+' if (c['increase'] or 0) >= 0 else ''}{fmt(c['increase'])}), reached {'yes' if wo['reached'] else 'no'}/"
-        f"{'yes' if wi['reached'] else 'no'} -- {'increased' if c['increased'] else 'NOT increased'}"
+        f"{'yes' if wi['reached'] else 'no'} -- "
+        + (
+            ("increased" if c["increased"] else "NOT increased")
+            if c.get("measurable", True)
+            else f"not counted: farther than {STAY_AWAY_REACH_M * 100:g} cm off without it, nothing to move"
+        )
     )
 
 
@@ -430,9 +443,11 @@ def print_summary(s: dict, a: argparse.Namespace) -> None:
     if s["stay_away_scenes"]:
         med = s["median_stay_away_increase"]
         print(
-            f"stay-away: clearance increased in {s['stay_away_increased']} of {s['stay_away_scenes']} scenes "
+            f"stay-away: clearance increased in {s['stay_away_increased']} of {s['stay_away_measurable']} scenes "
+            f"whose route passes within {STAY_AWAY_REACH_M * 100:g} cm of the object without it "
             f"(median {'n/a' if med is None else f'{med * 100:+.1f} cm'}; goal reached in both runs in "
-            f"{s['stay_away_reached_both']})",
+            f"{s['stay_away_reached_both']}; {s['stay_away_scenes'] - s['stay_away_measurable']} of "
+            f"{s['stay_away_scenes']} kept farther off, not counted)",
             flush=True,
         )
 

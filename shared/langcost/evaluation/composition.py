@@ -25,9 +25,10 @@ from typing import Literal
 import numpy as np
 
 from langcost.evaluation.correction_runs import RunSettings, model_info, rate, subset
-from langcost.evaluation.language_eval import SPEED_MARGIN, STAY_AWAY_REACH_M, route_clearance
+from langcost.evaluation.language_eval import SPEED_MARGIN, route_clearance
 from langcost.evaluation.speakers import ModelSpeaker, OracleSpeaker
 from langcost.geometry import footprint_distances
+from langcost.instructions import STAY_AWAY_REACH_M
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.planner.correction import CorrectionState, grid_distances
 from langcost.rollout.corrector import CorrectorConfig, Grid, RouteUser, basin_share, goal_basin

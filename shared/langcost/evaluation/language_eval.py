@@ -28,7 +28,7 @@ import numpy as np
 
 from langcost.config import FrankaConfig, PlannerConfig, WorldConfig
 from langcost.geometry import footprint_distance, footprint_distances
-from langcost.instructions import instruction_type
+from langcost.instructions import STAY_AWAY_REACH_M, instruction_type
 from langcost.language.grounding import ground
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor, Prediction
@@ -39,9 +39,6 @@ from langcost.world.interface import World, check_world, make_world
 from langcost.world.scene import CONSTRAINT_TYPES, Goal, Scene
 
 SPEED_MARGIN = 0.2
-# a stay-away push fades out within about this distance of the object (Algorithm1Config.stay_away_length
-# of the map's span); a route that keeps farther off without it has nothing for the constraint to change
-STAY_AWAY_REACH_M = 0.07
 
 
 @dataclasses.dataclass

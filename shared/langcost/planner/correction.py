@@ -143,9 +143,11 @@ def geodesic_goal_cost(
         at = r[_cell_in(robot, cost.shape)]
         scale = max(scale, float(at) * ROBOT_HEADROOM) if np.isfinite(at) else scale
     # where Algorithm 1 hands back (C under eps: r under eps^2 x scale) a robot has arrived from whatever side:
-    # there r is the straight line to the goal, so one beside the corridor's end is not held off by its steps
+    # there r is the straight line to the goal, so one beside the corridor's end is not held off by its steps;
+    # only where a free way about that short exists (r within off_factor of it), never across a wall
     straight = np.hypot(rr - sub[0], cc - sub[1])
-    r = np.where(free & (straight < fallback.eps**2 * scale), np.minimum(r, straight), r)
+    beside = (straight < fallback.eps**2 * scale) & (r <= off_factor * (straight + 1.0))
+    r = np.where(beside, np.minimum(r, straight), r)
     out = np.sqrt(np.clip(r / scale, 0.0, 1.0))
     out[~np.isfinite(r)] = 1.0
     return out.astype(np.float32)
