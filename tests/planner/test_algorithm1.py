@@ -523,10 +523,10 @@ def test_a_robot_beside_the_end_of_the_corridor_has_arrived() -> None:
     cols = np.arange(px, dtype=np.float32)[None, :].repeat(px, 0)
     position = np.sqrt(np.abs(cols - gc) / px).astype(np.float32)
     directive = LanguageCost("g", "go right of it", position, np.ones((px, px), np.float32), mask)
-    free = np.zeros((px, px), np.float32)
+    collision = np.zeros((px, px), np.float32)  # an empty table
     st = CorrectionState(task_goal=(0.45, 0.45))
     st.apply(directive)
-    maps = st.composed_maps(free, goal_map(directive, free, ALGO, robot=(gr + 0.5, 20.5)))
+    maps = st.composed_maps(collision, goal_map(directive, collision, ALGO, robot=(gr + 0.5, 20.5)))
     centre = pm.to_world(np.array([[gc + 0.5, gr + 0.5]]))[0]
     grid = torch.from_numpy(maps[None])
 
