@@ -231,12 +231,12 @@ def main(argv: list[str] | None = None) -> int:
                 log.info(
                     "store %s: %d corrections back in %d envs", journal.path, sum(restored.values()), len(restored)
                 )
-            for name, depth, lossless, check in (
-                ("state", 1, False, protocol.EnvState),
-                ("observation", cfg.observation_queue, False, protocol.Observation),
-                ("lcost", cfg.lcost_queue, True, None),
+            for name, depth, lossless in (
+                ("state", 1, False),
+                ("observation", cfg.observation_queue, False),
+                ("lcost", cfg.lcost_queue, True),
             ):
-                svc.subscribe(name, depth=depth, lossless=lossless, envs=envs, check=check)  # its own envs' keys only
+                svc.subscribe(name, depth=depth, lossless=lossless, envs=envs)  # its own envs' keys only
             for name in ("goal", "clear", "remove", "status", "costmap"):
                 svc.serve(name)
             try:

@@ -141,8 +141,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         core = InferenceCore(predictor, cfg)
         with runtime.Service("inference", cfg.instance, zc, log) as svc:
-            svc.subscribe("observation", depth=cfg.observation_queue, check=protocol.Observation)
-            svc.subscribe("state", depth=1, check=protocol.EnvState)
+            svc.subscribe("observation", depth=cfg.observation_queue)
+            svc.subscribe("state", depth=1)
             svc.serve("correct")
             service = InferenceService(svc, core, cfg)
             service.fetch(list(range(5)))  # whatever perception already has (wildcard)

@@ -76,8 +76,8 @@ def main(argv: list[str] | None = None) -> int:
         runtime.log_config(log, zenoh=zc, perception=cfg)
         core = PerceptionCore(cfg, load(FrankaConfig, "franka") if cfg.arm == "franka" else None)
         with runtime.Service("perception", cfg.instance, zc, log) as svc:
-            svc.subscribe("camera", depth=cfg.camera_queue, envs=mine, check=protocol.CameraFrame)
-            svc.subscribe("state", depth=1, envs=mine, check=protocol.EnvState)
+            svc.subscribe("camera", depth=cfg.camera_queue, envs=mine)
+            svc.subscribe("state", depth=1, envs=mine)
             svc.serve("latest")
             svc.announce()
             try:  # frames now rather than at the simulator's next camera step

@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
         core = SimCore(sim_world(cfg, world_cfg, franka_cfg), cfg, world_cfg)
         rate = cfg.rate_hz or 1.0 / world_cfg.dt
         with runtime.Service("sim", cfg.instance, zc, log) as svc:
-            svc.subscribe("cmd", depth=1, envs=core.env_ids, check=protocol.Command)
+            svc.subscribe("cmd", depth=1, envs=core.env_ids)
             for name in ("scene", "reset", "capture"):
                 svc.serve(name)
             for e in core.env_ids:

@@ -137,7 +137,8 @@ def geodesic_goal_cost(
     # the goal between pixel centres: r corrected by the straight-line difference from the cell to the soft
     # minimum of C (or to the moved goal), so the planner settles there, not on a cell centre
     sub = moved if moved is not None else soft_minimum(cost, on & free, goal)
-    r = r - np.hypot(rr - goal[0], cc - goal[1]) + np.hypot(rr - sub[0], cc - sub[1])
+    straight = np.hypot(rr - sub[0], cc - sub[1])
+    r = r - np.hypot(rr - goal[0], cc - goal[1]) + straight
     scale = np.hypot(h, w)
     if robot is not None:  # a way round longer than the diagonal would flatten C to 1 at the robot: no pull
         at = r[_cell_in(robot, cost.shape)]
@@ -145,7 +146,6 @@ def geodesic_goal_cost(
     # where Algorithm 1 hands back (C under eps: r under eps^2 x scale) a robot has arrived from whatever side:
     # there r is the straight line to the goal, so one beside the corridor's end is not held off by its steps;
     # only where a free way about that short exists (r within off_factor of it), never across a wall
-    straight = np.hypot(rr - sub[0], cc - sub[1])
     beside = (straight < fallback.eps**2 * scale) & (r <= off_factor * (straight + 1.0))
     r = np.where(beside, np.minimum(r, straight), r)
     out = np.sqrt(np.clip(r / scale, 0.0, 1.0))

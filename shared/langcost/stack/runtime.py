@@ -106,9 +106,8 @@ class Inbox:
         """A subscriber callback keeping the last ``depth`` samples per key; ``lossless``: overflow is an error.
 
         ``check``: a sample pushed out unhandled by a newer one is still decoded as this type, so malformed
-        input is reported even when the worker only ever sees the latest sample. Every stream that keeps only
-        its latest samples passes one: a decode is cheap next to handling the message, and without it junk
-        followed by a good sample would vanish uncounted.
+        input is reported even when the worker only ever sees the latest sample: a decode is cheap next to
+        handling the message, and without it junk followed by a good sample would vanish uncounted.
         """
 
         def cb(sample: Any) -> None:
@@ -242,19 +241,14 @@ class Service:
         self._tokens.clear()
 
     # ---- wiring -----------------------------------------------------------
-    def subscribe(
-        self,
-        name: str,
-        depth: int = 1,
-        lossless: bool = False,
-        envs: list[int] | None = None,
-        check: type[protocol.Message] | None = None,
-    ) -> None:
+    def subscribe(self, name: str, depth: int = 1, lossless: bool = False, envs: list[int] | None = None) -> None:
         """Samples of ``name`` into the inbox: every env's, or (``envs``) only those of a shard's own envs.
 
         A shard subscribes to its envs' keys one by one, so the router never sends it another shard's data.
-        ``check``: see ``Inbox.sample_callback``.
+        A sample pushed out unhandled is checked as the key's message type (``protocol.KEY_MESSAGES``; see
+        ``Inbox.sample_callback``); a lossless stream reports the overflow itself.
         """
+        check = None if lossless else protocol.KEY_MESSAGES[name][0]
         cb = self.inbox.sample_callback(name, depth, lossless, check)
         keys = [protocol.pattern(name)] if envs is None else [protocol.key(name, env=e) for e in envs]
         for k in keys:
