@@ -538,3 +538,37 @@ def test_a_robot_beside_the_end_of_the_corridor_has_arrived() -> None:
         assert cost_at(dx, dy) - st.directive_floor < ALGO.eps, (dx, dy)
     assert cost_at(0.0, -0.012) - st.directive_floor > ALGO.eps  # 12 mm below: not there yet
     assert st.update(cost_at(0.0, -0.004)) and st.task_active
+
+
+def test_narrow_cells_are_slits_not_the_edges_of_open_space() -> None:
+    from langcost.planner.correction import narrow_cells
+
+    free = np.ones((12, 12), bool)
+    free[1:6, 3:9] = False  # a block one cell below the table's top edge: row 0 above it is a one-cell slit
+    free[9:12, 5] = False  # a wall from the bottom edge, three cells short of the block
+    narrow = narrow_cells(free)
+    assert narrow[0, 3:9].all()  # the slit between the block and the edge
+    assert not narrow[6:9, :].any()  # open space beside the block and over the wall
+    assert not narrow[10, 0:5].any() and not narrow[10, 6:].any()  # both sides of the wall: open
+    assert not narrow[~free].any()
+    free[8, 5] = False  # the wall a cell taller: the gap over it is two cells, a slit too
+    assert narrow_cells(free)[6:8, 5].all()
+
+
+def test_the_way_round_keeps_off_a_slit_the_planner_cannot_thread() -> None:
+    """A block whose short way round is a one-cell slit along the table's edge and whose long one is open."""
+    from langcost.planner.correction import geodesic_goal_cost
+
+    free = np.ones((40, 40), bool)
+    free[1:30, 10:30] = False  # a block reaching to one cell under the top edge, open below
+    position = np.ones((40, 40), np.float32)
+    position[5, 34] = 0.0  # the goal: right of the block, near the top
+    directive = LanguageCost("g", "go right of it", position, np.ones_like(position), np.ones_like(position))
+    coll = (~free).astype(np.float32)
+    robot = (5.0, 5.0)  # left of the block, near the top: the slit is the short way
+    alike = geodesic_goal_cost(directive, coll, 5.0, Algorithm1Config(goal_geodesic_narrow_factor=1.0), robot)
+    slit = geodesic_goal_cost(directive, coll, 5.0, Algorithm1Config(), robot)
+    # counted alike, the cost falls up toward the slit; with the slit charged, it falls down toward the open side
+    assert alike[1, 5] < alike[10, 5]
+    assert slit[10, 5] < slit[1, 5]
+    assert np.unravel_index(int(np.argmin(slit)), slit.shape) == (5, 34)

@@ -167,6 +167,11 @@ class Algorithm1Config:
     # mask costing this many times one on it (planner/correction.py, geodesic_goal_cost). A predicted C
     # can hold a local minimum where its band hugs an object's corner; this one cannot. 0: C as predicted.
     goal_geodesic_off_factor: float = 5.0
+    # A step through a passage narrower than three cells (free cells no fully free 3 x 3 window covers, the
+    # table's edge counting as a wall) costs this many times more in that path: the planner's bilinear
+    # collision lookup charges almost every state in such a slit, so its samples do not thread one, and a
+    # path through it holds the robot at the slit's mouth. 1: passages all cost alike.
+    goal_geodesic_narrow_factor: float = 5.0
 
     def __post_init__(self) -> None:
         _check(0 < self.eps < 1, "eps", "must be in (0, 1)")
@@ -176,6 +181,7 @@ class Algorithm1Config:
             "goal_geodesic_off_factor",
             "must be 0 (off) or >= 1",
         )
+        _check(self.goal_geodesic_narrow_factor >= 1, "goal_geodesic_narrow_factor", "must be >= 1")
         _check(0 < self.mask_low <= self.mask_high < 1, "mask_low", "need 0 < mask_low <= mask_high < 1")
         _check(0.5 < self.constraint_mask_fraction <= 1, "constraint_mask_fraction", "must be in (0.5, 1]")
 

@@ -101,7 +101,7 @@ def geodesic_goal_cost(
     directive: LanguageCost,
     collision: np.ndarray,
     off_factor: float,
-    fallback: Algorithm1Config | None = None,
+    cfg: Algorithm1Config | None = None,
     robot: tuple[float, float] | None = None,
     centres: np.ndarray | None = None,
     past_px: float = 0.0,
@@ -113,27 +113,30 @@ def geodesic_goal_cost(
     short of the goal, where the planner stops. Here the goal is a soft minimum of C on the mask
     (:func:`soft_minimum`), r the shortest 8-connected distance to it through free cells, a step costing
     ``off_factor`` times more off the mask than on it (:func:`grid_distances`), and the result has no
-    minimum but the goal. States with no way to it cost 1. Within the distance at which Algorithm 1 hands
-    back (``fallback.eps``) r is the straight line to the goal. An empty mask or a table with no free cell
-    falls back to the mask reading of ``fallback``.
+    minimum but the goal. States with no way to it cost 1. A step through a slit narrower than three cells
+    costs ``cfg.goal_geodesic_narrow_factor`` times more (:func:`narrow_cells`), so the way round keeps to
+    passages the planner's samples get through. Within the distance at which Algorithm 1 hands back
+    (``cfg.eps``) r is the straight line to the goal. An empty mask or a table with no free cell falls back
+    to the mask reading of ``cfg``.
 
     ``robot`` is the robot's (row, col) in this map's pixels when known: a goal the robot has no way to
     through free cells then moves to one it has (:func:`reachable_goal`), since a goal it cannot reach
     leaves it no pull at all. ``centres`` (the perceived objects' (row, col)) and ``past_px`` place a goal
     drawn on a blocked cell (:func:`outward_goal`).
     """
-    fallback = fallback or Algorithm1Config()
+    cfg = cfg or Algorithm1Config()
     cost, on = directive.position, directive.mask > 0.5
     h, w = cost.shape
     if collision.shape != cost.shape:
         collision = cv2.resize(collision.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
     free = collision < 0.5
     if not on.any() or not free.any():
-        return directive.masked_cost(fallback)
+        return directive.masked_cost(cfg)
     rr, cc = np.mgrid[0:h, 0:w]
     drawn = np.unravel_index(int(np.argmin(np.where(on, cost, np.inf))), cost.shape)
     goal, moved = reachable_goal(free, on, (int(drawn[0]), int(drawn[1])), robot, centres, past_px)
-    r = grid_distances(free, np.where(on, 1.0, off_factor), goal)
+    factor = np.where(on, 1.0, off_factor) * np.where(narrow_cells(free), cfg.goal_geodesic_narrow_factor, 1.0)
+    r = grid_distances(free, factor, goal)
     # the goal between pixel centres: r corrected by the straight-line difference from the cell to the soft
     # minimum of C (or to the moved goal), so the planner settles there, not on a cell centre
     sub = moved if moved is not None else soft_minimum(cost, on & free, goal)
@@ -146,11 +149,26 @@ def geodesic_goal_cost(
     # where Algorithm 1 hands back (C under eps: r under eps^2 x scale) a robot has arrived from whatever side:
     # there r is the straight line to the goal, so one beside the corridor's end is not held off by its steps;
     # only where a free way about that short exists (r within off_factor of it), never across a wall
-    beside = (straight < fallback.eps**2 * scale) & (r <= off_factor * (straight + 1.0))
+    beside = (straight < cfg.eps**2 * scale) & (r <= off_factor * (straight + 1.0))
     r = np.where(beside, np.minimum(r, straight), r)
     out = np.sqrt(np.clip(r / scale, 0.0, 1.0))
     out[~np.isfinite(r)] = 1.0
     return out.astype(np.float32)
+
+
+def narrow_cells(free: np.ndarray) -> np.ndarray:
+    """(H, W) bool: free cells in a passage under three cells wide, the ones no fully free 3 x 3 window covers.
+
+    Beyond the map counts as blocked: the planner's workspace ends at the table's edge.
+    """
+    kernel = np.ones((3, 3), np.uint8)
+    opened = cv2.dilate(
+        cv2.erode(free.astype(np.uint8), kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0),
+        kernel,
+        borderType=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
+    return free & (opened == 0)
 
 
 def reachable_goal(
