@@ -511,6 +511,36 @@ def test_a_goal_the_arm_regions_wall_off_from_the_start_drops_the_task() -> None
     assert fit.task_goal(scene, inside, (goal.x, goal.y), "mustard") == moved
 
 
+def test_a_goal_reached_only_through_a_slit_along_the_table_edge_drops_the_task() -> None:
+    """The cracker box's and the mustard's arm regions join into a wall across the table but for one pixel under
+    its far edge; the hand fits right of the box, but no way to it is wider than the map's own error."""
+    import cv2
+
+    from langcost.franka.fit import ArmFit
+
+    fit = ArmFit(FCFG, WCFG)
+    scene = Scene.from_dict(
+        {
+            "seed": 1700062,
+            "objects": [
+                {"key": "cheezit", "x": 0.356907641587362, "y": 0.3178881875301796, "yaw_deg": 90},
+                {"key": "mustard", "x": 0.34483630490301564, "y": 0.08101276888846196, "yaw_deg": 180},
+            ],
+            "starts": [[0.27630781909824176, 0.3460241181556898]],
+            "size_m": 0.5,
+        }
+    )
+    start = (0.27630781909824176, 0.3460241181556898)
+    goal = next(g for g in scene.edge_goals() if g.object == "cheezit" and g.type == "right_of")
+    moved = fit.goal(scene, (goal.x, goal.y), "cheezit")
+    assert moved is not None and fit.fits(scene, moved) and fit.fits(scene, start)
+    free = (fit.blocked(scene) < 0.5).astype(np.uint8)
+    labels = cv2.connectedComponents(free, connectivity=8)[1]
+    assert labels[fit._cell(scene, start)] == labels[fit._cell(scene, moved)]  # the free cells do join: the slit
+    assert not fit.connected(scene, start, moved)
+    assert fit.task_goal(scene, start, (goal.x, goal.y), "cheezit") is None
+
+
 def test_the_oracle_routes_where_the_arm_can_be_in_the_franka_world() -> None:
     """Ground truth in the arm's world is the way the hand can take: the point robot's shortest path to the
     right of the bleach runs through where the arm cannot be, the arm's goes round it."""

@@ -7,7 +7,9 @@ until the arm fits there (by the measured cross-section below the object's top,
 :mod:`langcost.franka.footprint`) and then the 2-D goal offset further, so it lies as far off the arm's edge
 as a 2-D goal lies off the footprint; the success radius stays the paper's. A start, or a goal with no object,
 where the arm does not fit, a goal that would leave the table, or one the arm's blocked regions wall off from
-the start (no way to it for the hand), drops the task. The fit is judged on the
+the start (no way to it for the hand wider than a slit, :func:`~langcost.planner.correction.narrow_cells`: a
+way that is one or two pixels of the map wide is within the map's own error of closed, and the camera's map
+often closes it), drops the task. The fit is judged on the
 scene's true geometry (its rendered height, then the arm posed there in the simulator), which the planner
 never sees.
 """
@@ -140,14 +142,26 @@ class ArmFit:
         return fitted if fitted is not None and self.connected(scene, start, fitted) else None
 
     def connected(self, scene: Scene, a: tuple[float, float], b: tuple[float, float]) -> bool:
-        """The hand can move from ``a`` to ``b`` without entering the arm's blocked map (8-connected free cells)."""
+        """The hand can move from ``a`` to ``b`` without entering the arm's blocked map or a slit in it.
+
+        The regions are the 8-connected free cells that are not in a slit; ``a`` or ``b`` standing in one (a notch
+        of a region's edge) belongs to the regions of its neighbours.
+        """
+        from langcost.planner.correction import narrow_cells
+
         key = self._key(scene)
         if key not in self._regions:
             free = ~(self.blocked(scene) > 0.5)
-            self._regions[key] = cv2.connectedComponents(free.astype(np.uint8), connectivity=8)[1]
+            wide = free & ~narrow_cells(free)
+            self._regions[key] = cv2.connectedComponents(wide.astype(np.uint8), connectivity=8)[1]
         labels = self._regions[key]
-        la, lb = labels[self._cell(scene, a)], labels[self._cell(scene, b)]
-        return bool(la) and la == lb
+
+        def regions(xy: tuple[float, float]) -> set[int]:
+            r, c = self._cell(scene, xy)
+            near = labels[max(r - 1, 0) : r + 2, max(c - 1, 0) : c + 2]
+            return set(near[near > 0].tolist()) if not labels[r, c] else {int(labels[r, c])}
+
+        return bool(regions(a) & regions(b))
 
     def tasks(self, tasks: list[T]) -> tuple[list[T], int]:
         """The tasks the arm can do, goals moved where it fits; and how many were dropped."""
