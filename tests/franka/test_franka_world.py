@@ -375,13 +375,13 @@ def test_goals_move_out_until_the_arm_fits_and_the_radius_stays() -> None:
 
 
 def test_a_start_the_arm_map_calls_free_but_where_the_posed_hand_is_in_an_object_is_not_a_start() -> None:
-    """The cross-section map is a pixel coarse: scene 300112's fourth start is free on it, yet the hand posed
+    """The cross-section map is a pixel coarse: scene 300366's sixth start is free on it, yet the hand posed
     there is inside an object. Every start the fit accepts is clear of every body with the arm really posed."""
     from langcost.franka.fit import ArmFit
 
     fit = ArmFit(FrankaConfig(), WorldConfig())
-    scene = generate_scene(300112)
-    start = scene.starts[3]
+    scene = generate_scene(300366)
+    start = scene.starts[5]
     mask = fit.blocked(scene)
     col, row = PixelMap(scene.config.size_m, mask.shape[0]).to_pixel(np.array([start]))[0]
     assert mask[int(row), int(col)] == 0  # free on the map
@@ -512,31 +512,21 @@ def test_a_goal_the_arm_regions_wall_off_from_the_start_drops_the_task() -> None
 
 
 def test_a_goal_reached_only_through_a_slit_along_the_table_edge_drops_the_task() -> None:
-    """The cracker box's and the mustard's arm regions join into a wall across the table but for one pixel under
-    its far edge; the hand fits right of the box, but no way to it is wider than the map's own error."""
+    """Left of the cracker box the arm's region leaves a sliver two pixels wide along the table's left edge; the
+    hand fits in it, and its free cells join the open table, but no way to it is wider than the map's error."""
     import cv2
 
     from langcost.franka.fit import ArmFit
 
     fit = ArmFit(FCFG, WCFG)
-    scene = Scene.from_dict(
-        {
-            "seed": 1700062,
-            "objects": [
-                {"key": "cheezit", "x": 0.356907641587362, "y": 0.3178881875301796, "yaw_deg": 90},
-                {"key": "mustard", "x": 0.34483630490301564, "y": 0.08101276888846196, "yaw_deg": 180},
-            ],
-            "starts": [[0.27630781909824176, 0.3460241181556898]],
-            "size_m": 0.5,
-        }
-    )
-    start = (0.27630781909824176, 0.3460241181556898)
-    goal = next(g for g in scene.edge_goals() if g.object == "cheezit" and g.type == "right_of")
+    scene = generate_scene(1700054)
+    start = (0.397254442898899, 0.181903831109747)
+    goal = next(g for g in scene.edge_goals() if g.object == "cheezit" and g.type == "left_of")
     moved = fit.goal(scene, (goal.x, goal.y), "cheezit")
-    assert moved is not None and fit.fits(scene, moved) and fit.fits(scene, start)
+    assert moved is not None and moved[0] < 0.01 and fit.fits(scene, moved) and fit.fits(scene, start)
     free = (fit.blocked(scene) < 0.5).astype(np.uint8)
     labels = cv2.connectedComponents(free, connectivity=8)[1]
-    assert labels[fit._cell(scene, start)] == labels[fit._cell(scene, moved)]  # the free cells do join: the slit
+    assert labels[fit._cell(scene, start)] == labels[fit._cell(scene, moved)]  # the free cells do join
     assert not fit.connected(scene, start, moved)
     assert fit.task_goal(scene, start, (goal.x, goal.y), "cheezit") is None
 

@@ -10,8 +10,9 @@ where the arm does not fit, a goal that would leave the table, or one the arm's 
 the start (no way to it for the hand wider than a slit, :func:`~langcost.planner.correction.narrow_cells`: a
 way that is one or two pixels of the map wide is within the map's own error of closed, and the camera's map
 often closes it), drops the task. The fit is judged on the
-scene's true geometry (its rendered height, then the arm posed there in the simulator), which the planner
-never sees.
+simulator's own bodies: their height map from the top-down camera (the bodies' shapes differ from the 2-D
+render's drawing of the same objects by a pixel at their edges, and the arm meets the bodies), then the arm
+posed there; the planner never sees any of it but through perception.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import cv2
 import numpy as np
 
 from langcost.config import FrankaConfig, WorldConfig
-from langcost.world.render import PixelMap, render_frame
+from langcost.world.render import PixelMap
 from langcost.world.scene import Goal, Scene
 
 if TYPE_CHECKING:
@@ -49,9 +50,7 @@ class ArmFit:
         self._sim: FrankaWorld | None = None  # a one-env world to measure in, made when first needed
 
     def _height(self, scene: Scene) -> np.ndarray:
-        """The table's true height map: the 2-D render, or the pybullet scene's where poses turn or clutter stands."""
-        if not (self.franka.unseen_poses or self.franka.clutter):
-            return render_frame(scene, self.world.image_px).height
+        """The table's height map as the simulator's bodies make it (the top-down camera, arm hidden)."""
         return self._world(scene).frame(0).height
 
     @staticmethod
