@@ -361,7 +361,8 @@ def test_a_goal_drawn_inside_a_blocked_region_moves_out_on_the_same_side() -> No
 
 def test_a_goal_drawn_where_the_arm_cannot_be_moves_out_from_the_object_and_past_the_edge() -> None:
     """The arm's blocked region round an object is lopsided (here it runs to the map's top edge, as the links
-    reaching over a box do); the way out is the one from the object's own centre, as a task's goal moves."""
+    reaching over a box do); the way out is the one from the object's own centre, as a task's goal moves, and
+    on the object's own axis line, where the language places every goal beside an object."""
     from langcost.planner.correction import geodesic_goal_cost, outward_goal
 
     free = np.ones((48, 48), bool)
@@ -371,24 +372,24 @@ def test_a_goal_drawn_where_the_arm_cannot_be_moves_out_from_the_object_and_past
     blind = outward_goal(free, drawn)  # from the region's centre (row 14.5): down too, but only by chance
     seen = outward_goal(free, drawn, centre)
     assert seen is not None and blind is not None
-    assert int(round(seen[0])) == 30 and abs(seen[1] - 24.1) < 0.5  # straight down, out of the region's bottom
+    assert blind[1] == pytest.approx(24.0)  # no object seen: straight out, parallel to the axis
+    assert int(round(seen[0])) == 30 and seen[1] == pytest.approx(23.5)  # out of the region's bottom, on the box's axis
     past = outward_goal(free, drawn, centre, past_px=1.25)
     assert past is not None and past[0] == pytest.approx(seen[0] + 1.25, abs=0.05)
     # a goal drawn below and left of the box, nearer its left side: the region's centre (far above) sends it out
-    # through the bottom, the box's own centre out through the left side
+    # through the bottom, the box's own centre out through the left side, level with the box
     blind_left, left = outward_goal(free, (26, 17)), outward_goal(free, (26, 17), centre)
     assert blind_left is not None and left is not None
     assert int(round(blind_left[0])) == 30 and int(round(blind_left[1])) == 17
-    assert int(round(left[0])) == 26 and int(round(left[1])) == 13
-    # a pixel and a half off the box's centre line: straight out along the table's axis, not aslant across the
-    # region (a ray from the centre would drift a pixel and more over these four rows)
+    assert left[0] == pytest.approx(21.0) and int(round(left[1])) == 13
+    # a pixel and a half off the box's centre line: out on the line, not parallel to it a pixel and more aside
     off_line = outward_goal(free, (26, 25), centre)
-    assert off_line is not None and off_line[1] == pytest.approx(25.0) and int(round(off_line[0])) == 30
+    assert off_line is not None and off_line[1] == pytest.approx(23.5) and int(round(off_line[0])) == 30
     position = np.ones((48, 48), np.float32)
     position[drawn] = 0.0
     directive = LanguageCost("g", "go below it", position, np.ones_like(position), np.ones_like(position))
     geo = geodesic_goal_cost(directive, (~free).astype(np.float32), 5.0, None, (40.0, 24.0), centre, 1.25)
-    assert np.unravel_index(int(np.argmin(geo)), geo.shape) in {(31, 24), (32, 24)}  # one offset past the edge
+    assert np.unravel_index(int(np.argmin(geo)), geo.shape) in {(31, 23), (31, 24), (32, 23), (32, 24)}
 
 
 def test_a_goal_the_robot_cannot_reach_moves_into_its_free_region_on_the_mask() -> None:

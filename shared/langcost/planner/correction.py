@@ -224,18 +224,21 @@ def outward_goal(
 
     The way out is the table axis nearest the direction from the centre of the perceived object nearest the cell
     (``centres``: (K, 2) rows and cols; without any, the centre of the blocked region holding the cell) to the
-    cell: every goal the language places beside an object lies along a table axis from it, so a goal drawn a
-    pixel off that line moves straight out rather than aslant. It runs to where it first enters a free cell,
-    then ``past_px`` further where that is free too: a goal lies as far off the edge of where the robot can be as
-    a goal beside an object lies off the object. None where the ray leaves the map first.
+    cell: every goal the language places beside an object lies along a table axis from its centre, so a goal
+    drawn off that line moves out on the line itself (a perceived object's; the blocked region's own centre is
+    not an object's, and from it the goal moves out parallel to the axis). It runs to where it first enters a
+    free cell, then ``past_px`` further where that is free too: a goal lies as far off the edge of where the robot
+    can be as a goal beside an object lies off the object. None where the ray leaves the map first.
     """
-    if centres is not None and len(centres):
+    start = np.asarray(cell, np.float64)
+    seen = centres is not None and len(centres) > 0
+    if seen:
         origin = centres[int(np.argmin(np.hypot(centres[:, 0] - cell[0], centres[:, 1] - cell[1])))]
     else:
         _, labels = cv2.connectedComponents((~free).astype(np.uint8), connectivity=8)
         rows, cols = np.nonzero(labels == labels[cell])
         origin = np.array([rows.mean(), cols.mean()])
-    d = np.asarray(cell, np.float64) - origin
+    d = start - origin
     if float(np.linalg.norm(d)) < 0.5:
         return None
     axis = int(abs(d[1]) > abs(d[0]))
@@ -245,8 +248,12 @@ def outward_goal(
         r, c = int(round(p[0])), int(round(p[1]))
         return bool(free[r, c]) if 0 <= r < free.shape[0] and 0 <= c < free.shape[1] else None
 
+    on_line = np.where(np.arange(2) == axis, start, origin)
+    if seen and free_at(on_line) is False:  # onto the object's own axis line, where that is inside the region too
+        start = on_line
+
     for k in np.arange(1, 8 * sum(free.shape)) * 0.25:
-        p = np.asarray(cell, np.float64) + k * d
+        p = start + k * d
         here = free_at(p)
         if here is None:
             return None
