@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 
 from langcost.config import FrankaConfig, WorldConfig
+from langcost.planner.correction import narrow_cells
 from langcost.world.render import PixelMap
 from langcost.world.scene import Goal, Scene
 
@@ -146,8 +147,6 @@ class ArmFit:
         The regions are the 8-connected free cells that are not in a slit; ``a`` or ``b`` standing in one (a notch
         of a region's edge) belongs to the regions of its neighbours.
         """
-        from langcost.planner.correction import narrow_cells
-
         key = self._key(scene)
         if key not in self._regions:
             free = ~(self.blocked(scene) > 0.5)
