@@ -45,7 +45,7 @@ def test_both_envs_are_live_and_observed_from_the_pybullet_camera(franka_stack: 
         obs = query(franka_stack.session(), protocol.key("latest", env=e), None, protocol.Observation, 5.0)[0]
         assert obs.scene_seed == e and obs.collision.any()
         # the mask comes from the camera's height channel, grown by the arm's cross-section below each object's top:
-        # it matches the arm map of the true geometry and covers every footprint taller than the fingertips
+        # it matches the fit's arm map of the simulator's bodies and covers every footprint taller than the fingertips
         scene = generate_scene(e)
         arm = ArmFit(world=WorldConfig(image_px=obs.px)).blocked(scene)
         assert _iou(obs.collision, arm) > 0.7, (e, int(obs.collision.sum()), int(arm.sum()))

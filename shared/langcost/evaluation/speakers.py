@@ -99,8 +99,9 @@ class OracleSpeaker:
         self._arm: ArmFit | None = None
 
     def use_world(self, kind: str, franka: FrankaConfig | None = None) -> None:
-        """Ground truth routes where the robot can be: round the footprints in 2-D, on the arm's map (from the
-        scene's true geometry) in the Franka world. It does not depend on the camera."""
+        """Ground truth routes where the robot can be: round the footprints in 2-D, on the arm's map of the
+        simulator's own bodies in the Franka world (:class:`~langcost.franka.fit.ArmFit`). It never reads
+        perception's output."""
         from langcost.franka.fit import ArmFit
 
         self._arm = ArmFit(franka, self.world) if kind == "franka" else None

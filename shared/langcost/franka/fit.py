@@ -60,7 +60,7 @@ class ArmFit:
         return scene.seed, scene.config.size_m, tuple((o.key, o.x, o.y, o.yaw_deg) for o in scene.objects)
 
     def blocked(self, scene: Scene) -> np.ndarray:
-        """(px, px) 1 where the hand cannot be, from the scene's true geometry (cached by what the scene holds)."""
+        """(px, px) 1 where the hand cannot be, from the simulator's bodies (cached by what the scene holds)."""
         key = self._key(scene)
         if key not in self._blocked:
             self._blocked[key] = self.footprint.blocked(self._height(scene))
