@@ -41,18 +41,11 @@ class ArmFit:
     """Where the arm fits in each scene (cached per scene)."""
 
     def __init__(self, franka: FrankaConfig | None = None, world: WorldConfig | None = None) -> None:
-        from langcost.franka.footprint import measure_footprint
-
         self.world = world or WorldConfig()
         self.franka = franka or FrankaConfig()
-        self.footprint = measure_footprint(self.franka, self.world)
         self._blocked: dict[tuple, np.ndarray] = {}
         self._regions: dict[tuple, np.ndarray] = {}  # the free regions' labels of each cached blocked map
         self._sim: FrankaWorld | None = None  # a one-env world to measure in, made when first needed
-
-    def _height(self, scene: Scene) -> np.ndarray:
-        """The table's height map as the simulator's bodies make it (the top-down camera, arm hidden)."""
-        return self._world(scene).frame(0).height
 
     @staticmethod
     def _key(scene: Scene) -> tuple:
@@ -60,10 +53,11 @@ class ArmFit:
         return scene.seed, scene.config.size_m, tuple((o.key, o.x, o.y, o.yaw_deg) for o in scene.objects)
 
     def blocked(self, scene: Scene) -> np.ndarray:
-        """(px, px) 1 where the hand cannot be, from the simulator's bodies (cached by what the scene holds)."""
+        """(px, px) 1 where the hand cannot be: the simulator's collision map of its bodies (the top-down camera's
+        height, arm hidden, grown by the arm's cross-section; cached by what the scene holds)."""
         key = self._key(scene)
         if key not in self._blocked:
-            self._blocked[key] = self.footprint.blocked(self._height(scene))
+            self._blocked[key] = self._world(scene).collision(0)
         return self._blocked[key]
 
     def _cell(self, scene: Scene, xy: tuple[float, float]) -> tuple[int, int]:
