@@ -83,6 +83,23 @@ def cmd_datagen(a: argparse.Namespace) -> int:
     from langcost.data.datagen import generate_dataset
     from langcost.language.templates import load_phrasings
 
+    if a.world == "franka":
+        from langcost.data.arm_datagen import generate_arm_dataset
+
+        summary = generate_arm_dataset(
+            Path(a.out),
+            a.envs,
+            a.starts,
+            a.seed,
+            px=a.px,
+            phrasings=load_phrasings(a.phrasings),
+            demos_per_position=a.demos_per_position,
+            contact=a.contact_positions,
+            progress=not a.quiet,
+        )
+        _print_result(summary, a.json, ["samples", "envs", "fingerprint", "seconds"])
+        print(f"wrote {a.out}/dataset.npz, samples.json, sheet.png", file=sys.stderr)
+        return 0
     summary = generate_dataset(
         Path(a.out),
         a.envs,
@@ -119,7 +136,7 @@ def cmd_train(a: argparse.Namespace) -> int:
         threads=a.threads,
         precision=a.precision,
     )
-    meta = train(a.data, a.out, mc, tc, resume=a.resume, progress=not a.quiet, limit_samples=a.limit)
+    meta = train(a.data, a.out, mc, tc, resume=a.resume, progress=not a.quiet, limit_samples=a.limit, init=a.init)
     out = {"checkpoint": a.out, "minutes": meta["minutes"], **meta["val_metrics"]}
     _print_result(out, a.json, list(out))
     return 0
@@ -361,6 +378,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="goal directives per stalled planner episode, each a demo "
         "from where the robot stalled along the A* route to its goal (0: demos from the starts only)",
     )
+    d.add_argument(
+        "--world",
+        default="2d",
+        choices=["2d", "franka"],
+        help="franka: no planner runs; the Franka camera's images and A* routes on the arm's map, goals where the "
+        "hand fits (a fine-tuning set, see `langcost train --init`)",
+    )
+    d.add_argument(
+        "--demos-per-position", type=int, default=4, help="with --world franka: goal directives per robot position"
+    )
+    d.add_argument(
+        "--contact-positions",
+        type=int,
+        default=6,
+        help="with --world franka: robot positions per scene beside an object, besides the starts",
+    )
     d.add_argument("--out", required=True, help="output directory")
     d.add_argument("--json", action="store_true", help="print the summary as JSON")
     d.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -394,6 +427,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_precision(t)
     t.add_argument("--limit", type=int, default=0, help="use only this many training samples (0: all)")
     t.add_argument("--resume", action="store_true", help="continue from OUT.state")
+    t.add_argument(
+        "--init",
+        default=None,
+        metavar="CHECKPOINT",
+        help="fine-tune this checkpoint (its architecture, text whitening and mask reading are kept)",
+    )
     t.add_argument("--json", action="store_true")
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_train)

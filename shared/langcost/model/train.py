@@ -24,7 +24,7 @@ import torch.nn.functional as F
 
 from langcost.config.model import ModelConfig, TrainConfig
 from langcost.encoders import make_encoder
-from langcost.model.checkpoint import save_checkpoint
+from langcost.model.checkpoint import load_checkpoint, save_checkpoint
 from langcost.model.data import LoadedDataset, load_dataset, make_batch
 from langcost.model.precision import autocast, resolve_precision
 from langcost.model.unet import LanguageCostModel
@@ -93,8 +93,14 @@ def train(
     resume: bool = False,
     progress: bool = True,
     limit_samples: int = 0,
+    init: str | Path | None = None,
 ) -> dict:
-    """Train and write a checkpoint to ``out`` (and ``out.state`` for resuming); returns metrics."""
+    """Train and write a checkpoint to ``out`` (and ``out.state`` for resuming); returns metrics.
+
+    ``init`` fine-tunes a checkpoint instead of starting from scratch: its configuration, weights and text
+    whitening are kept (``model_cfg``'s architecture fields are ignored), and so is its calibrated mask
+    reading, which the 2-D calibration cannot choose for another world's camera.
+    """
     from tqdm import tqdm
 
     tc = train_cfg or TrainConfig()
@@ -102,16 +108,31 @@ def train(
     torch.set_num_threads(tc.threads)
     precision = resolve_precision(tc.precision)
     mc = model_cfg or ModelConfig()
+    start_blob: dict | None = None
+    if init is not None:
+        start_model, start_blob = load_checkpoint(init)
+        mc = start_model.cfg
     encoder = make_encoder(
         mc.encoder, mc.encoder_model, mc.encoder_pretrained, cache=Path(data_dir) / f"embeddings-{mc.encoder}.npz"
     )
     ds = load_dataset(data_dir, encoder)
-    mc = ModelConfig(**{**asdict(mc), "px": ds.px, "text_dim": encoder.text_dim, "image_dim": encoder.image_dim})
-    model = LanguageCostModel(mc)
     train_idx = ds.indices("train")
-    texts = sorted({ds.records[i]["text"] for i in train_idx})
-    if len(texts) > 1:
-        model.fit_text_whitening(torch.from_numpy(encoder.encode_text(texts)))
+    if start_blob is not None:
+        want = start_blob["meta"].get("encoder_id")
+        if want and want != encoder.id:
+            raise ValueError(f"{init}: trained with encoder {want!r}, not {encoder.id!r}")
+        if (mc.px, mc.text_dim, mc.image_dim) != (ds.px, encoder.text_dim, encoder.image_dim):
+            raise ValueError(
+                f"{init}: a {mc.px}-px model on {mc.text_dim}/{mc.image_dim}-d embeddings cannot be fine-tuned on "
+                f"{ds.px}-px data with {encoder.text_dim}/{encoder.image_dim}-d embeddings"
+            )
+        model = start_model.train()
+    else:
+        mc = ModelConfig(**{**asdict(mc), "px": ds.px, "text_dim": encoder.text_dim, "image_dim": encoder.image_dim})
+        model = LanguageCostModel(mc)
+        texts = sorted({ds.records[i]["text"] for i in train_idx})
+        if len(texts) > 1:
+            model.fit_text_whitening(torch.from_numpy(encoder.encode_text(texts)))
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     val_idx = ds.indices("val")
     if limit_samples:
@@ -186,5 +207,14 @@ def train(
         "stopped_early": stopped_early,
         "path_mask_offset_px": 0.0,  # its demo masks lie on their paths (see CostPredictor.map_offset_px)
     }
+    if start_blob is not None:
+        start_meta = start_blob.get("meta", {})
+        meta["fine_tuned_from"] = {
+            "checkpoint": str(init),
+            "data_fingerprint": start_meta.get("data_fingerprint"),
+            "train_samples": start_meta.get("train_samples"),
+        }
+        if "mask_reading" in start_meta:
+            meta["mask_reading"] = start_meta["mask_reading"]
     save_checkpoint(out, model, meta)
     return meta
