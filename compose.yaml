@@ -70,6 +70,7 @@ services:
     command: ["langcost", "inference"]
     environment:
       LC_ZENOH_CONNECT: "tcp/router:7447"
+      LC_INFERENCE_WORLD: "2d"  # "franka" when the sim runs LC_SIM_WORLD "franka": the model shipped for its camera
       LC_INFERENCE_THREADS: "1"  # 2 threads oversubscribe a 2-core machine shared with control and sim
       LC_INFERENCE_COST_PX: "128"
       LC_INFERENCE_BATCH_WINDOW_MS: "3"

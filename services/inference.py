@@ -26,7 +26,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="langcost inference", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument(
-        "--checkpoint", default=None, help="model checkpoint (LC_INFERENCE_CHECKPOINT; default: the shipped model)"
+        "--checkpoint",
+        default=None,
+        help="model checkpoint (LC_INFERENCE_CHECKPOINT; default: the model shipped for LC_INFERENCE_WORLD)",
     )
     p.add_argument(
         "--batch-window-ms", type=float, default=None, help="wait this long for requests to batch (default 3)"
@@ -132,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         from langcost.model.inference import CostPredictor
 
         t0 = time.perf_counter()
-        predictor = CostPredictor(cfg.checkpoint or None, device=cfg.device, precision=cfg.precision)
+        predictor = CostPredictor(cfg.checkpoint or None, device=cfg.device, precision=cfg.precision, world=cfg.world)
         log.info(
             "model loaded in %.1f s (image %d px, encoder %s)",
             time.perf_counter() - t0,

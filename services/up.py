@@ -255,6 +255,8 @@ def main(argv: list[str] | None = None) -> int:
         over = sim_over if s.name == "sim" else None
         if s.name == "perception" and a.world == "franka":  # the mask keeps the Panda's whole arm off objects
             over = {env_var("perception", "arm"): "franka"}
+        if s.name == "inference" and a.world is not None:  # the model shipped for that world's camera
+            over = {env_var("inference", "world"): a.world}
         if s.name == "viewer":
             over = {env_var("viewer", "port"): str(a.viewer_port)} if a.viewer_port is not None else {}
             if a.viewer_role == "viewer":

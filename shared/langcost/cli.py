@@ -192,10 +192,11 @@ def cmd_train_intent(a: argparse.Namespace) -> int:
     return 0
 
 
-def _predictor(path: str | None, precision: str = "auto", text_reading: str = "intent"):
+def _predictor(path: str | None, precision: str = "auto", text_reading: str = "intent", world: str = "2d"):
+    """The checkpoint at ``path``, or the model shipped for ``world``'s camera."""
     from langcost.model.inference import CostPredictor
 
-    return CostPredictor(path, precision=precision, text_reading=text_reading)
+    return CostPredictor(path, precision=precision, text_reading=text_reading, world=world)
 
 
 def cmd_eval(a: argparse.Namespace) -> int:
@@ -217,7 +218,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
         from langcost.language.templates import load_phrasings
 
         res = evaluate_goal_as_language(
-            _predictor(a.model, a.precision, a.text_reading),
+            _predictor(a.model, a.precision, a.text_reading, a.world),
             a.data,
             a.split,
             a.suite or "solvable",
@@ -238,7 +239,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
         from langcost.language.templates import load_phrasings
 
         res = evaluate_grounding(
-            _predictor(a.model, a.precision),
+            _predictor(a.model, a.precision, world=a.world),
             a.data,
             a.split,
             load_phrasings(a.phrasings),
@@ -340,7 +341,9 @@ def cmd_predict(a: argparse.Namespace) -> int:
     from langcost.figures import franka_strip_png, predict_png
 
     if a.world == "franka":
-        path, info = franka_strip_png(_predictor(a.model), a.seed, a.start, a.text, a.out, steps=a.steps)
+        path, info = franka_strip_png(
+            _predictor(a.model, world="franka"), a.seed, a.start, a.text, a.out, steps=a.steps
+        )
         kind = info["kind"]
     else:
         path, kind = predict_png(_predictor(a.model), a.seed, a.start, a.text, a.out)
@@ -400,7 +403,14 @@ def build_parser() -> argparse.ArgumentParser:
     d.set_defaults(func=cmd_datagen)
 
     t = sub.add_parser("train", help="train the language-cost model (C and M)")
-    t.add_argument("--data", required=True, help="dataset directory from `langcost datagen`")
+    t.add_argument(
+        "--data",
+        required=True,
+        nargs="+",
+        metavar="DIR[:N]",
+        help="dataset directory from `langcost datagen`; several mix, DIR:N drawing N training samples of DIR "
+        "(and a tenth as many validation ones)",
+    )
     t.add_argument("--out", required=True, help="checkpoint path (.pt); OUT.state is kept for --resume")
     t.add_argument(
         "--ablation", default="none", choices=["none", "no-language", "no-vision", "no-unet-encoder", "no-mask"]

@@ -13,9 +13,11 @@ import torch
 from langcost.config import WorldConfig
 from langcost.config.model import ModelConfig, TrainConfig
 from langcost.data.arm_datagen import generate_arm_dataset
+from langcost.encoders import make_encoder
 from langcost.evaluation.language_eval import SceneCamera
 from langcost.franka.fit import ArmFit
 from langcost.model.checkpoint import default_checkpoint, load_checkpoint, save_checkpoint
+from langcost.model.data import load_dataset, load_mixture, parse_source
 from langcost.model.train import train
 from langcost.model.unet import LanguageCostModel
 from langcost.rollout.planner_sweep import split_of_scenes
@@ -98,3 +100,19 @@ def test_fine_tuning_refuses_a_checkpoint_made_for_other_maps(arm_data: Path, tm
     )
     with pytest.raises(ValueError, match="32-px model"):
         train(arm_data, tmp_path / "ft.pt", train_cfg=TrainConfig(epochs=1), init=small, progress=False)
+
+
+def test_a_mixture_draws_each_sources_count_and_keeps_each_samples_scene(arm_data: Path, tiny_dataset: Path) -> None:
+    enc = make_encoder("minilm")
+    one = load_dataset(arm_data, enc)
+    mix = load_mixture([f"{arm_data}:3", str(arm_data)], enc, seed=0)
+    train, val = one.indices("train"), one.indices("val")
+    assert len(mix.indices("train")) == 3 + len(train)
+    assert len(mix.images) == 2 * len(one.images)
+    kept = np.sort(np.concatenate([train, val]))  # all of a source without a count: its train and val samples
+    assert np.array_equal(mix.scene_index[-len(kept) :], one.scene_index[kept] + len(one.images))
+    assert np.array_equal(mix.cost[-len(kept) :], one.cost[kept])
+    assert mix.summary["sources"] == [f"{arm_data}:3", str(arm_data)]
+    assert parse_source(f"{arm_data}:3") == (arm_data, 3) and parse_source(arm_data) == (arm_data, 0)
+    with pytest.raises(ValueError, match="map sizes"):
+        load_mixture([f"{arm_data}:3", f"{tiny_dataset}:3"], enc)

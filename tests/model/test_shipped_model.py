@@ -23,6 +23,9 @@ MIN_SUCCESS = 0.65
 # the same evaluation worded with phrasings/heldout.json (never trained or chosen on), read by the intent reader
 MIN_SUCCESS_HELDOUT = 0.65
 EPISODES = 40
+# the Franka model on the same scenes through the Franka world (tasks where the arm fits)
+MIN_SUCCESS_FRANKA = 0.6
+FRANKA_EPISODES = 10
 
 
 @pytest.fixture(scope="module")
@@ -39,6 +42,35 @@ def test_shipped_checkpoint_is_small_and_self_describing() -> None:
     meta = blob["meta"]
     assert meta["encoder_id"].startswith("minilm")
     assert meta["data_fingerprint"] and meta["val_metrics"]
+
+
+def test_the_franka_model_is_the_shipped_model_fine_tuned_for_the_arms_camera() -> None:
+    path = default_checkpoint("franka")
+    assert path.stat().st_size < 25 * 2**20
+    _, base = load_checkpoint(default_checkpoint())
+    _, arm = load_checkpoint(None, world="franka")
+    assert arm["model_config"] == base["model_config"]
+    assert arm["meta"]["fine_tuned_from"]["data_fingerprint"] == base["meta"]["data_fingerprint"]
+    assert arm["meta"]["mask_reading"] == base["meta"]["mask_reading"]  # calibrated in 2-D, kept
+    with pytest.raises(ValueError, match="no shipped model"):
+        default_checkpoint("mars")
+
+
+def test_the_shipped_speaker_takes_each_worlds_model_and_a_given_checkpoint_stays() -> None:
+    from langcost.config import WorldConfig
+    from langcost.evaluation.speakers import make_speaker
+
+    shipped = make_speaker(None, WorldConfig())
+    two_d = shipped.predictor
+    assert "fine_tuned_from" not in two_d.blob["meta"]
+    shipped.use_world("franka")
+    assert "fine_tuned_from" in shipped.predictor.blob["meta"]
+    shipped.use_world("2d")
+    assert shipped.predictor is two_d
+    given = make_speaker(str(default_checkpoint()), WorldConfig())
+    mine = given.predictor
+    given.use_world("franka")
+    assert given.predictor is mine
 
 
 @pytest.mark.slow
@@ -66,6 +98,24 @@ def test_shipped_model_goal_as_language_success_with_heldout_wording(fixed_eval_
     assert res["episodes"] == EPISODES
     print(f"shipped model, held-out phrasings: {res['success_rate']:.1%} of {EPISODES}")
     assert res["success_rate"] >= MIN_SUCCESS_HELDOUT, res["by_type"]
+
+
+@pytest.mark.slow
+@pytest.mark.franka
+def test_shipped_franka_model_goal_as_language_success(fixed_eval_data: Path) -> None:
+    res = evaluate_goal_as_language(
+        CostPredictor(world="franka"),
+        fixed_eval_data,
+        split="all",
+        suite="solvable",
+        seed=0,
+        max_episodes=FRANKA_EPISODES,
+        progress=False,
+        world_kind="franka",
+    )
+    assert res["episodes"] >= FRANKA_EPISODES // 2 and res["entered_object_rate"] == 0.0
+    print(f"shipped Franka model: {res['success_rate']:.1%} of {res['episodes']}")
+    assert res["success_rate"] >= MIN_SUCCESS_FRANKA, res["by_type"]
 
 
 def test_behind_is_drawn_as_the_edge_the_robot_means_where_the_object_is_seen() -> None:

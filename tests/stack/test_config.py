@@ -60,6 +60,7 @@ def test_configs_from_environment(monkeypatch: pytest.MonkeyPatch) -> None:
         (SimConfig, {"watchdog_ticks": 0}, "watchdog_ticks"),
         (SimConfig, {"instance": "a b"}, "instance"),
         (InferenceConfig, {"cost_px": 4}, "cost_px"),
+        (InferenceConfig, {"world": "mars"}, "world"),
         (ControlConfig, {"envs": "0-x"}, "envs"),
         (ControlConfig, {"lcost_queue": 0}, "lcost_queue"),
         (PerceptionConfig, {"height_threshold_m": 0.0}, "height_threshold_m"),

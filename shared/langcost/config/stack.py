@@ -137,7 +137,8 @@ class PerceptionConfig:
 
 @dataclass(frozen=True)
 class InferenceConfig:
-    checkpoint: str = ""  # model checkpoint (empty: the shipped langcost/weights/default.pt)
+    checkpoint: str = ""  # model checkpoint (empty: the one shipped for ``world``'s camera)
+    world: str = "2d"  # the sim's world: which shipped model an empty checkpoint means (langcost up --world sets it)
     device: str = "cpu"
     precision: str = "auto"  # "bf16" where the hardware has native bfloat16, else "fp32" (langcost.model.precision)
     threads: int = 1  # torch threads: more than the cores left beside control and sim oversubscribes OpenMP
@@ -151,6 +152,7 @@ class InferenceConfig:
 
     def __post_init__(self) -> None:
         _check(self.threads >= 1, "threads", "must be >= 1")
+        _check(self.world in WORLDS, "world", f"must be one of {WORLDS}")
         _check(self.precision in PRECISIONS, "precision", f"must be one of {PRECISIONS}")
         _check(16 <= self.cost_px <= 1024, "cost_px", "must be in [16, 1024]")
         _check(0 <= self.batch_window_ms <= 1000, "batch_window_ms", "must be in [0, 1000]")

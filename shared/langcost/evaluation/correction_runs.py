@@ -251,6 +251,6 @@ def model_info(speaker: object) -> dict:
         return {
             "model": str(p.blob.get("meta", {}).get("encoder_id")),
             "model_ablation": p.cfg.ablation,
-            "model_path": str(getattr(p, "path", "")),
+            "model_path": p.loaded_from,
         }
     return {"model": ORACLE, "model_ablation": None, "model_path": ""}

@@ -329,7 +329,7 @@ def evaluate_goal_as_language(
         "phrasings": phr.name,
         "model": str(predictor.blob.get("meta", {}).get("encoder_id")),
         "model_ablation": predictor.cfg.ablation,
-        "model_path": str(getattr(predictor, "path", "")),
+        "model_path": predictor.loaded_from,
         **summarise(rows),
         "text_reading": predictor.text_reading,
         "refused": sum(1 for r in rows if r.get("refused")),

@@ -723,6 +723,8 @@ class Report:
         ]
         flags = [*base, "--max-episodes", n] if n else base
         cmds, parts = [], []
+        if isinstance(speaker, speakers.ModelSpeaker):  # the shipped speaker has a model for this camera
+            predictor = speaker.predictor_for("franka")
         if predictor is not None:
             gal = evaluate_goal_as_language(
                 predictor,

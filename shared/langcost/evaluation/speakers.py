@@ -55,18 +55,30 @@ class ModelSpeaker:
     """The learned model: text, the current render and the robot position -> C, M (it never sees the true goal).
 
     The render is the 2-D world's or the Franka world's overhead camera (``use_world``), the same camera the
-    episodes run under, so the model sees what perception would hand it.
+    episodes run under, so the model sees what perception would hand it. A speaker made without a checkpoint
+    (``shipped``) also switches to the model shipped for that world's camera, as the stack's inference does.
     """
 
-    def __init__(self, predictor: CostPredictor, world: WorldConfig) -> None:
+    def __init__(self, predictor: CostPredictor, world: WorldConfig, shipped: bool = False) -> None:
         self.predictor = predictor
         self.world = world
         self.camera = SceneCamera("2d", world)
-        self.name = str(getattr(predictor, "path", "") or "shipped")
+        self.name = predictor.path or "shipped"
+        self.shipped = shipped
+        self._by_world: dict[str, CostPredictor] = {"2d": predictor}
+
+    def predictor_for(self, kind: str) -> CostPredictor:
+        """The model this speaker uses in world ``kind``: its own checkpoint, or the one shipped for that camera."""
+        if not self.shipped:
+            return self.predictor
+        if kind not in self._by_world:
+            self._by_world[kind] = CostPredictor(precision=self.predictor.precision, world=kind)
+        return self._by_world[kind]
 
     def use_world(self, kind: str, franka: FrankaConfig | None = None) -> None:
         self.camera.close()
         self.camera = SceneCamera(kind, self.world, franka)
+        self.predictor = self.predictor_for(kind)
 
     def render(self, scene: Scene) -> np.ndarray:
         return self.camera.rgb(scene)
@@ -139,7 +151,8 @@ class OracleSpeaker:
 
 
 def make_speaker(model: str | None, world: WorldConfig, precision: str = "auto") -> ModelSpeaker | OracleSpeaker:
-    """``oracle`` -> ground-truth maps; anything else -> the checkpoint at that path (None: the shipped one)."""
+    """``oracle`` -> ground-truth maps; anything else -> the checkpoint at that path (None: the shipped ones, each
+    world's own)."""
     if model == ORACLE:
         return OracleSpeaker(world)
-    return ModelSpeaker(CostPredictor(model, precision=precision), world)
+    return ModelSpeaker(CostPredictor(model, precision=precision), world, shipped=not model)

@@ -21,9 +21,15 @@ from langcost.model.unet import LanguageCostModel
 FORMAT = "langcost-checkpoint/1"
 
 
-def default_checkpoint() -> Path:
-    """The model shipped with the package."""
-    return Path(str(resources.files("langcost").joinpath("weights/default.pt")))
+# world -> the checkpoint shipped for its camera (franka.pt: default.pt fine-tuned on the Franka camera's scenes)
+SHIPPED = {"2d": "weights/default.pt", "franka": "weights/franka.pt"}
+
+
+def default_checkpoint(world: str = "2d") -> Path:
+    """The model shipped with the package for a world's camera."""
+    if world not in SHIPPED:
+        raise ValueError(f"world: {world!r} has no shipped model (one of {tuple(SHIPPED)})")
+    return Path(str(resources.files("langcost").joinpath(SHIPPED[world])))
 
 
 def save_checkpoint(
@@ -56,9 +62,11 @@ def _write(blob: dict, path: Path) -> Path:
     return path
 
 
-def load_checkpoint(path: str | Path | None = None, device: str = "cpu") -> tuple[LanguageCostModel, dict]:
-    """Load a checkpoint (default: the shipped model); returns the model in eval mode and the whole blob."""
-    path = Path(path) if path else default_checkpoint()
+def load_checkpoint(
+    path: str | Path | None = None, device: str = "cpu", world: str = "2d"
+) -> tuple[LanguageCostModel, dict]:
+    """Load a checkpoint (default: the model shipped for ``world``); returns the model in eval mode and the blob."""
+    path = Path(path) if path else default_checkpoint(world)
     if not path.exists():
         raise FileNotFoundError(f"checkpoint {path} does not exist")
     blob = torch.load(path, map_location=device, weights_only=False)

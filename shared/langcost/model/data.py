@@ -67,6 +67,62 @@ def load_dataset(data_dir: str | Path, encoder: CachedEncoder) -> LoadedDataset:
     )
 
 
+def parse_source(text: str | Path) -> tuple[Path, int]:
+    """``DIR`` or ``DIR:N``: a dataset directory and how many of its training samples to draw (0: all)."""
+    s = str(text)
+    head, sep, tail = s.rpartition(":")
+    if sep and tail.isdigit() and head:
+        return Path(head), int(tail)
+    return Path(s), 0
+
+
+def load_mixture(sources: list[str | Path], encoder: CachedEncoder, seed: int = 0) -> LoadedDataset:
+    """Several datasets as one (``DIR:N`` draws N training samples of DIR and a tenth as many validation ones).
+
+    One generator seeded ``seed`` draws every source in turn; each keeps its own scenes, so images are
+    concatenated and scene indices shifted. A single source without a count is :func:`load_dataset` itself.
+    """
+    parsed = [parse_source(s) for s in sources]
+    if len(parsed) == 1 and parsed[0][1] == 0:
+        return load_dataset(parsed[0][0], encoder)
+    rng = np.random.default_rng(seed)
+    parts: list[tuple[LoadedDataset, np.ndarray]] = []
+    for d, n in parsed:
+        ds = load_dataset(d, encoder)
+        train, val = ds.indices("train"), ds.indices("val")
+        if n:
+            train, val = rng.permutation(train)[:n], rng.permutation(val)[: max(n // 10, 1)]
+        parts.append((ds, np.sort(np.concatenate([train, val]))))
+    offsets = np.cumsum([0] + [len(ds.images) for ds, _ in parts[:-1]])
+    pxs = {ds.px for ds, _ in parts}
+    if len(pxs) != 1:
+        raise ValueError(f"datasets of different map sizes cannot be mixed: {sorted(pxs)} px")
+
+    def cat(name: str) -> np.ndarray:
+        return np.concatenate([getattr(ds, name)[keep] for ds, keep in parts])
+
+    return LoadedDataset(
+        images=np.concatenate([ds.images for ds, _ in parts]),
+        scene_index=np.concatenate(
+            [ds.scene_index[keep] + off for (ds, keep), off in zip(parts, offsets, strict=True)]
+        ),
+        robot_xy=cat("robot_xy"),
+        cost=cat("cost"),
+        mask=cat("mask"),
+        velocity=cat("velocity"),
+        everywhere=cat("everywhere"),
+        records=[ds.records[i] for ds, keep in parts for i in keep],
+        summary={
+            "size_m": parts[0][0].summary.get("size_m", 0.5),
+            "seed": [ds.summary.get("seed") for ds, _ in parts],
+            "fingerprint": "+".join(str(ds.summary.get("fingerprint")) for ds, _ in parts),
+            "sources": [f"{d}:{n}" if n else str(d) for d, n in parsed],
+        },
+        text_emb=cat("text_emb"),
+        image_emb=np.concatenate([ds.image_emb for ds, _ in parts]),
+    )
+
+
 def make_batch(ds: LoadedDataset, idx: np.ndarray) -> dict[str, torch.Tensor]:
     pm = PixelMap(float(ds.summary.get("size_m", 0.5)), ds.px)
     sc = ds.scene_index[idx]

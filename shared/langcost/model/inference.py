@@ -20,7 +20,7 @@ from langcost.config import Algorithm1Config
 from langcost.encoders import CachedEncoder, make_encoder
 from langcost.language.grounding import resolve
 from langcost.language.intent import Intent, IntentReader, load_intent
-from langcost.model.checkpoint import load_checkpoint
+from langcost.model.checkpoint import default_checkpoint, load_checkpoint
 from langcost.model.precision import autocast, resolve_precision
 from langcost.planner.correction import LanguageCost, MaskReading, classify_mask
 from langcost.world.render import PixelMap, robot_state_map
@@ -96,7 +96,8 @@ class CostPredictor:
 
     ``text_reading="intent"`` (the default) reads each text with the intent reader and conditions the cost
     network on the intent's canonical phrasing; ``"raw"`` gives the network the text itself, as it was
-    trained, and refuses nothing (for comparisons).
+    trained, and refuses nothing (for comparisons). Without a checkpoint it loads the model shipped for
+    ``world``'s camera.
     """
 
     def __init__(
@@ -108,8 +109,11 @@ class CostPredictor:
         precision: str = "auto",
         text_reading: str = "intent",
         intent_path: str | Path | None = None,
+        world: str = "2d",
     ) -> None:
-        self.model, self.blob = load_checkpoint(checkpoint, device)
+        self.model, self.blob = load_checkpoint(checkpoint, device, world)
+        self.path = str(checkpoint) if checkpoint else ""  # as given ("" for a shipped one)
+        self.loaded_from = str(checkpoint) if checkpoint else f"shipped {default_checkpoint(world).name}"
         self.cfg = self.model.cfg
         self.device = torch.device(device)
         self.precision = resolve_precision(precision, self.device)

@@ -25,7 +25,7 @@ import torch.nn.functional as F
 from langcost.config.model import ModelConfig, TrainConfig
 from langcost.encoders import make_encoder
 from langcost.model.checkpoint import load_checkpoint, save_checkpoint
-from langcost.model.data import LoadedDataset, load_dataset, make_batch
+from langcost.model.data import LoadedDataset, load_mixture, make_batch, parse_source
 from langcost.model.precision import autocast, resolve_precision
 from langcost.model.unet import LanguageCostModel
 
@@ -86,7 +86,7 @@ def validate(
 
 
 def train(
-    data_dir: str | Path,
+    data_dir: str | Path | list[str | Path],
     out: str | Path,
     model_cfg: ModelConfig | None = None,
     train_cfg: TrainConfig | None = None,
@@ -96,6 +96,8 @@ def train(
     init: str | Path | None = None,
 ) -> dict:
     """Train and write a checkpoint to ``out`` (and ``out.state`` for resuming); returns metrics.
+
+    ``data_dir`` is one dataset directory or several sources to mix (``DIR:N``, :func:`load_mixture`).
 
     ``init`` fine-tunes a checkpoint instead of starting from scratch: its configuration, weights and text
     whitening are kept (``model_cfg``'s architecture fields are ignored), and so is its calibrated mask
@@ -112,10 +114,10 @@ def train(
     if init is not None:
         start_model, start_blob = load_checkpoint(init)
         mc = start_model.cfg
-    encoder = make_encoder(
-        mc.encoder, mc.encoder_model, mc.encoder_pretrained, cache=Path(data_dir) / f"embeddings-{mc.encoder}.npz"
-    )
-    ds = load_dataset(data_dir, encoder)
+    sources = list(data_dir) if isinstance(data_dir, list | tuple) else [data_dir]
+    cache = parse_source(sources[0])[0] / f"embeddings-{mc.encoder}.npz"
+    encoder = make_encoder(mc.encoder, mc.encoder_model, mc.encoder_pretrained, cache=cache)
+    ds = load_mixture(sources, encoder, tc.seed)
     train_idx = ds.indices("train")
     if start_blob is not None:
         want = start_blob["meta"].get("encoder_id")
@@ -194,7 +196,7 @@ def train(
             break
     meta = {
         "encoder_id": encoder.id,
-        "data_dir": str(data_dir),
+        "data_dir": " ".join(str(s) for s in sources),
         "data_fingerprint": ds.summary.get("fingerprint"),
         "data_seed": ds.summary.get("seed"),
         "train_config": asdict(tc),

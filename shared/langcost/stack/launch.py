@@ -388,6 +388,8 @@ class LocalStack:
             env.update({"LC_SIM_ENVS": str(self.n_envs), "LC_SIM_WORLD": self.world})
         if name == "perception" and self.world == "franka":
             env["LC_PERCEPTION_ARM"] = "franka"
+        if name == "inference":  # the model shipped for the sim's camera
+            env["LC_INFERENCE_WORLD"] = self.world
         if name == "control":
             env["LC_CONTROL_ENVS"] = f"0-{self.n_envs - 1}"
             env["LC_PLANNER_FUSED"] = "1"  # as compose.yaml runs it
