@@ -17,3 +17,10 @@ def test_the_image_sets_it_too() -> None:
 
     dockerfile = (Path(__file__).resolve().parents[2] / "Dockerfile").read_text()
     assert "MALLOC_ARENA_MAX=2" in dockerfile
+
+
+def test_a_franka_stack_runs_the_model_shipped_for_its_camera(tmp_path) -> None:
+    franka = LocalStack(tmp_path, envs=2, world="franka")
+    assert franka._env("inference")["LC_INFERENCE_WORLD"] == "franka"
+    assert franka._env("perception")["LC_PERCEPTION_ARM"] == "franka"
+    assert LocalStack(tmp_path, envs=2)._env("inference")["LC_INFERENCE_WORLD"] == "2d"

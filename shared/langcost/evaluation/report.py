@@ -35,6 +35,8 @@ from langcost.instructions import CONSTRAINT_TYPES, report_groups
 from langcost.language.templates import load_phrasings
 from langcost.rollout.planner_sweep import SPLITS
 
+SHIPPED_LABEL = "shipped (langcost/weights/default.pt; the Franka section franka.pt)"
+
 # The paper's numbers (Sharma et al., RSS 2022)
 PAPER_TABLE1 = {
     "planner": (0.00, 0.94),
@@ -810,7 +812,7 @@ class Report:
             "# langcost evaluation report",
             "",
             f"Command: `langcost report {' '.join(shlex.quote(a) for a in argv)}`  ",
-            f"Data: `{self.data}`; model: `{self.cfg.model or 'shipped (langcost/weights/default.pt)'}`; "
+            f"Data: `{self.data}`; model: `{self.cfg.model or SHIPPED_LABEL}`; "
             f"seed {self.cfg.seed}; "
             f"split {self.cfg.split}; {'quick (small subsets)' if self.cfg.quick else 'full'}; total {total:.0f} s.",
             "",
