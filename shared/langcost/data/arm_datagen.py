@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -36,9 +37,12 @@ from langcost.rollout.planner_sweep import scene_seed, split_of_scenes
 from langcost.world.render import PixelMap
 from langcost.world.scene import Goal, Scene, generate_scene
 
+if TYPE_CHECKING:
+    from langcost.franka.fit import ArmFit
+
 
 def contact_positions(
-    fit, scene: Scene, n: int, rng: np.random.Generator, tries: int = 200
+    fit: ArmFit, scene: Scene, n: int, rng: np.random.Generator, tries: int = 200
 ) -> list[tuple[float, float]]:
     """Up to ``n`` places the hand fits at within two cells of the arm's blocked map (beside an object)."""
     blocked = fit.blocked(scene) > 0.5
