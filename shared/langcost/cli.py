@@ -5,8 +5,8 @@ Examples::
     langcost datagen --envs 100 --starts 10 --seed 0 --out data/default
     langcost train --data data/default --out runs/model.pt
     langcost datagen --world franka --envs 300 --seed 0 --out data/arm0   # the Franka camera's samples
-    langcost train --data data/arm0:10000 data/default:9000 --init shared/langcost/weights/default.pt \
-        --epochs 1 --lr 2e-4 --out runs/franka.pt                        # fine-tuned for that camera
+    langcost train --data data/arm0:10000 data/default:9000 --init shared/langcost/weights/default.pt
+        --epochs 1 --lr 2e-4 --out runs/franka.pt     # one command: fine-tuned for that camera
     langcost train-intent --out runs/intent.pt     # the text side: intent type and referent, refusals
     langcost eval --mode planner --envs 100 --starts 10 --seed 0 --json out/planner.json
     langcost eval --mode goal-as-language --suite solvable --split test --data data/default
