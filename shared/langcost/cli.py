@@ -83,36 +83,23 @@ def _print_result(obj: dict, as_json: bool, keys: list[str]) -> None:
 
 
 def cmd_datagen(a: argparse.Namespace) -> int:
+    from langcost.data.arm_datagen import generate_arm_dataset
     from langcost.data.datagen import generate_dataset
     from langcost.language.templates import load_phrasings
 
+    common = {"px": a.px, "phrasings": load_phrasings(a.phrasings), "progress": not a.quiet}
     if a.world == "franka":
-        from langcost.data.arm_datagen import generate_arm_dataset
-
         summary = generate_arm_dataset(
             Path(a.out),
             a.envs,
             a.starts,
             a.seed,
-            px=a.px,
-            phrasings=load_phrasings(a.phrasings),
             demos_per_position=a.demos_per_position,
             contact=a.contact_positions,
-            progress=not a.quiet,
+            **common,
         )
-        _print_result(summary, a.json, ["samples", "envs", "fingerprint", "seconds"])
-        print(f"wrote {a.out}/dataset.npz, samples.json, sheet.png", file=sys.stderr)
-        return 0
-    summary = generate_dataset(
-        Path(a.out),
-        a.envs,
-        a.starts,
-        a.seed,
-        px=a.px,
-        phrasings=load_phrasings(a.phrasings),
-        progress=not a.quiet,
-        stuck_demos=a.stuck_demos,
-    )
+    else:
+        summary = generate_dataset(Path(a.out), a.envs, a.starts, a.seed, stuck_demos=a.stuck_demos, **common)
     _print_result(summary, a.json, ["samples", "envs", "fingerprint", "seconds"])
     print(f"wrote {a.out}/dataset.npz, samples.json, sheet.png", file=sys.stderr)
     return 0

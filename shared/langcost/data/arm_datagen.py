@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from langcost.config import FrankaConfig, WorldConfig
-from langcost.data.datagen import DATASET_VERSION, dataset_fingerprint, write_sheet
+from langcost.data.datagen import DATASET_VERSION, Samples, write_sheet
 from langcost.data.targets import VELOCITY_NONE, constant_map, path_targets, stay_away_cost, velocity_code
 from langcost.instructions import VELOCITY_TYPES, of_family
 from langcost.language.templates import Phrasings, load_phrasings
@@ -100,32 +100,9 @@ def generate_arm_dataset(
     scenes = [generate_scene(scene_seed(seed, i), wcfg) for i in range(envs)]
     split = split_of_scenes(envs, seed)
 
-    records: list[dict] = []
-    costs: list[np.ndarray] = []
-    masks: list[np.ndarray] = []
-    vel: list[float] = []
-    full: list[bool] = []
-    robot: list[tuple[float, float]] = []
+    samples = Samples(phr, rng)
+    add = samples.add
     images: list[np.ndarray] = []
-
-    def add(meta: dict, type_: str, obj: str | None, c: np.ndarray, m: np.ndarray, v: float, source: str, xy) -> None:
-        ins = phr.make(type_, obj, rng)
-        records.append(
-            {
-                **meta,
-                "type": type_,
-                "object": obj,
-                "text": ins.text,
-                "template_id": ins.template_id,
-                "expression_id": ins.expression_id,
-                "source": source,
-            }
-        )
-        costs.append(np.round(c * 255).astype(np.uint8))
-        masks.append(m.astype(np.uint8))
-        vel.append(v)
-        full.append(source == "cmap")
-        robot.append((float(xy[0]), float(xy[1])))
 
     ones, zeros = constant_map(1.0, px), constant_map(0.0, px)
     unfit = 0
@@ -153,24 +130,10 @@ def generate_arm_dataset(
                 add(base, name, obj.key, stay_away_cost((obj.x, obj.y), pm), ones, VELOCITY_NONE, "cmap", st)
     camera.close()
 
-    out.mkdir(parents=True, exist_ok=True)
+    arrays, fingerprint = samples.write(out, np.stack(images))
     (out / "planner").mkdir(exist_ok=True)
     (out / "planner" / "scenes.json").write_text(json.dumps([s.to_dict() for s in scenes]))
     (out / "planner" / "split.json").write_text(json.dumps({str(k): v for k, v in split.items()}))
-    arrays = {
-        "images": np.stack(images),
-        "scene_index": np.array([r["scene_index"] for r in records], np.int32),
-        "robot_xy": np.array(robot, np.float32),
-        "cost": np.stack(costs),
-        "mask": np.stack(masks),
-        "velocity": np.array(vel, np.float32),
-        "cost_everywhere": np.array(full, bool),
-    }
-    np.savez_compressed(out / "dataset.npz", **arrays)
-    (out / "samples.json").write_text(json.dumps(records))
-    by_type: dict[str, int] = {}
-    for r in records:
-        by_type[r["type"]] = by_type.get(r["type"], 0) + 1
     summary = {
         "version": DATASET_VERSION,
         "world": "franka",
@@ -183,13 +146,10 @@ def generate_arm_dataset(
         "phrasings": phr.name,
         "demos_per_position": demos_per_position,
         "contact_positions": contact,
-        "samples": len(records),
-        "by_source": {src: sum(r["source"] == src for r in records) for src in ("route", "stuck", "cmap")},
-        "by_type": by_type,
-        "by_split": {s: sum(r["split"] == s for r in records) for s in ("train", "val", "test")},
-        "fingerprint": dataset_fingerprint(out),
+        **samples.counts(("route", "stuck", "cmap")),
+        "fingerprint": fingerprint,
         "seconds": time.time() - t0,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    write_sheet(out, arrays, records)
+    write_sheet(out, arrays, samples.records)
     return summary

@@ -51,6 +51,69 @@ from langcost.world.scene import Goal, Scene
 DATASET_VERSION = 2  # 2: demos from stalled positions, a split stable as scenes are added
 
 
+class Samples:
+    """The samples of a dataset as they are made: a record, C, M, velocity and robot position each."""
+
+    def __init__(self, phrasings: Phrasings, rng: np.random.Generator) -> None:
+        self.phrasings, self.rng = phrasings, rng
+        self.records: list[dict] = []
+        self.costs: list[np.ndarray] = []
+        self.masks: list[np.ndarray] = []
+        self.velocity: list[float] = []
+        self.everywhere: list[bool] = []
+        self.robot: list[tuple[float, float]] = []
+
+    def add(
+        self, meta: dict, type_: str, obj: str | None, c: np.ndarray, m: np.ndarray, v: float, source: str, xy
+    ) -> None:
+        """One sample, its text drawn from the phrasings for ``type_`` and ``obj``."""
+        ins = self.phrasings.make(type_, obj, self.rng)
+        self.records.append(
+            {
+                **meta,
+                "type": type_,
+                "object": obj,
+                "text": ins.text,
+                "template_id": ins.template_id,
+                "expression_id": ins.expression_id,
+                "source": source,
+            }
+        )
+        self.costs.append(np.round(c * 255).astype(np.uint8))
+        self.masks.append(m.astype(np.uint8))
+        self.velocity.append(v)
+        self.everywhere.append(source == "cmap")  # D_cmap costs are supervised over the whole map
+        self.robot.append((float(xy[0]), float(xy[1])))
+
+    def write(self, out: Path, images: np.ndarray) -> tuple[dict, str]:
+        """dataset.npz and samples.json in ``out`` (with one image per scene); returns the arrays and fingerprint."""
+        out.mkdir(parents=True, exist_ok=True)
+        arrays = {
+            "images": images,
+            "scene_index": np.array([r["scene_index"] for r in self.records], np.int32),
+            "robot_xy": np.array(self.robot, np.float32),
+            "cost": np.stack(self.costs),
+            "mask": np.stack(self.masks),
+            "velocity": np.array(self.velocity, np.float32),
+            "cost_everywhere": np.array(self.everywhere, bool),
+        }
+        np.savez_compressed(out / "dataset.npz", **arrays)
+        (out / "samples.json").write_text(json.dumps(self.records))
+        return arrays, dataset_fingerprint(out)
+
+    def counts(self, sources: tuple[str, ...]) -> dict:
+        """The summary's sample counts: all, by each of ``sources``, by type, by split."""
+        by_type: dict[str, int] = {}
+        for r in self.records:
+            by_type[r["type"]] = by_type.get(r["type"], 0) + 1
+        return {
+            "samples": len(self.records),
+            "by_source": {src: sum(r["source"] == src for r in self.records) for src in sources},
+            "by_type": by_type,
+            "by_split": {s: sum(r["split"] == s for r in self.records) for s in ("train", "val", "test")},
+        }
+
+
 def _same(a: tuple[float, float] | list[float], b: tuple[float, float] | list[float]) -> bool:
     return abs(a[0] - b[0]) < 1e-9 and abs(a[1] - b[1]) < 1e-9
 
@@ -96,31 +159,8 @@ def generate_dataset(
     dir_results = run_episodes(dir_specs, wcfg, planner, progress=bar.update)
     bar.close()
 
-    records: list[dict] = []
-    costs: list[np.ndarray] = []
-    masks: list[np.ndarray] = []
-    vel: list[float] = []
-    full: list[bool] = []
-    robot: list[tuple[float, float]] = []
-
-    def add(meta: dict, type_: str, obj: str | None, c: np.ndarray, m: np.ndarray, v: float, source: str, xy) -> None:
-        ins = phr.make(type_, obj, rng)
-        records.append(
-            {
-                **meta,
-                "type": type_,
-                "object": obj,
-                "text": ins.text,
-                "template_id": ins.template_id,
-                "expression_id": ins.expression_id,
-                "source": source,
-            }
-        )
-        costs.append(np.round(c * 255).astype(np.uint8))
-        masks.append(m.astype(np.uint8))
-        vel.append(v)
-        full.append(source == "cmap")  # D_cmap costs are supervised over the whole map
-        robot.append((float(xy[0]), float(xy[1])))
+    samples = Samples(phr, rng)
+    add = samples.add
 
     demo_bar = tqdm(total=len(ev.results) + len(dir_results), desc="targets", unit="demo", disable=not progress)
     for r in list(ev.results) + dir_results:
@@ -176,23 +216,7 @@ def generate_dataset(
                 for obj in sc.objects:
                     add(base, name, obj.key, stay_away_cost((obj.x, obj.y), pm), ones, VELOCITY_NONE, "cmap", st)
 
-    images = np.stack([render_frame(sc, px=px).rgb for sc in ev.scenes])
-    out.mkdir(parents=True, exist_ok=True)
-    arrays = {
-        "images": images,
-        "scene_index": np.array([r["scene_index"] for r in records], np.int32),
-        "robot_xy": np.array(robot, np.float32),
-        "cost": np.stack(costs),
-        "mask": np.stack(masks),
-        "velocity": np.array(vel, np.float32),
-        "cost_everywhere": np.array(full, bool),
-    }
-    np.savez_compressed(out / "dataset.npz", **arrays)
-    (out / "samples.json").write_text(json.dumps(records))
-    fingerprint = dataset_fingerprint(out)
-    by_type: dict[str, int] = {}
-    for r in records:
-        by_type[r["type"]] = by_type.get(r["type"], 0) + 1
+    arrays, fingerprint = samples.write(out, np.stack([render_frame(sc, px=px).rgb for sc in ev.scenes]))
     summary = {
         "version": DATASET_VERSION,
         "seed": seed,
@@ -202,16 +226,13 @@ def generate_dataset(
         "size_m": wcfg.size_m,
         "phrasings": phr.name,
         "stuck_demos": stuck_demos,
-        "samples": len(records),
-        "by_source": {src: sum(r["source"] == src for r in records) for src in ("demo", "stuck", "cmap")},
-        "by_type": by_type,
-        "by_split": {s: sum(r["split"] == s for r in records) for s in ("train", "val", "test")},
+        **samples.counts(("demo", "stuck", "cmap")),
         "planner": ev.summary(seed),
         "fingerprint": fingerprint,
         "seconds": time.time() - t0,
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    write_sheet(out, arrays, records)
+    write_sheet(out, arrays, samples.records)
     return summary
 
 
