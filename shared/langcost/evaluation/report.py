@@ -706,7 +706,7 @@ class Report:
             "Generalisation (Table IV, 2-D)", body, [_cmd("eval", "--mode", "generalisation", *flags)], time.time() - t0
         )
 
-    def franka(self, speaker: object, predictor: object | None) -> Section:
+    def franka(self, speaker: object) -> Section:
         """The same protocols in the pybullet Panda world: the model sees its camera, the planner its height mask."""
         from langcost.evaluation.language_eval import evaluate_goal_as_language
 
@@ -725,8 +725,8 @@ class Report:
         ]
         flags = [*base, "--max-episodes", n] if n else base
         cmds, parts = [], []
-        if isinstance(speaker, speakers.ModelSpeaker):  # the shipped speaker has a model for this camera
-            predictor = speaker.predictor_for("franka")
+        # the model for this camera: a shipped speaker's franka.pt, else the speaker's own checkpoint
+        predictor = speaker.predictor_for("franka") if isinstance(speaker, speakers.ModelSpeaker) else None
         if predictor is not None:
             gal = evaluate_goal_as_language(
                 predictor,
@@ -896,7 +896,7 @@ def main(argv: list[str] | None = None) -> int:
     if "generalisation" not in a.skip:
         steps.append(("generalisation", lambda: rep.generalisation(speaker)))
     if "franka" not in a.skip:
-        steps.append(("franka", lambda: rep.franka(speaker, predictor)))
+        steps.append(("franka", lambda: rep.franka(speaker)))
     for name, fn in tqdm(steps, desc="report", unit="section"):
         tqdm.write(f"report: {name}")
         rep.sections.append(fn())

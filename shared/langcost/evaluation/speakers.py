@@ -63,7 +63,6 @@ class ModelSpeaker:
         self.predictor = predictor
         self.world = world
         self.camera = SceneCamera("2d", world)
-        self.name = predictor.path or "shipped"
         self.shipped = shipped
         self._by_world: dict[str, CostPredictor] = {"2d": predictor}
 
@@ -100,8 +99,6 @@ class ModelSpeaker:
 
 class OracleSpeaker:
     """Ground-truth maps: the training target of the A* path to the instruction's true goal (an upper bound)."""
-
-    name = ORACLE
 
     def __init__(self, world: WorldConfig, px: int = 64, cfg: CorrectorConfig | None = None) -> None:
         self.world = world

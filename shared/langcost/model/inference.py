@@ -112,7 +112,6 @@ class CostPredictor:
         world: str = "2d",
     ) -> None:
         self.model, self.blob = load_checkpoint(checkpoint, device, world)
-        self.path = str(checkpoint) if checkpoint else ""  # as given ("" for a shipped one)
         self.loaded_from = str(checkpoint) if checkpoint else f"shipped {default_checkpoint(world).name}"
         self.cfg = self.model.cfg
         self.device = torch.device(device)
