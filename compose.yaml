@@ -38,7 +38,8 @@ services:
       LC_SIM_ENVS: "4"
       LC_SIM_SEED: "0"
       LC_SIM_RATE_HZ: "0"
-      LC_SIM_CAMERA_EVERY: "10"
+      LC_SIM_CAMERA_EVERY: "0"  # frames on a reset or a capture only: a scene's objects do not move
+      LC_SIM_REST_STATE_EVERY: "10"
       LC_SIM_WATCHDOG_TICKS: "5"
     depends_on:
       router: {condition: service_healthy}

@@ -1,9 +1,10 @@
 """``langcost sim``: the simulator service (2-D world or pybullet Franka), N environments stepped together.
 
 Steps at a fixed rate (real time, 1/dt of WorldConfig, unless --rate), and
-publishes every env's state each step on lc/env/{id}/state and RGB-D camera
-frames every --camera-every steps (and on request, lc/sim/capture) on
-lc/env/{id}/camera. Takes commands on lc/env/{id}/cmd; a robot whose
+publishes each env's state on lc/env/{id}/state every step while its robot
+moves (at rest, every LC_SIM_REST_STATE_EVERY steps), and RGB-D camera frames
+on lc/env/{id}/camera when a scene is set (start, reset) or asked for
+(lc/sim/capture; every --camera-every steps if set). Takes commands on lc/env/{id}/cmd; a robot whose
 commands stop for more than --watchdog steps is braked. Serves
 lc/env/{id}/scene and lc/sim/reset. Liveliness: lc/alive/sim/<instance> and
 one lc/alive/env/{id} per environment. With --envs-range A-B it is one shard
@@ -39,7 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--seed", type=int, default=None, help="env i shows scene seed+i (LC_SIM_SEED, default 0)")
     p.add_argument("--rate", type=float, default=None, help="steps per second, 0 = real time (LC_SIM_RATE_HZ)")
-    p.add_argument("--camera-every", type=int, default=None, help="camera frames every N steps, 0 = on request only")
+    p.add_argument(
+        "--camera-every", type=int, default=None, help="frames every N steps too (default 0: on reset or request)"
+    )
     p.add_argument(
         "--watchdog", type=int, default=None, help="brake after this many steps without a command (default 5)"
     )
@@ -59,8 +62,8 @@ class SimService:
         for e in envs:
             self.svc.publish(protocol.key("camera", env=e), self.core.camera(e), block=True)
 
-    def publish_states(self) -> None:
-        for st in self.core.states():
+    def publish_states(self, everyone: bool = False) -> None:
+        for st in self.core.due_states(everyone):
             self.svc.publish(protocol.key("state", env=st.env), st)
 
     def elsewhere(self) -> set[int]:
@@ -89,7 +92,7 @@ class SimService:
                     return
                 rep = core.reset(req.replace(envs=own))
                 svc.log.info("reset envs %s to seeds %s", list(rep.envs), list(rep.seeds))
-                self.publish_states()
+                self.publish_states(everyone=True)
                 self.publish_cameras(list(rep.envs))
                 svc.reply(item, protocol.key("reset"), rep)
             elif item.tag == "capture":

@@ -12,6 +12,7 @@ Examples::
     langcost eval --mode goal-as-language --suite solvable --split test --data data/default
     langcost calibrate --model runs/model.pt --data data/default --write   # how it reads its masks (val split)
     langcost bench planner --json out/bench-planner.json
+    langcost bench load --envs 16 --seconds 5 --json out/bench-load.json   # CPU cores per service, idle and driving
     langcost render --seed 3 --out scene.png
     langcost predict --seed 3 --start 0 --text "go to the left of the bleach" --out predict.png
     langcost up --envs 16            # the whole stack as local processes
@@ -558,7 +559,8 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser(
         "bench",
         help="benchmarks: planner, inference, franka, train; `bench stack --help` for the stack, "
-        "`bench chaos --help` for services killed under load, `bench soak --help` for a long steady stream",
+        "`bench chaos --help` for services killed under load, `bench soak --help` for a long steady stream, "
+        "`bench load --help` for the CPU each service takes",
     )
     b.add_argument("target", choices=list(TARGETS))
     b.add_argument("--json", dest="json_out", default=None, metavar="OUT")
@@ -612,6 +614,10 @@ def main(argv: list[str] | None = None) -> int:
         from langcost.bench import soak as bench_soak
 
         return int(bench_soak.main(argv[2:]) or 0)
+    if argv[:2] == ["bench", "load"]:  # and the CPU load per service
+        from langcost.bench import load as bench_load
+
+        return int(bench_load.main(argv[2:]) or 0)
     if argv and argv[0] == "report":
         from langcost.evaluation import report
 

@@ -67,3 +67,25 @@ def test_a_fused_controller_plans_like_the_tensor_one() -> None:
         plans[fused] = out
     np.testing.assert_allclose(plans[True].actions, plans[False].actions, atol=1e-3)
     np.testing.assert_allclose(plans[True].plans, plans[False].plans, atol=1e-3)
+
+
+def test_planning_a_subset_of_the_envs_costs_and_updates_only_their_rows() -> None:
+    rng = np.random.default_rng(7)
+    world = WorldConfig()
+    pcfg = PlannerConfig(particles=64, horizon=12, knots=4, fused=True)
+    cost = RunningCost(CostWeights(), world, cost_state(rng, 5))
+    states = torch.tensor([[0.1, 0.1, 0.05, 0.0], [0.48, 0.3, 0.2, -0.1], [0.02, 0.49, -0.1, 0.1]])
+    mppi = BatchedMPPI(pcfg, world, N)
+    actions = mppi.sample_actions()
+    full = cost.totals(states, actions, mppi.discount)
+    rows = torch.tensor([2, 0])
+    part = cost.totals(states[rows], actions[:, rows], mppi.discount, rows)
+    np.testing.assert_array_equal(part.numpy(), full[rows].numpy())  # each row costed against its own env's maps
+    everyone, some = BatchedMPPI(pcfg, world, N), BatchedMPPI(pcfg, world, N)
+    before = some.mean.clone()
+    a = everyone.step(states, cost)
+    b = some.step(states[rows], cost, rows)
+    np.testing.assert_allclose(b.action.numpy(), a.action[rows].numpy(), atol=1e-6)
+    torch.testing.assert_close(some.mean[:, 1], before[:, 1])  # the env not planned keeps its plan
+    with pytest.raises(ValueError, match="rows"):
+        BatchedMPPI(dataclasses.replace(pcfg, fused=False), world, N).step(states[rows], cost, rows)

@@ -94,7 +94,7 @@ def say_json(stack: LocalStack, text: str, *extra: str, timeout: float = 20) -> 
 
 
 def states_now(stack: LocalStack, seconds: float = 0.5) -> dict[int, protocol.EnvState]:
-    """The latest state of each env heard within ``seconds``."""
+    """The latest state of each env heard within ``seconds`` (a parked robot only once a second)."""
     got: dict[int, protocol.EnvState] = {}
 
     def on(sample: Any) -> None:

@@ -64,6 +64,34 @@ def test_watchdog_brakes_after_n_silent_ticks_and_recovers() -> None:
     assert not s.step()[0].braked
 
 
+def test_a_parked_robot_is_held_without_commands_and_the_watchdog_leaves_it_alone() -> None:
+    s = sim(watchdog=3)
+    s.command(cmd(0, 0.3))
+    s.step()
+    s.command(protocol.Command(env=0, tick=1, stamp=1.0, accel=(0.3, 0.3), park=True))  # accel ignored
+    for _ in range(10):
+        st = s.step()
+        assert st[0].parked and not st[0].braked and st[0].velocity == (0.0, 0.0)
+        assert s.newly_braked == []
+    s.command(cmd(0, 0.3))  # the next command moves it again
+    st = s.step()
+    assert not st[0].parked and st[0].velocity[0] > 0
+
+
+def test_states_go_out_every_step_and_a_parked_robots_each_rest_period() -> None:
+    s = sim(2)
+    assert [x.env for x in s.due_states()] == [0, 1]  # everyone at first
+    s.command(protocol.Command(env=1, tick=0, stamp=1.0, accel=(0.0, 0.0), park=True))
+    heard: dict[int, int] = {0: 0, 1: 0}
+    for _ in range(20):
+        s.command(cmd(0, 0.3 if s.tick < 10 else -0.3))  # env 0 moves; env 1 rests, parked
+        s.step()
+        for x in s.due_states():
+            heard[x.env] += 1
+    assert heard[0] == 20 and heard[1] == 2  # parked at step 1 (a change), then once a rest period (10) later
+    assert [x.env for x in s.due_states(everyone=True)] == [0, 1]
+
+
 def test_sim_rejects_unknown_envs_and_resets() -> None:
     s = sim()
     with pytest.raises(StepError, match="unknown env 5"):
@@ -527,32 +555,57 @@ def test_keep_marks_constraint_maps_only_and_a_standing_order_asks_for_it() -> N
     assert c.lcosts[0].keep
 
 
-def test_step_waits_for_all_states_or_the_timeout_and_holds_unobserved_envs() -> None:
+def test_step_waits_for_the_envs_it_plans_and_parks_the_idle_ones_at_rest() -> None:
     core = control()
     assert not core.due()
     core.on_state(state(0, tick=4), now=1000.0)
-    assert not core.due(now=1000.01)
+    assert core.due(now=1000.01)  # nothing to plan for: an idle env's state is answered at once
+    [cmd] = core.step()
+    # no collision mask yet: the command cancels the velocity instead of planning
+    assert cmd.env == 0 and cmd.tick == 4 and cmd.accel == pytest.approx((-0.3, 0.0)) and not cmd.park
+    for e in (0, 1):
+        core.on_observation(obs(e, px=64).replace(scene_seed=0))
+        core.set_goal(e, (0.4, 0.4))
+    core.on_state(state(0, tick=5), now=1000.0)
+    assert not core.due(now=1000.01)  # env 1 has somewhere to go: its state is waited for
     assert core.due(now=1000.0 + 0.6 * WORLD.dt)  # step timeout with a partial set
-    core.on_state(state(1, tick=4), now=1000.0)
+    core.on_state(state(1, tick=5), now=1000.0)
     assert core.due()
     cmds = core.step()
-    assert [c.env for c in cmds] == [0, 1] and all(c.tick == 4 for c in cmds)
-    # no collision mask yet: the command cancels the velocity instead of planning
-    assert cmds[0].accel == pytest.approx((-0.3, 0.0))
-    assert not core.due()
-    core.on_observation(obs(0, px=64).replace(scene_seed=0))
-    core.on_state(state(0, tick=5))
-    core.on_state(state(1, tick=5))
-    cmds = core.step()
-    assert cmds[0].accel == pytest.approx(
-        (-0.3, 0.0)
-    )  # observed, but idle (no goal, no directive): it brakes and holds
-    core.set_goal(0, (0.4, 0.4))
+    assert [c.env for c in cmds] == [0, 1] and all(c.accel != pytest.approx((-0.3, 0.0)) for c in cmds)  # planned
+    assert core.planned.all()
+    core.set_goal(1, None)  # nothing to go to: braked, then parked once at rest, then left alone
     core.on_state(state(0, tick=6))
     core.on_state(state(1, tick=6))
-    cmds = core.step()
-    assert cmds[0].accel != pytest.approx((-0.3, 0.0))  # planned
-    assert core.status(0).observed and not core.status(1).observed
+    cmds = {c.env: c for c in core.step()}
+    assert cmds[1].accel == pytest.approx((-0.3, 0.0)) and not cmds[1].park and core.planned.tolist() == [True, False]
+    core.on_state(state(0, tick=7))
+    core.on_state(state(1, tick=7).replace(velocity=(0.0, 0.0)))
+    cmds = {c.env: c for c in core.step()}
+    assert cmds[1].park and not cmds[0].park
+    core.on_state(state(1, tick=17).replace(velocity=(0.0, 0.0), parked=True))  # the sim holds it: no command
+    core.on_state(state(0, tick=17))
+    assert [c.env for c in core.step()] == [0]
+    core.set_goal(1, (0.2, 0.3))  # somewhere to go again: its exact, held state is answered at the next step
+    assert not core.due()  # which waits for env 0's (moving) state only
+    core.on_state(state(0, tick=18))
+    assert core.due()
+    assert [c.env for c in core.step()] == [0, 1]
+    assert core.status(0).observed and core.status(1).observed
+
+
+def test_a_robot_settled_at_its_goal_is_not_planned_until_its_goal_or_corrections_change() -> None:
+    core = control([0])
+    core.on_observation(obs(0, px=64).replace(scene_seed=0))
+    core.set_goal(0, (0.3, 0.3))
+    core.on_state(state(0, tick=1, xy=(0.3, 0.3)).replace(velocity=(0.0, 0.0)))
+    core.step()
+    assert core.planned.tolist() == [True] and core.to_plan().tolist() == [False]  # at its goal, at rest
+    core.on_state(state(0, tick=2, xy=(0.3, 0.3)).replace(velocity=(0.0, 0.0)))
+    [park] = core.step()
+    assert park.park
+    core.on_lcost(lcost(0, "c1", "constraint"))  # a new correction: planned again
+    assert core.to_plan().tolist() == [True]
 
 
 def test_a_new_scene_drops_old_corrections_and_mask() -> None:
@@ -569,12 +622,13 @@ def test_a_new_scene_drops_old_corrections_and_mask() -> None:
 
 def test_status_cadence_and_costmaps() -> None:
     core = control()
-    for tick in range(1, 4):
-        for e in (0, 1):
-            core.on_state(state(e, tick=tick))
-        core.step()
-        due = core.status_due()
-        assert due == ([0, 1] if core.steps % 3 == 0 else sorted(due))
+    core.on_lcost(lcost(0, "c0", "constraint"))
+    assert core.status_due() == [0, 1]  # every env's status at first
+    core.on_lcost(lcost(0, "c1", "constraint"))
+    assert core.status_due() == [0]  # then the changed ones
+    assert core.status_due() == []
+    core._t[0] += 3.01 * WORLD.dt  # type: ignore[attr-defined]
+    assert core.status_due() == [0, 1]  # and every env each status_every periods
     core.on_lcost(lcost(1, "d1", "goal"))
     maps = core.costmaps(1)
     assert maps.goal.shape == (32, 32) and maps.goal.max() > 0 and maps.constraint.max() == 0

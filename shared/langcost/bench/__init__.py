@@ -14,6 +14,8 @@
   stream in: what was acked and lost, recovery times (``langcost bench chaos --help``).
 * soak: a steady stream of corrections for minutes: acks lost, say -> applied
   p99, memory growth of the services (``langcost bench soak --help``).
+* load: the cores each service of a real stack uses, idle and with every robot
+  driving to a goal, read from /proc (``langcost bench load --help``).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from __future__ import annotations
 import argparse
 import platform
 
-TARGETS = ("planner", "inference", "franka", "train", "stack", "chaos", "soak")
+TARGETS = ("planner", "inference", "franka", "train", "stack", "chaos", "soak", "load")
 
 
 def run(target: str, args: argparse.Namespace) -> dict:

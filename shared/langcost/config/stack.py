@@ -92,7 +92,8 @@ class SimConfig:
     first_env: int = 0  # env ids first_env .. first_env + envs - 1 (a shard of a larger stack starts past 0)
     seed: int = 0  # env i shows the scene generate_scene(seed + i)
     rate_hz: float = 0.0  # steps per second; 0: real time (1 / WorldConfig.dt)
-    camera_every: int = 10  # publish camera frames every this many steps (0: only on request)
+    camera_every: int = 0  # also publish camera frames every this many steps (0: on a reset or a capture only)
+    rest_state_every: int = 10  # a robot at rest has its state published every this many steps (moving: every one)
     watchdog_ticks: int = 5  # brake a robot whose commands stopped for more than this many steps
     image_px: int = 0  # camera side in pixels (0: WorldConfig.image_px)
     trajectory_max: int = 4000  # positions kept per env for snapshots
@@ -109,6 +110,7 @@ class SimConfig:
         _check(0 <= self.seed < 2**31, "seed", "must be in [0, 2^31)")
         _check(0 <= self.rate_hz <= 1000, "rate_hz", "must be in [0, 1000]")
         _check(self.camera_every >= 0, "camera_every", "must be >= 0")
+        _check(1 <= self.rest_state_every <= 100, "rest_state_every", "must be in [1, 100]")
         _check(self.watchdog_ticks >= 1, "watchdog_ticks", "must be >= 1")
         _check(self.image_px == 0 or 16 <= self.image_px <= 2048, "image_px", "must be 0 or in [16, 2048]")
         _check(self.trajectory_max >= 1, "trajectory_max", "must be >= 1")
@@ -167,7 +169,9 @@ class InferenceConfig:
 class ControlConfig:
     envs: str = ""  # env ids to control, "0,1,2" or "0-63" (empty: every env the sim announces)
     map_px: int = 128  # planner map side; incoming masks and maps are resized to it
-    status_every: int = 5  # publish each env's status every this many steps (and at once on change)
+    status_every: int = 5  # publish each env's status every this many periods (and at once on change)
+    settle_radius_m: float = 0.005  # a robot this close to its task goal, and as slow as settle_speed_mps, is
+    settle_speed_mps: float = 0.005  # settled: no longer planned until its corrections or goal change
     step_timeout: float = 0.5  # plan with partial states after this fraction of dt
     discover_timeout_s: float = 60.0  # waiting for the sim's env tokens
     lcost_queue: int = 16  # corrections kept per env before control reads them (never only the latest)
@@ -183,6 +187,8 @@ class ControlConfig:
         parse_env_list(self.envs)  # raises naming the field
         _check(16 <= self.map_px <= 1024, "map_px", "must be in [16, 1024]")
         _check(self.status_every >= 1, "status_every", "must be >= 1")
+        _check(0 <= self.settle_radius_m <= 0.1, "settle_radius_m", "must be in [0, 0.1]")
+        _check(0 <= self.settle_speed_mps <= 0.1, "settle_speed_mps", "must be in [0, 0.1]")
         _check(0 < self.step_timeout <= 2, "step_timeout", "must be in (0, 2]")
         _check(self.discover_timeout_s > 0, "discover_timeout_s", "must be positive")
         _check(1 <= self.lcost_queue <= 1024, "lcost_queue", "must be in [1, 1024]")

@@ -88,6 +88,11 @@ class BatchedController:
             fused.set_threads(self.planner_cfg.threads)
             fused.kernel()
 
+    @property
+    def fused(self) -> bool:
+        """Plans with the compiled rollout and cost, which can plan a subset of the envs (``step(rows=)``)."""
+        return bool(self.planner_cfg.fused)
+
     # ---- corrections --------------------------------------------------
     def set_goal(self, env: int, goal: tuple[float, float] | None) -> None:
         self.corrections[env].set_goal(goal)
@@ -206,8 +211,12 @@ class BatchedController:
             self._events += installed
 
     # ---- the loop -----------------------------------------------------
-    def step(self, states: np.ndarray) -> ControlStep:
-        """states (N, 4) -> one action per environment, after Algorithm 1's switch."""
+    def step(self, states: np.ndarray, rows: list[int] | None = None) -> ControlStep:
+        """states (N, 4) -> one action per environment, after Algorithm 1's switch.
+
+        ``rows``: plan only these envs (the fused cost only); every other env is braked and held, its plan
+        left as it was, as is every env with nothing to go to.
+        """
         self._robot_xy = np.asarray(states, np.float64)[:, :2].copy()
         self._sync()
         st = torch.as_tensor(np.asarray(states), dtype=torch.float32, device=self.device)
@@ -219,16 +228,25 @@ class BatchedController:
                 done[i] = corr.update(float(lang_np[i]))
         if done.any():
             self._sync()
-        plan = self.mppi.step(st, self.cost)
-        actions = plan.action.cpu().numpy().astype(np.float64)
         # nothing to go to in the maps the planner acts on (no task goal, no directive): brake and hold
         idle = ((self.cost_state.task_on == 0) & (self.cost_state.goal_on == 0)).cpu().numpy()
-        if idle.any():  # rather than follow the sampling noise around
-            v = np.asarray(states, np.float64)[idle, 2:4]
-            actions[idle] = np.clip(-v / self.world.dt, -self.world.a_max, self.world.a_max)
-        return ControlStep(
-            actions=actions,
-            language_cost=lang_np,
-            directive_done=done,
-            plans=plan.best_positions.cpu().numpy(),
-        )
+        planned = np.ones(self.n, bool)
+        if rows is not None:
+            planned[:] = False
+            planned[np.asarray(rows, np.int64)] = True
+        actions = np.zeros((self.n, 2), np.float64)
+        plans = np.zeros((self.n, self.planner_cfg.horizon, 2), np.float32)
+        if rows is None:
+            plan = self.mppi.step(st, self.cost)
+            actions[:] = plan.action.cpu().numpy()
+            plans[:] = plan.best_positions.cpu().numpy()
+        elif len(rows):
+            idx = torch.as_tensor(np.asarray(rows, np.int64), device=self.device)
+            plan = self.mppi.step(st[idx], self.cost, idx)
+            actions[rows] = plan.action.cpu().numpy()
+            plans[rows] = plan.best_positions.cpu().numpy()
+        hold = idle | ~planned
+        if hold.any():  # rather than follow the sampling noise around
+            v = np.asarray(states, np.float64)[hold, 2:4]
+            actions[hold] = np.clip(-v / self.world.dt, -self.world.a_max, self.world.a_max)
+        return ControlStep(actions=actions, language_cost=lang_np, directive_done=done, plans=plans)

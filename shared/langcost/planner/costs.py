@@ -76,15 +76,18 @@ class RunningCost:
         self.w, self.world, self.state = weights, world, state
         self._weights: object = None
 
-    def totals(self, states: torch.Tensor, actions: torch.Tensor, discount: torch.Tensor) -> torch.Tensor:
-        """(N, K) discounted totals of :meth:`__call__`, rolled out and costed in one compiled pass (fused.py)."""
+    def totals(
+        self, states: torch.Tensor, actions: torch.Tensor, discount: torch.Tensor, rows: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """(R, K) discounted totals of :meth:`__call__` for the envs ``rows`` (None: all), rolled out and costed in
+        one compiled pass (fused.py)."""
         from langcost.planner import fused
 
         if self._weights is None:
             self._weights = fused.weight_vector(self.w, self.world)
         s = self.state
         return fused.discounted_totals(
-            actions, states, s.maps, s.channels_used, s.goal, s.task_on, s.goal_on, self._weights, discount
+            actions, states, s.maps, s.channels_used, s.goal, s.task_on, s.goal_on, self._weights, discount, rows
         )
 
     def __call__(self, roll: Rollout) -> torch.Tensor:

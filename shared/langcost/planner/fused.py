@@ -27,21 +27,22 @@ def _compile() -> Any:
     import numba as nb
 
     @nb.njit(parallel=True, fastmath=True, cache=True)
-    def total_cost(actions, states, maps, used, goal, task_on, goal_on, w, discount, out):  # type: ignore[no-untyped-def]
-        _, n_envs, n_particles, horizon = actions.shape
+    def total_cost(actions, states, rows, maps, used, goal, task_on, goal_on, w, discount, out):  # type: ignore[no-untyped-def]
+        _, n_rows, n_particles, horizon = actions.shape
         h, wd = maps.shape[2], maps.shape[3]
         w_task, w_lang, terminal, w_bounds, w_coll, w_fast = w[0], w[1], w[2], w[3], w[4], w[5]
         fast_ratio, w_slow, slow_ratio, w_limit, w_con, fade_m = w[6], w[7], w[8], w[9], w[10], w[11]
         brake_m, w_smooth, v_cruise, v_max, size, dt = w[12], w[13], w[14], w[15], w[16], w[17]
         sx, sy = wd / size, h / size
-        for nk in nb.prange(n_envs * n_particles):
-            n = nk // n_particles
-            k = nk - n * n_particles
-            x, y, vx, vy = states[n, 0], states[n, 1], states[n, 2], states[n, 3]
+        for sk in nb.prange(n_rows * n_particles):
+            s = sk // n_particles  # the row of actions, states and out; n, its env's row of the maps
+            k = sk - s * n_particles
+            n = rows[s]
+            x, y, vx, vy = states[s, 0], states[s, 1], states[s, 2], states[s, 3]
             gx, gy, ton, gon = goal[n, 0], goal[n, 1], task_on[n], goal_on[n]
             total = 0.0
             for t in range(horizon):
-                ax, ay = actions[0, n, k, t], actions[1, n, k, t]
+                ax, ay = actions[0, s, k, t], actions[1, s, k, t]
                 vx += ax * dt
                 vy += ay * dt
                 x += vx * dt
@@ -84,7 +85,7 @@ def _compile() -> Any:
                 if w_smooth > 0:
                     cost += w_smooth * (ax * ax + ay * ay)
                 total += discount[t] * cost
-            out[n, k] = total
+            out[s, k] = total
 
     return total_cost
 
@@ -134,12 +135,18 @@ def discounted_totals(
     goal_on: torch.Tensor,
     weights: np.ndarray,
     discount: torch.Tensor,
+    rows: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """(N, K) discounted cost of every particle: actions (D, N, K, T), states (N, 4) [x, y, vx, vy]."""
+    """(R, K) discounted cost of every particle of R planned envs: actions (D, R, K, T), states (R, 4) [x, y, vx,
+    vy]; ``rows`` (R,) are their rows of the (N, ...) maps, goals and switches (None: all N, in order)."""
     out = np.empty(actions.shape[1:3], np.float32)
+    idx = np.arange(actions.shape[1]) if rows is None else np.asarray(rows.cpu().numpy(), np.int64)
+    if len(idx) != actions.shape[1] or (len(idx) and not 0 <= idx.min() <= idx.max() < maps.shape[0]):
+        raise ValueError(f"rows: expected {actions.shape[1]} rows of the {maps.shape[0]} envs, got {idx.tolist()}")
     kernel()(
         _f32(actions),
         _f32(states),
+        np.ascontiguousarray(idx, np.int64),
         _f32(maps),
         int(used),
         _f32(goal),

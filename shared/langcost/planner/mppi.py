@@ -132,30 +132,42 @@ class BatchedMPPI:
         pos = (flat @ self._pos_op).view_as(actions) + (p0 + v0 * self._t_dt)
         return Rollout(positions=pos, velocities=vel, actions=actions)
 
-    def sample_actions(self) -> torch.Tensor:
-        """(D, N, K, T) candidate accelerations around the current plan."""
+    def sample_actions(self, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """(D, R, K, T) candidate accelerations around the current plans of ``rows`` (None: all N envs)."""
         a_max = self.world.a_max
         noise = self.banks[self._bank_idx]
         self._bank_idx = (self._bank_idx + 1) % self.banks.shape[0]
-        acts = torch.addcmul(self.mean[:, :, None], self.std[:, :, None, None] * a_max, noise)
-        acts[:, :, 0] = self.mean
+        sel = slice(None) if rows is None else rows
+        mean, std = self.mean[:, sel], self.std[:, sel]
+        acts = torch.addcmul(mean[:, :, None], std[:, :, None, None] * a_max, noise)
+        acts[:, :, 0] = mean
         acts[:, :, 1] = 0.0
-        acts[:, :, 2] = self.best
+        acts[:, :, 2] = self.best[:, sel]
         return acts.clamp_(-a_max, a_max)
 
     @torch.no_grad()
-    def step(self, states: torch.Tensor, cost_fn: CostFn) -> PlanStep:
-        """One MPPI update for every environment; returns the action to apply now."""
-        n = self.n_envs
+    def step(self, states: torch.Tensor, cost_fn: CostFn, rows: torch.Tensor | None = None) -> PlanStep:
+        """One MPPI update for every environment, or only for ``rows`` (R,): the action to apply now.
+
+        With ``rows``, ``states`` is (R, 4) and the result's tensors have R rows; the other envs' plans are
+        left as they are (the control service plans only the robots that have something to do). Needs a cost
+        with ``totals(..., rows)`` (the fused pass).
+        """
+        n = self.n_envs if rows is None else len(rows)
         if states.shape != (n, 4):
             raise ValueError(f"states: expected shape ({n}, 4), got {tuple(states.shape)}")
         cfg = self.cfg
-        actions = self.sample_actions()
+        sel = slice(None) if rows is None else rows
+        actions = self.sample_actions(rows)
         states = states.to(self.device, torch.float32)
         roll: Rollout | None = None
         totals = getattr(cost_fn, "totals", None)
+        if rows is not None and not (cfg.fused and totals is not None):
+            raise ValueError("rows: planning a subset of the envs needs the fused cost (PlannerConfig.fused)")
         if cfg.fused and totals is not None:
-            total = totals(states, actions, self.discount)  # (N, K), no rolled-out states kept
+            # (N, K), no rolled-out states kept
+            extra = () if rows is None else (rows,)
+            total = totals(states, actions, self.discount, *extra)
         else:
             roll = self.rollout(states, actions)
             cost = cost_fn(roll)
@@ -166,11 +178,11 @@ class BatchedMPPI:
         best_cost, best_idx = total.min(dim=1)
         w = torch.softmax(-(total - best_cost[:, None]) / cfg.temperature, dim=1)  # (N, K)
         new_mean = torch.einsum("nk,dnkt->dnt", w, actions)
-        mean = (1 - cfg.step_size_mean) * self.mean + cfg.step_size_mean * new_mean
-        dev = actions - self.mean[:, :, None]
+        old_mean, old_std = self.mean[:, sel], self.std[:, sel]
+        mean = (1 - cfg.step_size_mean) * old_mean + cfg.step_size_mean * new_mean
+        dev = actions - old_mean[:, :, None]
         var = torch.einsum("nk,dnkt->dn", w, dev.square_()) / (cfg.horizon * self.world.a_max**2)
-        std2 = (1 - cfg.step_size_cov) * self.std**2 + cfg.step_size_cov * var
-        self.std = std2.sqrt().clamp(cfg.min_std, cfg.max_std)
+        std2 = (1 - cfg.step_size_cov) * old_std**2 + cfg.step_size_cov * var
         ar = torch.arange(n, device=self.device)
         best_actions = actions[:, ar, best_idx]  # (D, N, T)
         if roll is not None:
@@ -179,8 +191,13 @@ class BatchedMPPI:
             best_positions = self.rollout(states, best_actions[:, :, None]).positions[:, :, 0]
         action = mean[:, :, 0].T.clone()
         # warm start: shift the plan one step, repeat the last action
-        self.mean = torch.cat([mean[:, :, 1:], mean[:, :, -1:]], dim=2)
-        self.best = torch.cat([best_actions[:, :, 1:], best_actions[:, :, -1:]], dim=2)
+        shifted_mean = torch.cat([mean[:, :, 1:], mean[:, :, -1:]], dim=2)
+        shifted_best = torch.cat([best_actions[:, :, 1:], best_actions[:, :, -1:]], dim=2)
+        new_std = std2.sqrt().clamp(cfg.min_std, cfg.max_std)
+        if rows is None:
+            self.mean, self.best, self.std = shifted_mean, shifted_best, new_std
+        else:
+            self.mean[:, rows], self.best[:, rows], self.std[:, rows] = shifted_mean, shifted_best, new_std
         return PlanStep(
             action=action,
             mean=mean.permute(1, 2, 0),

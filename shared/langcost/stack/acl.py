@@ -137,7 +137,7 @@ PRINCIPALS: dict[str, Principal] = {
         Principal(
             "web-viewer",
             "service",
-            _VIEWER | Grants(subscribes=keys("camera"), tokens=("viewer",)),
+            _VIEWER | Grants(subscribes=keys("camera"), asks=keys("latest"), tokens=("viewer",)),
             "the web viewer of a read-only page (`langcost up --viewer-role viewer`): it shows, it cannot say",
         ),
         Principal("operator", "role", _OPERATOR, "a person correcting the robots"),

@@ -28,6 +28,8 @@ from langcost.planner.correction import KIND_CONSTRAINT, LanguageCost
 from langcost.stack import protocol
 from langcost.stack.sim_step import StepError
 
+PARK_SPEED_MPS = 1e-4  # a robot slower than this is at rest: parked rather than braked again
+
 
 def resize_map(m: np.ndarray, px: int, nearest: bool = False) -> np.ndarray:
     """A square map at ``px`` (float32), nearest-neighbour for binary masks."""
@@ -73,6 +75,10 @@ class ControlCore:
         self.reground: list[list[str]] = [[] for _ in range(n)]  # kept ids to ground again once the scene is seen
         self.regrounding: list[dict[str, str]] = [{} for _ in range(n)]  # new id -> the kept id it replaces
         self.regrounds = 0
+        # per env: (the CorrectionState, its version) under which the robot settled at its task goal
+        self.settled: list[tuple[object, int] | None] = [None] * n
+        self.planned = np.zeros(n, bool)  # the envs the last step planned for
+        self.status_at = -float("inf")  # clock of the last status of every env
 
     # ---- inputs -------------------------------------------------------------
     def _row(self, env: int) -> int:
@@ -254,23 +260,51 @@ class ControlCore:
         self.changed.update(envs)
         return envs
 
+    def to_plan(self) -> np.ndarray:
+        """(N,) the envs the planner works for: observed, and with somewhere to go in the maps it acts on (a
+        directive, or a task goal the robot has not settled at). The others are held still and, at rest,
+        parked: planning them would only follow the sampling noise."""
+        cs = self.ctrl.cost_state
+        todo = ((cs.task_on > 0) | (cs.goal_on > 0)).cpu().numpy() & self.observed
+        for r in np.flatnonzero(todo):
+            corr = self.ctrl.corrections[r]
+            got = self.settled[r]
+            if got is not None and got[0] is corr and got[1] == corr.version and corr.directive is None:
+                todo[r] = False
+        return todo
+
+    def _held(self) -> np.ndarray:
+        """(N,) robots the simulator holds still (parked, or braked by its watchdog): their last state is exact."""
+        return np.array([st is not None and (st.parked or st.braked) for st in self.states], bool)
+
+    def _woken(self, plan: np.ndarray) -> np.ndarray:
+        """(N,) envs with something to go to since the last step whose robot is held: their last state is exact
+        and no other comes until they are commanded, so they are answered without waiting for one."""
+        return plan & ~self.planned & self._held()
+
     def due(self, now: float | None = None) -> bool:
-        """Plan once every env has a new state, or once the step timeout passed with some."""
-        if not self.fresh.any():
+        """Plan once every env the planner works for has a new state (others need none), or once the step
+        timeout passed with some."""
+        plan = self.to_plan()
+        woken = self._woken(plan)
+        if not (self.fresh.any() or woken.any()):
             return False
-        if self.fresh.all():
+        if (self.fresh | woken | ~plan).all():
             return True
         now = self.clock() if now is None else now
         return self.first_fresh is not None and now - self.first_fresh >= self.cfg.step_timeout * self.world.dt
 
     def step(self, now: float | None = None) -> list[protocol.Command]:
-        """One MPPI call for all envs; commands for the envs that sent a new state."""
+        """One MPPI call for the envs with somewhere to go; commands for the envs that sent a new state (and
+        those just given somewhere to go): planned, braking, or parked once at rest."""
         now = self.clock() if now is None else now
         states = np.zeros((len(self.envs), 4), np.float64)
         for r, st in enumerate(self.states):
             if st is not None:
                 states[r] = (*st.position, *st.velocity)
-        out = self.ctrl.step(states)
+        plan = self.to_plan()
+        answer = self.fresh | self._woken(plan)
+        out = self.ctrl.step(states, [int(r) for r in np.flatnonzero(plan)] if self.ctrl.fused else None)
         self.install_ready()
         self.language_cost = np.asarray(out.language_cost, np.float64)
         for r in np.flatnonzero(out.directive_done):
@@ -280,24 +314,48 @@ class ControlCore:
                 self.release(r)
         a_max, dt = self.world.a_max, self.world.dt
         cmds = []
-        for r in np.flatnonzero(self.fresh):
+        for r in np.flatnonzero(answer):
             st = self.states[r]
             if st is None:
                 continue
-            # no collision mask yet: stop rather than plan blind
-            hold = np.clip(-np.asarray(st.velocity) / dt, -a_max, a_max)
-            accel = out.actions[r] if self.observed[r] else hold
+            speed = float(np.hypot(*st.velocity))
+            if plan[r]:
+                accel = out.actions[r]
+                self._settle(r, st, speed)
+            elif self.observed[r] and speed <= PARK_SPEED_MPS:
+                if not st.parked:  # nothing to do and at rest: held by the simulator, no command every step
+                    park = protocol.Command(env=self.envs[r], tick=st.tick, stamp=now, accel=(0.0, 0.0), park=True)
+                    cmds.append(park)
+                continue
+            else:  # no collision mask yet (stop rather than plan blind), or nothing to do: brake
+                accel = np.clip(-np.asarray(st.velocity) / dt, -a_max, a_max)
             cmds.append(
                 protocol.Command(env=self.envs[r], tick=st.tick, stamp=now, accel=(float(accel[0]), float(accel[1])))
             )
+        self.planned = plan
         self.fresh[:] = False
         self.first_fresh = None
         self.steps += 1
         return cmds
 
-    def status_due(self) -> list[int]:
-        """Envs whose status should go out now: all every ``status_every`` steps, else the changed ones."""
-        envs = list(self.envs) if self.steps % self.cfg.status_every == 0 else sorted(self.changed)
+    def _settle(self, r: int, st: protocol.EnvState, speed: float) -> None:
+        """Mark env ``r`` settled when its robot rests at its task goal with no directive: it is not planned
+        again until its corrections or goal change."""
+        corr = self.ctrl.corrections[r]
+        goal = corr.task_goal
+        if goal is None or corr.directive is not None or speed > self.cfg.settle_speed_mps:
+            return
+        if np.hypot(st.position[0] - goal[0], st.position[1] - goal[1]) <= self.cfg.settle_radius_m:
+            self.settled[r] = (corr, corr.version)
+
+    def status_due(self, now: float | None = None) -> list[int]:
+        """Envs whose status should go out now: all every ``status_every`` periods, else the changed ones."""
+        now = self.clock() if now is None else now
+        if now - self.status_at >= self.cfg.status_every * self.world.dt:
+            self.status_at = now
+            envs = list(self.envs)
+        else:
+            envs = sorted(self.changed)
         self.changed.clear()
         return envs
 

@@ -3,7 +3,15 @@
 The command watchdog lives here: a robot whose commands stopped arriving for
 more than ``watchdog_ticks`` steps is braked (velocity zeroed, zero
 acceleration) and reported ``braked`` until commands come back, so a dead or
-hung control service can never leave a robot coasting.
+hung control service can never leave a robot coasting. A robot control has
+nothing for is *parked* (a park command): held still without a command every
+step, and so without the watchdog, until the next command.
+
+Work follows what changes: a robot's state goes out every step while it
+is driven or braked, and every ``rest_state_every`` steps while it is parked (``due_states``); camera
+frames go out when the scene changes (a reset) or someone asks (a capture),
+since the objects of a scene do not move and the camera does not draw the
+robot.
 """
 
 from __future__ import annotations
@@ -20,6 +28,8 @@ from langcost.stack.trajectory import TrajectoryRing
 from langcost.world.interface import World, make_world
 from langcost.world.render import Frame, PixelMap
 from langcost.world.scene import generate_scene
+
+MOVED_M = 1e-5  # a robot whose position or velocity changed more than this (m, m/s) since its last state moved
 
 
 class StepError(ValueError):
@@ -49,6 +59,7 @@ class SimCore:
         self.accel = np.zeros((self.n, 2), np.float64)
         self.last_cmd_tick = np.full(self.n, -(10**9), np.int64)  # no command yet: braked
         self.braked = np.ones(self.n, bool)
+        self.parked = np.zeros(self.n, bool)
         self.blocked = np.zeros(self.n, bool)
         self.starts = np.array([s.starts[0] for s in world.scenes], np.float64)
         self.trajectories = TrajectoryRing(self.n, cfg.trajectory_max)
@@ -58,6 +69,8 @@ class SimCore:
         self.trajectories.append_all(self.starts)
         self.commands_taken = 0
         self.newly_braked: list[int] = []
+        self._published: np.ndarray | None = None  # (N, 8) what each env's last published state said
+        self._published_tick = np.full(self.n, -(10**9), np.int64)
         self.uplink = True  # False: the token of SimConfig.brake_without is gone, every robot is braked
 
     def place(self, row: int) -> np.ndarray:
@@ -94,38 +107,42 @@ class SimCore:
     def command(self, cmd: protocol.Command) -> None:
         """Take a command; it acts from the next step until replaced or the watchdog fires."""
         r = self.check_env(cmd.env)
-        self.accel[r] = cmd.accel
+        self.accel[r] = (0.0, 0.0) if cmd.park else cmd.accel
+        self.parked[r] = cmd.park
         self.last_cmd_tick[r] = self.tick
         self.commands_taken += 1
 
     def stale(self) -> np.ndarray:
-        """(N,) True where the last command is older than the watchdog allows (all, while the uplink is gone)."""
+        """(N,) True where the last command is older than the watchdog allows (all, while the uplink is gone);
+        a parked robot is held still and needs no command until it moves again."""
         if not self.uplink:
             return np.ones(self.n, bool)
-        return (self.tick - self.last_cmd_tick) > self.cfg.watchdog_ticks
+        return ((self.tick - self.last_cmd_tick) > self.cfg.watchdog_ticks) & ~self.parked
 
     def step(self) -> list[protocol.EnvState]:
         """Advance every env by dt; braking the ones whose commands went stale."""
         stale = self.stale()
         newly = stale & ~self.braked
-        accel = np.where(stale[:, None], 0.0, self.accel)
-        if stale.any():
-            self.world.brake(np.flatnonzero(stale))
+        held = stale | self.parked
+        accel = np.where(held[:, None], 0.0, self.accel)
+        if held.any():
+            self.world.brake(np.flatnonzero(held))
         self.braked = stale
         self.blocked = np.asarray(self.world.step(accel), bool)
-        if stale.any():
-            self.world.brake(np.flatnonzero(stale))  # stays put even if the physics drifts
+        if held.any():
+            self.world.brake(np.flatnonzero(held))  # stays put even if the physics drifts
         self.tick += 1
         self.trajectories.append_all(self.world.states[:, 0:2])
         self.newly_braked = [self.first + int(i) for i in np.flatnonzero(newly)]
         return self.states()
 
-    def states(self, now: float | None = None) -> list[protocol.EnvState]:
+    def states(self, now: float | None = None, rows: np.ndarray | list[int] | None = None) -> list[protocol.EnvState]:
+        """The states of the world's ``rows`` (None: every env)."""
         now = time.time() if now is None else now
         st = self.world.states
         return [
             protocol.EnvState(
-                env=self.first + i,
+                env=self.first + int(i),
                 tick=self.tick,
                 stamp=now,
                 position=(float(st[i, 0]), float(st[i, 1])),
@@ -133,9 +150,34 @@ class SimCore:
                 blocked=bool(self.blocked[i]),
                 braked=bool(self.braked[i]),
                 scene_seed=int(self.world.scenes[i].seed),
+                parked=bool(self.parked[i]),
             )
-            for i in range(self.n)
+            for i in (range(self.n) if rows is None else rows)
         ]
+
+    def _signature(self) -> np.ndarray:
+        """(N, 8) what a published state says, to tell a robot at rest from one that moved."""
+        st = self.world.states
+        flags = np.stack([self.blocked, self.braked, self.parked], axis=1).astype(np.float64)
+        seeds = np.array([s.seed for s in self.world.scenes], np.float64)[:, None]
+        return np.concatenate([np.asarray(st[:, 0:4], np.float64), flags, seeds], axis=1)
+
+    def due_states(self, everyone: bool = False) -> list[protocol.EnvState]:
+        """The states to publish now: every robot that is not parked (control answers each state with a
+        command; a braked one shows the fault each step), every one whose state changed since it was last
+        published (more than ``MOVED_M``), and a parked one each ``rest_state_every`` steps (``everyone``: all)."""
+        sig = self._signature()
+        due = np.ones(self.n, bool) if everyone or self._published is None else np.zeros(self.n, bool)
+        if not due.all():
+            assert self._published is not None
+            moved = np.abs(sig - self._published).max(axis=1) > MOVED_M
+            due = ~self.parked | moved | (self.tick - self._published_tick >= self.cfg.rest_state_every)
+        rows = np.flatnonzero(due)
+        if self._published is None:
+            self._published = sig.copy()
+        self._published[rows] = sig[rows]
+        self._published_tick[rows] = self.tick
+        return self.states(rows=rows)
 
     def scene_seed(self, env: int) -> int:
         return int(self.world.scenes[self.check_env(env)].seed)

@@ -3,10 +3,12 @@ and the pictures a page asks for.
 
 The viewer is one more client of the stack: it subscribes to the ``state``, ``camera`` and ``status`` keys
 (each callback only keeps the newest payload; decoding and drawing wait until a page wants the tile), asks
-the simulator for the trajectory so far and control for the cost maps, and says corrections through
-:class:`~langcost.stack.clientlib.Client`, as ``lc-client`` does. Nothing here is the stack's state: every
-cache can be dropped and fetched again. A query that fails leaves a note on the tile ("no answer from the
-simulator") and is tried again later; no router yet means every API call answers 503 until one appears.
+perception for the picture of a scene it has no camera frame of (frames go out when a scene is set, which may
+be before the viewer started), the simulator for the trajectory so far and control for the cost maps, and
+says corrections through :class:`~langcost.stack.clientlib.Client`, as ``lc-client`` does. Nothing here is the
+stack's state: every cache can be dropped and fetched again. A query that fails leaves a note on the tile ("no
+answer from the simulator") and is tried again later; no router yet means every API call answers 503 until one
+appears.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import numpy as np
 from langcost.config.stack import ViewerConfig, ZenohConfig
 from langcost.stack import protocol
 from langcost.stack.clientlib import Client, StackError
-from langcost.stack.session import NoRouterError, QueryFailed, open_session, where
+from langcost.stack.session import NoRouterError, QueryFailed, open_session, query, where
 from langcost.viewer import frames
 
 log = logging.getLogger("langcost.viewer")
@@ -84,6 +86,7 @@ class Feed:
         self._lock = threading.Lock()
         self._latest: dict[str, dict[int, Latest]] = {k: {} for k in STREAMS}
         self._tracks: dict[int, Track] = {}
+        self._views: dict[int, tuple[protocol.Observation | None, float]] = {}  # perception's picture, when asked
         self._maps: dict[int, tuple[Any, protocol.CostMaps | None, float]] = {}
         self._renders: dict[tuple[str, int], tuple[Any, Any]] = {}
         self._work = threading.Lock()  # one update at a time: tracks and cost maps are shared by the pages
@@ -240,6 +243,32 @@ class Feed:
         tr.tick, tr.extended = st.tick, now
         return tr
 
+    def _picture(self, env: int, st: protocol.EnvState | None) -> tuple[Any, float, int, int] | None:
+        """(rgb, size_m, scene seed, checksum) of the env's scene: the newest camera frame, or, where none shows
+        the scene the robot is in, perception's observation of it (asked again after RETRY_S if it had none)."""
+        cam, _, picture = self._get("camera", env)
+        if cam is not None and (st is None or cam.scene_seed == st.scene_seed):
+            return cam.rgb, cam.size_m, cam.scene_seed, picture
+        view, asked = self._views.get(env, (None, -float("inf")))
+        want = st.scene_seed if st is not None else None
+        if (view is None or view.scene_seed != want) and time.monotonic() - asked > RETRY_S:
+            view = None
+            try:
+                got = query(
+                    self.client().s,
+                    protocol.key("latest", env=env),
+                    None,
+                    protocol.Observation,
+                    timeout=self.cfg.query_timeout_s,
+                )
+                view = got[0] if got else None
+            except Exception as e:  # perception down or no observation yet: the tile waits, asked again later
+                log.info("env %d: no picture from perception: %s", env, e)
+            self._views[env] = (view, time.monotonic())
+        if view is None:
+            return None if cam is None else (cam.rgb, cam.size_m, cam.scene_seed, picture)
+        return view.image, view.size_m, view.scene_seed, zlib.crc32(np.ascontiguousarray(view.image).data)
+
     def _costmaps(self, env: int, status: protocol.Status | None) -> tuple[Any, protocol.CostMaps | None, str]:
         """Control's cost maps, asked again only when the env's corrections change (or after a failure)."""
         if status is None:
@@ -282,7 +311,7 @@ class Feed:
     def update(self, env: int, sent: Sent, detail: bool = False) -> dict[str, Any] | None:
         """The parts of env's tile that changed since ``sent`` (updated in place); None when nothing did."""
         st, st_age, _ = self._get("state", env)
-        cam, _, picture = self._get("camera", env)
+        pic = self._picture(env, st)
         status, status_age, _ = self._get("status", env)
         track = self._track(env, st)
         notes = []
@@ -297,11 +326,11 @@ class Feed:
             notes.append(maps_note)
         msg: dict[str, Any] = {"t": "tile", "env": env}
 
-        size_m = cam.size_m if cam is not None else (maps.size_m if maps is not None else 1.0)
+        size_m = pic[1] if pic is not None else (maps.size_m if maps is not None else 1.0)
         robot = tuple(st.position) if st is not None else None
         scale = frames.TILE_PX / size_m
         frame_sig = (
-            None if cam is None else (cam.scene_seed, picture),
+            None if pic is None else (pic[2], pic[3]),
             None if robot is None else (round(robot[0] * scale), round(robot[1] * scale)),
             0 if track is None else len(track.points),
         )
@@ -309,11 +338,11 @@ class Feed:
             sent.frame = frame_sig
 
             def draw() -> str:
-                if cam is None:
+                if pic is None:
                     img = frames.blank_tile("waiting for a camera frame")
                 else:
                     traj = np.asarray(track.points if track else [], np.float64).reshape(-1, 2)
-                    img = frames.tile_image(np.asarray(cam.rgb), cam.size_m, traj, robot)
+                    img = frames.tile_image(np.asarray(pic[0]), pic[1], traj, robot)
                 return frames.data_url(frames.jpeg(img), "image/jpeg")
 
             msg["frame"] = self._render("frame", env, frame_sig, draw)

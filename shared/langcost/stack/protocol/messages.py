@@ -48,7 +48,8 @@ MAP_U8 = Arr(("uint8",), 2, square=True)
 
 @dataclass(frozen=True, eq=False, kw_only=True)
 class EnvState(Message):
-    """One environment's robot after a simulator step (published every step)."""
+    """One environment's robot after a simulator step (every step while it moves; at rest, every
+    ``SimConfig.rest_state_every`` steps)."""
 
     TYPE: ClassVar[str] = "state"
     env: int = fld(ENV, doc="environment id (equals the key's)")
@@ -59,6 +60,7 @@ class EnvState(Message):
     blocked: bool = fld(Bool(), default=False, doc="the last move was refused (object, wall, reach)")
     braked: bool = fld(Bool(), default=False, doc="the command watchdog is holding the robot")
     scene_seed: int = fld(SEED, default=0, doc="seed of the scene this env shows")
+    parked: bool = fld(Bool(), default=False, doc="held still at control's word (a park command): nothing to do")
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -129,6 +131,9 @@ class Command(Message):
     tick: int = fld(TICK, doc="the state tick this command answers")
     stamp: float = fld(STAMP)
     accel: tuple[float, float] = fld(Vec(2), doc="acceleration, m/s^2 (the simulator clips it to a_max)")
+    park: bool = fld(
+        Bool(), default=False, doc="hold the robot still until the next command (accel ignored; no watchdog)"
+    )
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
