@@ -89,3 +89,23 @@ def test_planning_a_subset_of_the_envs_costs_and_updates_only_their_rows() -> No
     torch.testing.assert_close(some.mean[:, 1], before[:, 1])  # the env not planned keeps its plan
     with pytest.raises(ValueError, match="rows"):
         BatchedMPPI(dataclasses.replace(pcfg, fused=False), world, N).step(states[rows], cost, rows)
+
+
+def test_goal_maps_built_in_worker_processes_are_the_ones_built_in_place() -> None:
+    from langcost.config import Algorithm1Config
+    from langcost.planner.correction import LanguageCost, goal_map
+    from langcost.planner.goal_maps import GoalMapWorkers
+
+    rng = np.random.default_rng(3)
+    coll = np.zeros((PX, PX), np.float32)
+    coll[10:20, 12:16] = 1.0
+    mask = np.zeros((PX, PX), np.float32)
+    mask[4:10, :] = 1.0
+    d = LanguageCost("d", "go left", rng.random((PX, PX), dtype=np.float32), np.ones((PX, PX), np.float32), mask)
+    args = (Algorithm1Config(), (25.0, 5.0), np.array([[15.0, 14.0]]), 2.0)
+    workers = GoalMapWorkers(1)
+    try:
+        built = workers.submit(d, coll, *args).result(timeout=60)
+    finally:
+        workers.close()
+    np.testing.assert_array_equal(built, goal_map(d, coll, *args))

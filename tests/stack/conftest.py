@@ -94,15 +94,20 @@ def say_json(stack: LocalStack, text: str, *extra: str, timeout: float = 20) -> 
 
 
 def states_now(stack: LocalStack, seconds: float = 0.5) -> dict[int, protocol.EnvState]:
-    """The latest state of each env heard within ``seconds`` (a parked robot only once a second)."""
+    """The latest state of each env heard within ``seconds``, listening up to a rest period longer for envs not
+    heard yet (a parked robot's state goes out once a second)."""
     got: dict[int, protocol.EnvState] = {}
 
     def on(sample: Any) -> None:
         st = protocol.EnvState.decode(sample.payload.to_bytes())
         got[st.env] = st
 
+    live = set(Client(stack.session()).envs())
     sub = stack.session().declare_subscriber(protocol.pattern("state"), on)
     time.sleep(seconds)
+    deadline = time.monotonic() + 1.5
+    while not live <= set(got) and time.monotonic() < deadline:
+        time.sleep(0.05)
     sub.undeclare()
     return dict(got)
 

@@ -12,7 +12,7 @@ from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.config.stack import ControlConfig, InferenceConfig, PerceptionConfig, SimConfig, fmt_envs
 from langcost.language.intent import Intent
 from langcost.model.inference import Prediction
-from langcost.planner import controller as controller_mod
+from langcost.planner import goal_maps as goal_maps_mod
 from langcost.stack import protocol
 from langcost.stack.control_step import ControlCore
 from langcost.stack.inference_step import InferenceCore, Pending
@@ -403,11 +403,12 @@ def test_lcost_applied_once_per_id_and_constraints_stack() -> None:
 
 def test_a_goal_correction_is_pending_while_its_maps_are_built_and_commands_keep_flowing() -> None:
     """With a map worker, control answers every state while a goal map is built; the status says ``pending``
-    (not applied) until the planner acts on it, and ``applied_stamp`` is when that happened."""
+    (not applied) until the planner acts on it, and ``applied_stamp`` is when that happened. (A thread worker,
+    so the test can hold the build; tests/planner covers the process workers.)"""
     t = [1000.0]
     core = ControlCore(
         [0, 1],
-        ControlConfig(map_px=32, map_workers=1),
+        ControlConfig(map_px=32, map_workers=1, map_processes=False),
         PlannerConfig(particles=32, horizon=8, knots=4),
         WORLD,
         Algorithm1Config(),
@@ -416,8 +417,8 @@ def test_a_goal_correction_is_pending_while_its_maps_are_built_and_commands_keep
     for e in (0, 1):
         core.on_observation(obs(e))
     release = threading.Event()
-    real = controller_mod.goal_map
-    controller_mod.goal_map = lambda *a: (release.wait(5.0), real(*a))[1]  # type: ignore[assignment]
+    real = goal_maps_mod.goal_map
+    goal_maps_mod.goal_map = lambda *a: (release.wait(5.0), real(*a))[1]  # type: ignore[assignment]
     try:
         for e in (0, 1):
             core.on_state(state(e, seed=e))
@@ -437,7 +438,7 @@ def test_a_goal_correction_is_pending_while_its_maps_are_built_and_commands_keep
             core.install_ready()
             time.sleep(0.01)
     finally:
-        controller_mod.goal_map = real  # type: ignore[assignment]
+        goal_maps_mod.goal_map = real  # type: ignore[assignment]
     c = core.status(0).correction("d1")
     assert c is not None and c.state == "active" and c.applied_stamp == pytest.approx(1000.35)
     assert core.status(0).active == ("d1",) and 0 in core.changed

@@ -177,7 +177,8 @@ class ControlConfig:
     lcost_queue: int = 16  # corrections kept per env before control reads them (never only the latest)
     observation_queue: int = 1
     threads: int = 1
-    map_workers: int = 1  # threads building goal maps off the planning tick (0: on it, as the evaluation does)
+    map_workers: int = 1  # workers building goal maps off the planning tick (0: on it, as the evaluation does)
+    map_processes: bool = True  # the workers are processes (no interpreter lock shared with the loop); else threads
     burst_budget: float = 0.2  # of a period: handling a burst of messages longer than this lets a due step go first
     # where corrections and task goals are kept across a restart (empty: in memory only; langcost.stack.journal)
     state_dir: str = ""

@@ -4,14 +4,15 @@ Used as-is by the evaluation and by the control service, so both plan the
 same way. Map stacks are rebuilt only for environments whose corrections
 changed (``CorrectionState.version``), not every tick. A directive's goal
 channel (a Dijkstra over the map, a few ms an env) is kept per directive and
-collision mask; with ``map_workers`` it is built on worker threads, off the
-planning tick, and the planner goes on with the env's previous maps until it is
-ready: the correction then takes effect between two ticks (``install_ready``).
+collision mask; with ``map_workers`` it is built by workers off the planning
+tick (processes by default: ``goal_maps.py``), and the planner goes on with the
+env's previous maps until it is ready: the correction then takes effect between
+two ticks (``install_ready``).
 """
 
 from __future__ import annotations
 
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,7 @@ from numpy.typing import ArrayLike
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.planner.correction import CorrectionState, LanguageCost, goal_map
 from langcost.planner.costs import CH, CostState, RunningCost, sample_maps_at
+from langcost.planner.goal_maps import GoalMapWorkers
 from langcost.planner.mppi import BatchedMPPI
 from langcost.world.render import PixelMap
 
@@ -54,6 +56,7 @@ class BatchedController:
         world: WorldConfig | None = None,
         algo: Algorithm1Config | None = None,
         map_workers: int = 0,
+        map_processes: bool = True,
     ) -> None:
         if collision_maps.ndim != 3 or collision_maps.shape[1] != collision_maps.shape[2]:
             raise ValueError(f"collision_maps: expected (N, H, H), got {collision_maps.shape}")
@@ -80,7 +83,7 @@ class BatchedController:
         self._building: dict[int, tuple[tuple[LanguageCost, int], Future]] = {}
         self._events: list[tuple[int, list[str]]] = []
         self._robot_xy: np.ndarray | None = None  # (N, 2) positions of the last step, where goal maps are built from
-        self._pool = ThreadPoolExecutor(map_workers, thread_name_prefix="goal-map") if map_workers > 0 else None
+        self._pool = GoalMapWorkers(map_workers, map_processes) if map_workers > 0 else None
         self.cost = RunningCost(self.planner_cfg.weights, self.world, self.cost_state)
         if self.planner_cfg.fused:  # compiled (or loaded from the cache) now, not at the first tick
             from langcost.planner import fused
@@ -156,7 +159,7 @@ class BatchedController:
             return built
         job = self._building.get(env)
         if job is None or not _same(job[0], key):  # an older build still running is left to finish and dropped
-            job = (key, self._pool.submit(goal_map, corr.directive, self.collision[env].copy(), *args))
+            job = (key, self._pool.submit(corr.directive, self.collision[env], *args))
             self._building[env] = job
         return None
 

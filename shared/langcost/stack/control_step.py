@@ -60,7 +60,12 @@ class ControlCore:
         self.clock = clock
         n, px = len(self.envs), cfg.map_px
         self.ctrl = BatchedController(
-            np.zeros((n, px, px), np.float32), planner or PlannerConfig(), self.world, algo, map_workers=cfg.map_workers
+            np.zeros((n, px, px), np.float32),
+            planner or PlannerConfig(),
+            self.world,
+            algo,
+            map_workers=cfg.map_workers,
+            map_processes=cfg.map_processes,
         )
         self.states: list[protocol.EnvState | None] = [None] * n
         self.fresh = np.zeros(n, bool)
