@@ -13,7 +13,7 @@ to all envs and reports medians. All stamps come from one machine's clock:
 * ``client_observed_ms``: said -> the client saw every env's status report it
 * ``max_cmd_gap_ms``: the longest time between two commands to one env, over every env, while the corrections
   are said and applied (commands heard on ``lc/env/*/cmd``, timed by control's stamps; at the sim's 10 Hz a
-  stall-free control sends one every 100 ms)
+  stall-free control sends one every 100 ms to a robot it drives; a parked robot waits for none)
 
 Example::
 
@@ -86,7 +86,8 @@ def breakdown(res: SayResult) -> dict[str, float] | None:
 
 class CommandGaps:
     """Every env's commands from a subscriber on ``lc/env/*/cmd``, timed by their own stamps (control's clock
-    when it planned them), so a busy client delaying its callbacks does not show up as a gap."""
+    when it planned them), so a busy client delaying its callbacks does not show up as a gap. A park command
+    ends a stream: a parked robot is held still by the simulator and waits for no command."""
 
     def __init__(self, session: Any) -> None:
         self.lock = threading.Lock()
@@ -104,7 +105,10 @@ class CommandGaps:
         with self.lock:
             if self.recording and env in self.last:
                 self.max_gap[env] = max(self.max_gap.get(env, 0.0), now - self.last[env])
-            self.last[env] = now
+            if cmd.park:
+                self.last.pop(env, None)
+            else:
+                self.last[env] = now
 
     def start(self) -> None:
         with self.lock:
