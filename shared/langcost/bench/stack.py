@@ -61,6 +61,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="control's goal-map threads (LC_CONTROL_MAP_WORKERS; 0 builds them on the planning tick)",
     )
+    p.add_argument(
+        "--inference-threads",
+        type=int,
+        default=None,
+        help="inference's torch threads (LC_INFERENCE_THREADS; default that of InferenceConfig)",
+    )
     return p
 
 
@@ -132,11 +138,15 @@ def bench_size(
     checkpoint: str | None = None,
     map_workers: int | None = None,
     shards: int = 1,
+    inference_threads: int | None = None,
 ) -> dict[str, Any]:
     env = {"LC_INFERENCE_CHECKPOINT": checkpoint} if checkpoint else {}
     if map_workers is not None:
         env["LC_CONTROL_MAP_WORKERS"] = str(map_workers)
-    with LocalStack(workdir / f"envs-{n}", envs=n, env=env, shards=shards) as stack:
+    if inference_threads is not None:
+        env["LC_INFERENCE_THREADS"] = str(inference_threads)
+    # a size smaller than the shard count (the 1-env reference of a sharded run) runs on as many shards as envs
+    with LocalStack(workdir / f"envs-{n}", envs=n, env=env, shards=min(shards, n)) as stack:
         t0 = time.monotonic()
         stack.up(timeout=max(120.0, 1.5 * n))  # 256 envs over 4 shards take minutes on 2 cores
         startup_s = time.monotonic() - t0
@@ -189,6 +199,7 @@ def main(argv: list[str] | None = None) -> int:
         "breakdown": {},
         "repeats": a.repeats,
         "map_workers": a.map_workers,
+        "inference_threads": a.inference_threads,
         "shards": a.shards,
         "machine": {"python": platform.python_version(), "cpu": platform.processor() or platform.machine()},
     }
@@ -196,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     def body(workdir: Path) -> dict[str, Any]:
         for n in sizes:
             print(f"bench stack: {n} envs ...", file=sys.stderr, flush=True)
-            r = bench_size(n, a.repeats, a.timeout, workdir, a.checkpoint, a.map_workers, a.shards)
+            r = bench_size(n, a.repeats, a.timeout, workdir, a.checkpoint, a.map_workers, a.shards, a.inference_threads)
             out["say_to_applied_ms"][str(n)] = r["median"]["say_to_applied_ms"]
             out["max_cmd_gap_ms"][str(n)] = r["max_cmd_gap_ms"]
             out["breakdown"][str(n)] = r
