@@ -172,9 +172,6 @@ class Algorithm1Config:
     # collision lookup charges almost every state in such a slit, so its samples do not thread one, and a
     # path through it holds the robot at the slit's mouth. 1: passages all cost alike.
     goal_geodesic_narrow_factor: float = 5.0
-    # > 0: that path is found on a map of at most this side (the model's own resolution, 64) and read back at
-    # the planner's, a quarter of the cells to search at 128 px; 0: at the planner's map size.
-    goal_map_px: int = 0
 
     def __post_init__(self) -> None:
         _check(0 < self.eps < 1, "eps", "must be in (0, 1)")
@@ -185,7 +182,6 @@ class Algorithm1Config:
             "must be 0 (off) or >= 1",
         )
         _check(self.goal_geodesic_narrow_factor >= 1, "goal_geodesic_narrow_factor", "must be >= 1")
-        _check(self.goal_map_px == 0 or 16 <= self.goal_map_px <= 1024, "goal_map_px", "must be 0 or in [16, 1024]")
         _check(0 < self.mask_low <= self.mask_high < 1, "mask_low", "need 0 < mask_low <= mask_high < 1")
         _check(0.5 < self.constraint_mask_fraction <= 1, "constraint_mask_fraction", "must be in (0.5, 1]")
 

@@ -468,32 +468,9 @@ def goal_map(
     ``robot``: the robot's (row, col) in the directive map's pixels, where known; ``centres``, ``past_px``:
     the perceived objects' (row, col) and the goal offset in those pixels (see :func:`reachable_goal`).
     """
-    if cfg.goal_geodesic_off_factor <= 0:
-        return directive.masked_cost(cfg)
-    h, w = directive.position.shape
-    small = cfg.goal_map_px
-    if not small or max(h, w) <= small:
+    if cfg.goal_geodesic_off_factor > 0:
         return geodesic_goal_cost(directive, collision, cfg.goal_geodesic_off_factor, cfg, robot, centres, past_px)
-    # on a coarser map: cells scale by s, and a point between cell centres (x + 0.5) * s - 0.5
-    s = small / max(h, w)
-    size = (max(1, round(w * s)), max(1, round(h * s)))
-    coarse = LanguageCost(
-        id=directive.id,
-        text=directive.text,
-        position=cv2.resize(directive.position.astype(np.float32), size, interpolation=cv2.INTER_AREA),
-        velocity=cv2.resize(directive.velocity.astype(np.float32), size, interpolation=cv2.INTER_AREA),
-        mask=(cv2.resize((directive.mask > 0.5).astype(np.float32), size, interpolation=cv2.INTER_AREA) >= 0.5).astype(
-            np.float32
-        ),
-        assigned_kind=directive.assigned_kind,
-    )
-    if collision.shape != (h, w):
-        collision = cv2.resize(collision.astype(np.float32), (w, h), interpolation=cv2.INTER_NEAREST)
-    blocked = (cv2.resize(collision.astype(np.float32), size, interpolation=cv2.INTER_AREA) >= 0.5).astype(np.float32)
-    at = None if robot is None else (robot[0] * s, robot[1] * s)
-    objs = None if centres is None else (np.asarray(centres, np.float64) + 0.5) * s - 0.5
-    out = geodesic_goal_cost(coarse, blocked, cfg.goal_geodesic_off_factor, cfg, at, objs, past_px * s)
-    return cv2.resize(out, (w, h), interpolation=cv2.INTER_LINEAR)
+    return directive.masked_cost(cfg)
 
 
 def compose_maps(inputs: MapInputs, collision: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
