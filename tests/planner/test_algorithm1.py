@@ -442,17 +442,17 @@ def test_a_long_way_round_still_pulls_the_robot() -> None:
 
 def test_goal_maps_built_off_the_tick_take_effect_when_ready_and_match_the_inline_build() -> None:
     """With workers the planner keeps an env's previous maps until its directive's goal map is built; the maps it
-    then acts on are the ones the inline build makes."""
+    then acts on are the ones the inline build makes. (A thread worker, so the test can hold the build.)"""
     import threading
     import time
 
-    from langcost.planner import controller as controller_mod
+    from langcost.planner import goal_maps as goal_maps_mod
 
     w = WorldConfig()
     coll = np.zeros((2, 32, 32), np.float32)  # the directive's maps below are 32 px too
     coll[:, 10:20, 14:18] = 1.0
     gate = threading.Event()
-    real = controller_mod.goal_map
+    real = goal_maps_mod.goal_map
 
     def slow_goal_map(*a: object) -> np.ndarray:
         gate.wait(5.0)  # the build cannot finish before the test lets it
@@ -463,14 +463,14 @@ def test_goal_maps_built_off_the_tick_take_effect_when_ready_and_match_the_inlin
         "d", "d", np.full((px, px), 0.3, np.float32), np.ones((px, px), np.float32), np.eye(px, dtype=np.float32)
     )
     inline = BatchedController(coll.copy(), world=w)
-    ctl = BatchedController(coll.copy(), world=w, map_workers=1)
+    ctl = BatchedController(coll.copy(), world=w, map_workers=1, map_processes=False)
     states = np.array([[0.1, 0.1, 0, 0], [0.2, 0.1, 0, 0]], float)
     for c in (inline, ctl):
         c.set_goal(0, (0.4, 0.4))
         c.set_goal(1, (0.4, 0.4))
         c.step(states)
     assert ctl.install_ready() == [(0, []), (1, [])]  # the task goals, taken at the first step
-    controller_mod.goal_map = slow_goal_map  # type: ignore[assignment]
+    goal_maps_mod.goal_map = slow_goal_map  # type: ignore[assignment]
     try:
         ctl.apply(1, directive)
         inline.apply(1, directive)
@@ -486,7 +486,7 @@ def test_goal_maps_built_off_the_tick_take_effect_when_ready_and_match_the_inlin
             events = ctl.install_ready()
             time.sleep(0.01)
     finally:
-        controller_mod.goal_map = real  # type: ignore[assignment]
+        goal_maps_mod.goal_map = real  # type: ignore[assignment]
     assert events == [(1, ["d"])] and ctl.pending_ids(1) == []
     assert ctl.cost_state.task_on.tolist() == [1.0, 0.0] and ctl.cost_state.goal_on.tolist() == [0.0, 1.0]
     inline.step(states)

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from langcost.config import Algorithm1Config
-from langcost.planner.correction import LanguageCost, goal_map
+from langcost.planner.correction import LanguageCost, goal_map, grid_distances
 
 PR_SET_PDEATHSIG = 1  # prctl(2): the signal a process gets when its parent ends
 
@@ -46,7 +46,8 @@ def _die_with_parent(parent: int) -> None:
 
 
 def _ready() -> bool:
-    """A worker's first job: importing this module is the warm-up."""
+    """A worker's first job, its warm-up: the imports, and the compiled path search loaded (or compiled)."""
+    grid_distances(np.ones((4, 4), bool), np.ones((4, 4)), (0, 0))
     return True
 
 
