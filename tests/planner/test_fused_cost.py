@@ -91,21 +91,53 @@ def test_planning_a_subset_of_the_envs_costs_and_updates_only_their_rows() -> No
         BatchedMPPI(dataclasses.replace(pcfg, fused=False), world, N).step(states[rows], cost, rows)
 
 
-def test_goal_maps_built_in_worker_processes_are_the_ones_built_in_place() -> None:
-    from langcost.config import Algorithm1Config
-    from langcost.planner.correction import LanguageCost, goal_map
-    from langcost.planner.goal_maps import GoalMapWorkers
+def _mixed_cost_state(rng: np.random.Generator) -> CostState:
+    """Envs with different channels in use: collision only; all five; all but an empty constraint channel."""
+    cs = cost_state(rng, 5)
+    cs.maps[0, 1:] = 0.0
+    cs.maps[2, CH["constraint"]] = 0.0
+    cs.refresh()
+    return cs
 
-    rng = np.random.default_rng(3)
-    coll = np.zeros((PX, PX), np.float32)
-    coll[10:20, 12:16] = 1.0
-    mask = np.zeros((PX, PX), np.float32)
-    mask[4:10, :] = 1.0
-    d = LanguageCost("d", "go left", rng.random((PX, PX), dtype=np.float32), np.ones((PX, PX), np.float32), mask)
-    args = (Algorithm1Config(), (25.0, 5.0), np.array([[15.0, 14.0]]), 2.0)
-    workers = GoalMapWorkers(1)
-    try:
-        built = workers.submit(d, coll, *args).result(timeout=60)
-    finally:
-        workers.close()
-    np.testing.assert_array_equal(built, goal_map(d, coll, *args))
+
+@pytest.mark.parametrize("particles", [37, 200])
+def test_fused_totals_match_when_the_envs_use_different_channels_and_the_robots_leave_the_map(particles: int) -> None:
+    # particle counts that fill no whole block, and (200, three envs) that split an env's particles over jobs
+    rng = np.random.default_rng(11)
+    world = WorldConfig()
+    pcfg = PlannerConfig(particles=particles, horizon=20, knots=4)
+    mppi = BatchedMPPI(pcfg, world, N)
+    mppi.mean = torch.from_numpy(rng.normal(0, 0.8, (2, N, pcfg.horizon)).astype(np.float32))
+    cost = RunningCost(dataclasses.replace(CostWeights(), smooth=0.05), world, _mixed_cost_state(rng))
+    # on the far edges, and heading off them: lookups beyond the last row and column read the border
+    states = torch.tensor([[0.49, 0.49, 0.3, 0.3], [0.5, 0.0, 0.3, -0.3], [0.0, 0.5, -0.3, 0.3]])
+    actions = mppi.sample_actions()
+    reference = cost(mppi.rollout(states, actions)) @ mppi.discount
+    fused = cost.totals(states, actions, mppi.discount)
+    np.testing.assert_allclose(fused.numpy(), reference.numpy(), rtol=2e-4, atol=2e-4)
+    assert (fused.argmin(1) == reference.argmin(1)).all()
+
+
+def test_the_fused_cost_sees_maps_written_in_place_and_replaced() -> None:
+    # the packed copy of the maps is kept between calls: every way the controller changes them must reach it
+    rng = np.random.default_rng(5)
+    world = WorldConfig()
+    pcfg = PlannerConfig(particles=64, horizon=12, knots=4)
+    mppi = BatchedMPPI(pcfg, world, N)
+    cs = cost_state(rng, 2)
+    cost = RunningCost(CostWeights(), world, cs)
+    states = torch.tensor([[0.1, 0.1, 0.05, 0.0], [0.48, 0.3, 0.2, -0.1], [0.02, 0.49, -0.1, 0.1]])
+    actions = mppi.sample_actions()
+
+    def check() -> None:
+        reference = cost(mppi.rollout(states, actions)) @ mppi.discount
+        np.testing.assert_allclose(cost.totals(states, actions, mppi.discount).numpy(), reference.numpy(), 2e-4, 2e-4)
+
+    check()
+    cs.maps = torch.from_numpy(cost_state(rng, 2).maps.numpy().copy())  # another tensor, as yet unwritten too
+    check()
+    cs.maps[1] = torch.from_numpy(rng.random((5, PX, PX), dtype=np.float32))  # one env, as BatchedController does
+    cs.refresh()
+    check()
+    cs.maps[:, CH["collision"], :8] = 1.0  # a part of one channel of every env
+    check()

@@ -1,9 +1,11 @@
 """One MPPI step (500 particles x horizon 30): 1 env, 64 batched, 64 one after another, and pytorch-mppi.
 
 The 64-env step is also timed with the fused rollout and cost (planner/fused.py) against the tensor cost, both
-on 1 and on 2 threads, and taken apart (``profile_64env_ms``): sampling, rollout, the tensor cost, the fused
-cost and the update, so the figure can be read against the work (``rolled_states``: 64 x 500 x 30 states,
-each with its map lookups) and the fused pass's throughput (``fused_mstates_per_s``, one thread).
+on 1 and on 2 threads, and against pytorch-mppi (``pytorch_mppi_over_fused_2thread``: the ratio the control
+loop is judged by, both figures from the same run), and taken apart (``profile_64env_ms``): sampling, rollout,
+the tensor cost, the fused cost (2 threads, 1 thread) and the update, so the figure can be read against the
+work (``rolled_states``: 64 x 500 x 30 states, each with its map lookups) and the fused pass's throughput
+(``fused_mstates_per_s``, one thread).
 """
 
 from __future__ import annotations
@@ -66,6 +68,8 @@ def bench_planner(repeats: int) -> dict:
             out[f"step_ms_64env_tensor_{threads}thread"] / out[f"step_ms_64env_fused_{threads}thread"]  # type: ignore[operator]
         )
     torch.set_num_threads(torch_threads)
+    # the control loop's figure: the fused step against pytorch-mppi's on the same problem, both on 2 threads
+    out["pytorch_mppi_over_fused_2thread"] = out["step_ms_64env_pytorch_mppi"] / out["step_ms_64env_fused_2thread"]  # type: ignore[operator]
     out.update(profile_step(many, s64, repeats))
     return out
 
@@ -86,12 +90,16 @@ def profile_step(ctl: BatchedController, states: np.ndarray, repeats: int) -> di
 
     from langcost.planner import fused
 
-    fused.set_threads(1)
+    def fused_totals(threads: int) -> float:
+        fused.set_threads(threads)
+        return median_ms(lambda: ctl.cost.totals(st, actions, mppi.discount), repeats)
+
     prof = {
         "sample": median_ms(mppi.sample_actions, repeats),
         "rollout": median_ms(lambda: mppi.rollout(st, actions), repeats),
         "cost_tensor": median_ms(lambda: ctl.cost(roll) @ mppi.discount, repeats),
-        "cost_fused_1thread": median_ms(lambda: ctl.cost.totals(st, actions, mppi.discount), repeats),
+        "cost_fused_2thread": fused_totals(2),
+        "cost_fused_1thread": fused_totals(1),
         "update": median_ms(update, repeats),
     }
     rolled = int(np.prod(actions.shape[1:]))

@@ -89,7 +89,7 @@ class BatchedController:
             from langcost.planner import fused
 
             fused.set_threads(self.planner_cfg.threads)
-            fused.kernel()
+            fused.warm_up()
 
     @property
     def fused(self) -> bool:

@@ -15,12 +15,18 @@ Maps are indexed like images: row 0 is the top of the workspace (y = size).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F
 
 from langcost.config import CostWeights, WorldConfig
 from langcost.planner.mppi import Rollout
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from langcost.planner.fused import PackedMaps
 
 MAP_CHANNELS = ("collision", "goal", "constraint", "fast", "slow")
 CH = {name: i for i, name in enumerate(MAP_CHANNELS)}
@@ -74,7 +80,7 @@ class RunningCost:
 
     def __init__(self, weights: CostWeights, world: WorldConfig, state: CostState) -> None:
         self.w, self.world, self.state = weights, world, state
-        self._weights: object = None
+        self._fused: tuple[np.ndarray, PackedMaps] | None = None  # the kernel's weights, the maps' packed copy
 
     def totals(
         self, states: torch.Tensor, actions: torch.Tensor, discount: torch.Tensor, rows: torch.Tensor | None = None
@@ -83,11 +89,11 @@ class RunningCost:
         one compiled pass (fused.py)."""
         from langcost.planner import fused
 
-        if self._weights is None:
-            self._weights = fused.weight_vector(self.w, self.world)
-        s = self.state
+        if self._fused is None:
+            self._fused = fused.weight_vector(self.w, self.world), fused.PackedMaps()
+        (weights, packed), s = self._fused, self.state
         return fused.discounted_totals(
-            actions, states, s.maps, s.channels_used, s.goal, s.task_on, s.goal_on, self._weights, discount, rows
+            actions, states, s.maps, s.channels_used, s.goal, s.task_on, s.goal_on, weights, discount, rows, packed
         )
 
     def __call__(self, roll: Rollout) -> torch.Tensor:
