@@ -82,6 +82,32 @@ def test_say_applies_the_directive_and_the_robots_respond(stack: LocalStack, cli
     assert max(moved) > 2e-3, f"no robot moved: {moved}"
 
 
+def test_an_idle_stack_sends_no_frames_parks_its_robots_and_a_goal_wakes_one_at_once(
+    stack: LocalStack, client: Client
+) -> None:
+    fresh_scenes(stack, client, seed=101)
+    for e in ALL:
+        client.set_goal(e, None)
+    time.sleep(1.5)  # every robot brakes, then is parked
+    frames = collect(stack, "camera", protocol.CameraFrame, 1.5)
+    states = collect(stack, "state", protocol.EnvState, 2.1)
+    cmds = collect(stack, "cmd", protocol.Command, 1.5)
+    assert frames == []  # the scenes did not change: nothing to stream
+    heard = {e: [s for s in states if s.env == e] for e in ALL}
+    assert all(1 <= len(h) <= 3 and all(s.parked and not s.braked for s in h) for h in heard.values()), heard
+    assert cmds == []  # a parked robot is held by the simulator, not commanded every step
+    start = heard[0][-1].position
+    client.set_goal(0, (0.05 if start[0] > 0.25 else 0.45, start[1]))
+    t0 = time.monotonic()
+    woken = collect(stack, "cmd", protocol.Command, 0.6)
+    mine = [c for c in woken if c.env == 0]
+    assert len(mine) >= 3 and not any(c.park for c in mine), mine  # commanded at once, every step
+    assert all(c.env == 0 for c in woken)  # the others stay parked
+    moving = states_now(stack)
+    assert not moving[0].parked and moving[0].position != start and time.monotonic() - t0 < 3
+    client.set_goal(0, None)
+
+
 def test_a_broadcast_about_an_object_applies_only_where_it_is_seen(stack: LocalStack, client: Client) -> None:
     """Grounding is decided from each env's camera; the scene list (used here to check) never reaches inference."""
     from langcost.language.grounding import OBJECT_NAMES
