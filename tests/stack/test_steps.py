@@ -595,6 +595,22 @@ def test_step_waits_for_the_envs_it_plans_and_parks_the_idle_ones_at_rest() -> N
     assert core.status(0).observed and core.status(1).observed
 
 
+def test_a_parked_robots_state_does_not_start_a_planning_step_of_the_driven_ones() -> None:
+    core = control()
+    for e in (0, 1):
+        core.on_observation(obs(e, px=64).replace(scene_seed=0))
+    core.set_goal(0, (0.4, 0.4))
+    core.on_state(state(0, tick=1))
+    core.on_state(state(1, tick=1).replace(velocity=(0.0, 0.0), parked=True))
+    assert core.due()
+    core.step()
+    core.on_state(state(1, tick=11).replace(velocity=(0.0, 0.0), parked=True), now=1000.0)  # its rest period
+    assert not core.due(now=1000.0) and not core.due(now=1000.0 + 2 * WORLD.dt)  # waits for env 0's state
+    core.on_state(state(0, tick=12), now=1000.2)
+    assert core.due(now=1000.2)
+    assert [c.env for c in core.step()] == [0]  # env 1 is parked: nothing to send it
+
+
 def test_a_robot_settled_at_its_goal_is_not_planned_until_its_goal_or_corrections_change() -> None:
     core = control([0])
     core.on_observation(obs(0, px=64).replace(scene_seed=0))

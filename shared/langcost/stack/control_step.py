@@ -69,7 +69,7 @@ class ControlCore:
         )
         self.states: list[protocol.EnvState | None] = [None] * n
         self.fresh = np.zeros(n, bool)
-        self.first_fresh: float | None = None
+        self.fresh_at = np.zeros(n, np.float64)  # clock of each env's first state not yet answered
         self.observed = np.zeros(n, bool)
         self.language_cost = np.ones(n)
         self.meta: list[dict[str, dict[str, float]]] = [{} for _ in range(n)]
@@ -107,8 +107,8 @@ class ControlCore:
             self.observed[r] = False
             self.changed.add(st.env)
         self.states[r] = st
-        if not self.fresh.any():
-            self.first_fresh = self.clock() if now is None else now
+        if not self.fresh[r]:
+            self.fresh_at[r] = self.clock() if now is None else now
         self.fresh[r] = True
 
     def on_observation(self, obs: protocol.Observation) -> bool:
@@ -288,16 +288,21 @@ class ControlCore:
         return plan & ~self.planned & self._held()
 
     def due(self, now: float | None = None) -> bool:
-        """Plan once every env the planner works for has a new state (others need none), or once the step
-        timeout passed with some."""
+        """Plan once every env the planner works for has a new state, or once the step timeout passed since the
+        first of them; with nothing to plan, answer an idle robot's state at once. An idle robot's state never
+        starts a planning step of the others: parked robots' states come at their own times."""
         plan = self.to_plan()
-        woken = self._woken(plan)
-        if not (self.fresh.any() or woken.any()):
+        if not plan.any():
+            return bool(self.fresh.any())
+        ready = (self.fresh | self._woken(plan))[plan]
+        if not ready.any():
             return False
-        if (self.fresh | woken | ~plan).all():
+        if ready.all():
             return True
         now = self.clock() if now is None else now
-        return self.first_fresh is not None and now - self.first_fresh >= self.cfg.step_timeout * self.world.dt
+        waiting = plan & self.fresh
+        first = float(self.fresh_at[waiting].min()) if waiting.any() else now
+        return now - first >= self.cfg.step_timeout * self.world.dt
 
     def step(self, now: float | None = None) -> list[protocol.Command]:
         """One MPPI call for the envs with somewhere to go; commands for the envs that sent a new state (and
@@ -339,7 +344,6 @@ class ControlCore:
             )
         self.planned = plan
         self.fresh[:] = False
-        self.first_fresh = None
         self.steps += 1
         return cmds
 
