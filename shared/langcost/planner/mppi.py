@@ -177,11 +177,20 @@ class BatchedMPPI:
             total = cost @ self.discount  # (N, K)
         best_cost, best_idx = total.min(dim=1)
         w = torch.softmax(-(total - best_cost[:, None]) / cfg.temperature, dim=1)  # (N, K)
-        new_mean = torch.einsum("nk,dnkt->dnt", w, actions)
         old_mean, old_std = self.mean[:, sel], self.std[:, sel]
+        if roll is None:
+            # the fused path's update from weighted moments, with no (D, N, K, T) temporary: sum_t E_w[(a - m)^2]
+            # = E_w[|a|^2] - 2 m . E_w[a] + |m|^2 (the tensor path keeps the direct form, the reference)
+            wk = w[:, None, :]
+            new_mean = torch.stack([torch.bmm(wk, actions[d]).squeeze(1) for d in range(actions.shape[0])])
+            sq = torch.linalg.vector_norm(actions, dim=-1).square_()  # (D, N, K)
+            spread = (sq * w).sum(-1) - 2 * (old_mean * new_mean).sum(-1) + old_mean.square().sum(-1)
+            var = spread.clamp_(min=0) / (cfg.horizon * self.world.a_max**2)
+        else:
+            new_mean = torch.einsum("nk,dnkt->dnt", w, actions)
+            dev = actions - old_mean[:, :, None]
+            var = torch.einsum("nk,dnkt->dn", w, dev.square_()) / (cfg.horizon * self.world.a_max**2)
         mean = (1 - cfg.step_size_mean) * old_mean + cfg.step_size_mean * new_mean
-        dev = actions - old_mean[:, :, None]
-        var = torch.einsum("nk,dnkt->dn", w, dev.square_()) / (cfg.horizon * self.world.a_max**2)
         std2 = (1 - cfg.step_size_cov) * old_std**2 + cfg.step_size_cov * var
         ar = torch.arange(n, device=self.device)
         best_actions = actions[:, ar, best_idx]  # (D, N, T)
