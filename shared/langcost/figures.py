@@ -148,7 +148,13 @@ def franka_strip_png(
             caption(draw_path(upscale(colorize(cm)), np.array(path), pm, (255, 80, 80)), f"{pred.kind}: {text}")
         )
         views.append(caption(upscale(world.view(0), shots[-1].shape[1]), f"contacts refused: {world.contacts[0]}"))
-        info = {"kind": pred.kind, "final_xy": path[-1].tolist(), "steps": steps, "contacts": int(world.contacts[0])}
+        info = {
+            "kind": pred.kind,
+            "start_xy": list(map(float, start)),
+            "final_xy": path[-1].tolist(),
+            "steps": steps,
+            "contacts": int(world.contacts[0]),
+        }
     finally:
         world.close()
     return save_png(grid(shots + views, len(shots)), out), info

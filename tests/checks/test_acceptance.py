@@ -174,6 +174,13 @@ def test_run_summary_counts() -> None:
     assert s["stay_away_reached_both"] == 2 and s["median_stay_away_increase"] == 0.005  # the far scene left out
     assert not acceptance.summarise_run(rows, [], 3)["passed"]
     assert acceptance.summarise_run([], [], 0)["success_rate"] == 0.0
+    # the stay-away half counts: grown in 1 of the 2 scenes that count passes at a half, fails at 0.6
+    half = acceptance.summarise_run(rows, stay, 2, 0.5)
+    assert half["passed"] and half["stay_away_needed"] == 1 and half["stay_away_passed"]
+    most = acceptance.summarise_run(rows, stay, 2, 0.6)
+    assert not most["passed"] and most["directive_passed"] and not most["stay_away_passed"]
+    assert most["stay_away_needed"] == 2
+    assert acceptance.summarise_run(rows, [], 2, 0.6)["passed"]  # no stay-away scene counts: nothing to fail
 
 
 def test_cost_minimum_is_where_the_map_is_lowest_in_table_xy() -> None:

@@ -7,6 +7,7 @@ import pybullet as p
 import pytest
 import torch
 
+from langcost.checks.acceptance import true_goal
 from langcost.config import FrankaConfig, PlannerConfig, WorldConfig
 from langcost.franka.assets import ObjectPose, SceneBuilder, clutter_positions, object_poses
 from langcost.franka.camera import TopDownCamera
@@ -444,7 +445,12 @@ def test_the_oblique_view_shows_the_arm_and_the_predict_strip_carries_it(tmp_pat
     path, info = franka_strip_png(
         CostPredictor(), 3, 0, "go to the right of the cheez-it box", tmp_path / "s.png", steps=20
     )
-    assert path.stat().st_size > 10_000 and info["contacts"] >= 0
+    assert path.stat().st_size > 10_000 and info["kind"] == "goal" and info["steps"] == 20
+    # the strip's hand went toward the place named, and was not held at an object the whole way
+    goal = np.asarray(true_goal(scene, "right_of", "cheezit", tuple(info["start_xy"])))
+    start, final = np.asarray(info["start_xy"]), np.asarray(info["final_xy"])
+    assert np.linalg.norm(final - goal) < np.linalg.norm(start - goal) - 0.01, info
+    assert info["contacts"] < info["steps"], info
 
 
 def test_a_scene_that_cannot_be_built_is_an_error_naming_the_object_and_the_world_keeps_its_scene() -> None:

@@ -16,6 +16,7 @@ Nothing here touches the network, so it is unit-tested on its own
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from typing import TypeVar
@@ -331,22 +332,33 @@ def compare_stay_away(without: dict, with_: dict, min_increase: float = 1e-3, re
     }
 
 
-def summarise_run(directive_rows: Sequence[dict], stay_rows: Sequence[dict], min_success: int) -> dict:
-    """The run's totals: successes of the directive, and scenes where the stay-away increased the clearance."""
+def summarise_run(
+    directive_rows: Sequence[dict], stay_rows: Sequence[dict], min_success: int, min_increased_share: float = 0.0
+) -> dict:
+    """The run's totals: successes of the directive, and scenes where the stay-away increased the clearance.
+
+    ``passed`` needs both halves: at least ``min_success`` directive scenes, and the clearance grown in at least
+    ``min_increased_share`` of the stay-away scenes that count (rounded up; none counting passes that half).
+    """
     ok = sum(1 for r in directive_rows if r.get("success"))
     closest = [r["closest_distance"] for r in directive_rows if r.get("closest_distance") is not None]
     measured = [r for r in stay_rows if r.get("comparison", {}).get("measurable", True)]
     inc = [r["comparison"]["increase"] for r in measured if r["comparison"].get("increase") is not None]
+    increased = sum(1 for r in stay_rows if r.get("comparison", {}).get("increased"))
+    needed = math.ceil(min_increased_share * len(measured) - 1e-9)
     return {
         "scenes": len(directive_rows),
         "successes": ok,
         "success_rate": round(ok / len(directive_rows), 3) if directive_rows else 0.0,
         "min_success": min_success,
-        "passed": ok >= min_success,
+        "directive_passed": ok >= min_success,
+        "stay_away_needed": needed,
+        "stay_away_passed": increased >= needed,
+        "passed": ok >= min_success and increased >= needed,
         "median_closest_distance": round(float(np.median(closest)), 4) if closest else None,
         "stay_away_scenes": len(stay_rows),
         "stay_away_measurable": len(measured),
-        "stay_away_increased": sum(1 for r in stay_rows if r.get("comparison", {}).get("increased")),
+        "stay_away_increased": increased,
         "stay_away_reached_both": sum(1 for r in stay_rows if r.get("comparison", {}).get("reached_both")),
         "median_stay_away_increase": round(float(np.median(inc)), 4) if inc else None,
     }

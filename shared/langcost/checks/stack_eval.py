@@ -35,8 +35,9 @@ scene whose route keeps farther than STAY_AWAY_REACH_M from the object without
 the constraint has nothing for it to move: reported, counted neither way.
 
 Prints a line per scene and a summary; --json writes everything. Exit codes:
-0 passed, 1 fewer than --min-success scenes succeeded (or fewer than
---min-increased stay-away scenes increased), 2 bad flags, 3 the stack failed.
+0 passed, 1 fewer than --min-success directive scenes succeeded, or the clearance grew in under
+--min-increased-share of the stay-away scenes that count (or in fewer than --min-increased), 2 bad flags,
+3 the stack failed.
 
 Example::
 
@@ -119,10 +120,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--min-success", type=int, default=8, help="exit 1 if fewer directive scenes succeed (default 8)")
     p.add_argument(
+        "--min-increased-share",
+        type=float,
+        default=0.6,
+        help="exit 1 if the clearance grows in under this share of the stay-away scenes that count (default 0.6)",
+    )
+    p.add_argument(
         "--min-increased",
         type=int,
         default=0,
-        help="exit 1 if fewer stay-away scenes increase the clearance (default 0)",
+        help="and exit 1 if it grows in fewer than this many of them (default 0)",
     )
     p.add_argument(
         "--say-timeout", type=float, default=30.0, help="seconds for a say to be acked and applied (default 30)"
@@ -437,7 +444,7 @@ def stay_away_line(r: dict) -> str:
 def print_summary(s: dict, a: argparse.Namespace) -> None:
     print(
         f"directive: {s['successes']} of {s['scenes']} scenes within {a.radius * 100:g} cm of the true goal "
-        f"(need {s['min_success']}): {'PASS' if s['passed'] else 'FAIL'}",
+        f"(need {s['min_success']}): {'PASS' if s['directive_passed'] else 'FAIL'}",
         flush=True,
     )
     if s["stay_away_scenes"]:
@@ -447,7 +454,8 @@ def print_summary(s: dict, a: argparse.Namespace) -> None:
             f"whose route passes within {STAY_AWAY_REACH_M * 100:g} cm of the object without it "
             f"(median {'n/a' if med is None else f'{med * 100:+.1f} cm'}; goal reached in both runs in "
             f"{s['stay_away_reached_both']}; {s['stay_away_scenes'] - s['stay_away_measurable']} of "
-            f"{s['stay_away_scenes']} kept farther off, not counted)",
+            f"{s['stay_away_scenes']} kept farther off, not counted; need {s['stay_away_needed']}): "
+            f"{'PASS' if s['stay_away_passed'] else 'FAIL'}",
             flush=True,
         )
 
@@ -459,6 +467,8 @@ def check_args(a: argparse.Namespace) -> str | None:
         return "--scenes must be >= 1, --stay-away-scenes and --seed >= 0"
     if a.radius <= 0 or a.seconds <= 0 or a.say_timeout <= 0:
         return "--radius, --seconds and --say-timeout must be positive"
+    if not 0 <= a.min_increased_share <= 1:
+        return "--min-increased-share must be in [0, 1]"
     if a.object.lower() in ("", "none"):  # directional goals (go_up ...) name no object
         a.object = None
     for flag, obj in (("--object", a.object), ("--stay-away-object", a.stay_away_object)):
@@ -527,8 +537,10 @@ def main(argv: list[str] | None = None) -> int:
         if tmp is not None:
             tmp.cleanup()
     out["seconds"] = round(time.monotonic() - t_start, 1)
-    s = out["summary"] = acceptance.summarise_run(out["directive"]["rows"], out["stay_away"]["rows"], a.min_success)
-    s["min_increased"] = a.min_increased
+    s = out["summary"] = acceptance.summarise_run(
+        out["directive"]["rows"], out["stay_away"]["rows"], a.min_success, a.min_increased_share
+    )
+    s["min_increased"], s["min_increased_share"] = a.min_increased, a.min_increased_share
     if rc == 0:
         print_summary(s, a)
         if not s["passed"] or s["stay_away_increased"] < a.min_increased:
