@@ -24,8 +24,8 @@ MIN_SUCCESS = 0.65
 MIN_SUCCESS_HELDOUT = 0.65
 EPISODES = 40
 # the Franka model on the same scenes through the Franka world (tasks where the arm fits)
-MIN_SUCCESS_FRANKA = 0.6
-FRANKA_EPISODES = 10
+MIN_SUCCESS_FRANKA = 0.7
+FRANKA_EPISODES = 60
 
 
 @pytest.fixture(scope="module")
@@ -113,7 +113,8 @@ def test_shipped_franka_model_goal_as_language_success(fixed_eval_data: Path) ->
         progress=False,
         world_kind="franka",
     )
-    assert res["episodes"] >= FRANKA_EPISODES // 2 and res["entered_object_rate"] == 0.0
+    # at least 20 episodes counted (tasks the arm does not fit are dropped): one episode moves the rate 5 points
+    assert res["episodes"] >= 20 and res["entered_object_rate"] == 0.0, res["episodes"]
     print(f"shipped Franka model: {res['success_rate']:.1%} of {res['episodes']}")
     assert res["success_rate"] >= MIN_SUCCESS_FRANKA, res["by_type"]
 
