@@ -326,7 +326,7 @@ def test_geodesic_reading_takes_the_robot_round_the_box_where_c_as_predicted_sta
 
 
 def test_grid_distances_go_round_walls_and_charge_off_mask_steps() -> None:
-    from langcost.planner.correction import grid_distances
+    from langcost.planner.grid_paths import grid_distances
 
     free = np.ones((9, 9), bool)
     free[0:8, 4] = False  # a wall with a gap at the bottom row

@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from langcost.config import Algorithm1Config
-from langcost.planner.correction import LanguageCost, goal_map, grid_distances, grid_distances_scipy
+from langcost.planner.correction import LanguageCost, goal_map
 from langcost.planner.goal_maps import GoalMapWorkers
+from langcost.planner.grid_paths import grid_distances, grid_distances_scipy
 
 PX = 32
 

@@ -30,7 +30,8 @@ from langcost.evaluation.speakers import ModelSpeaker, OracleSpeaker
 from langcost.geometry import footprint_distances
 from langcost.instructions import STAY_AWAY_REACH_M
 from langcost.language.templates import Phrasings, load_phrasings
-from langcost.planner.correction import CorrectionState, grid_distances
+from langcost.planner.correction import CorrectionState
+from langcost.planner.grid_paths import grid_distances
 from langcost.rollout.corrector import CorrectorConfig, Grid, RouteUser, basin_share, goal_basin
 from langcost.rollout.episodes import EpisodeResult, EpisodeSpec, run_episodes
 from langcost.world.scene import Goal, Scene

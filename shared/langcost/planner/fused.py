@@ -306,15 +306,15 @@ def discounted_totals(
 def warm_up() -> None:
     """Compile the kernel and the map packer (or load them from numba's cache) on a problem of one particle, so
     a control loop does not stall on the compiler at its first tick."""
-    one = torch.zeros(1)
+    off = torch.zeros(1)  # task and directive switches
     discounted_totals(
         torch.zeros(2, 1, 1, 1),
         torch.zeros(1, 4),
         torch.zeros(1, 1, 4, 4),
         1,
         torch.zeros(1, 2),
-        one,
-        one,
+        off,
+        off,
         weight_vector(CostWeights(), WorldConfig()),
         torch.ones(1),
     )

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 
 from langcost.config import Algorithm1Config
-from langcost.planner.correction import LanguageCost, goal_map, grid_distances
+from langcost.planner.correction import LanguageCost, goal_map
+from langcost.planner.grid_paths import grid_distances
 
 PR_SET_PDEATHSIG = 1  # prctl(2): the signal a process gets when its parent ends
 
