@@ -117,6 +117,7 @@ def cmd_train(a: argparse.Namespace) -> int:
         ablation=a.ablation,
         base_channels=a.base_channels,
         depth=a.depth,
+        trunk=a.trunk,
     )
     tc = TrainConfig(
         epochs=a.epochs,
@@ -420,6 +421,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=4,
         help="down-sampling levels; with 128-px data, --depth 5 --base-channels 8 "
         "adds one cheap full-resolution level to the 64-px network",
+    )
+    t.add_argument(
+        "--trunk",
+        default="pair",
+        choices=["pair", "shared"],
+        help="pair: C and M as two U-Nets (the paper); shared: one U-Net draws both, half the work",
     )
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--seed", type=int, default=0)

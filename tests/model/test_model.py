@@ -38,6 +38,27 @@ def test_output_shapes_for_every_variant(ablation: str) -> None:
     assert float(cost.min()) >= 0 and float(cost.max()) <= 1
 
 
+@pytest.mark.parametrize("trunk", ["pair", "shared"])
+def test_a_shared_trunk_draws_both_maps_for_half_the_work(trunk: str, tmp_path: Path) -> None:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    torch.manual_seed(0)
+    m = LanguageCostModel(ModelConfig(**TINY, trunk=trunk)).eval()
+    with torch.no_grad(), FlopCounterMode(display=False) as counter:
+        cost, logits = m(*_inputs())
+    assert cost.shape == (2, 2, 32, 32) and logits.shape == (2, 1, 32, 32)
+    pair = LanguageCostModel(ModelConfig(**TINY)).eval()
+    with torch.no_grad(), FlopCounterMode(display=False) as pair_counter:
+        pair(*_inputs())
+    share = counter.get_total_flops() / pair_counter.get_total_flops()
+    assert share == pytest.approx(1.0 if trunk == "pair" else 0.5, abs=0.02)
+    path = save_checkpoint(tmp_path / "m.pt", m, {"encoder_id": "test"})
+    back, _ = load_checkpoint(path)
+    assert back.cfg.trunk == trunk
+    with torch.no_grad():
+        torch.testing.assert_close(back(*_inputs())[1], logits, atol=2e-2, rtol=0)  # float16 storage
+
+
 def test_no_language_ignores_the_text_and_full_model_does_not() -> None:
     im, st, tx = _inputs()
     for ablation, same in (("no-language", True), ("none", False)):

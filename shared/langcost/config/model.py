@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+TRUNKS = ("pair", "shared")  # C and M as two U-Nets, or one U-Net with both heads
 ABLATIONS = ("none", "no-language", "no-vision", "no-unet-encoder", "no-mask")
 ENCODERS = ("minilm", "clip")
 PRECISIONS = ("auto", "fp32", "bf16")  # see precision.py
@@ -30,10 +31,13 @@ class ModelConfig:
     ablation: str = "none"
     film: bool = True  # the embedding also modulates every U-Net block
     coords: bool = True  # x / y coordinate channels beside image and state
+    trunk: str = "pair"  # "shared": one U-Net draws C and M (half the work of a pair at the same width)
 
     def __post_init__(self) -> None:
         if self.ablation not in ABLATIONS:
             raise ValueError(f"ablation: {self.ablation!r} is not one of {ABLATIONS}")
+        if self.trunk not in TRUNKS:
+            raise ValueError(f"trunk: {self.trunk!r} is not one of {TRUNKS}")
         if self.encoder not in ENCODERS:
             raise ValueError(f"encoder: {self.encoder!r} is not one of {ENCODERS}")
         if self.px % (2**self.depth) != 0:

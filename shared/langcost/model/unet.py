@@ -122,7 +122,9 @@ class LanguageUNet(nn.Module):
 
 
 class LanguageCostModel(nn.Module):
-    """C and M as two networks. ``forward`` returns raw outputs for training.
+    """C and M as two networks, or as one with both heads (``ModelConfig.trunk``).
+
+    ``forward`` returns raw outputs for training.
 
     Returns (cost (B, 2, P, P) in [0, 1] after a sigmoid: position and
     velocity maps; mask_logits (B, 1, P, P)).
@@ -131,8 +133,11 @@ class LanguageCostModel(nn.Module):
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        self.cost_net = LanguageUNet(cfg, 2)
-        self.mask_net = LanguageUNet(cfg, 1)
+        if cfg.trunk == "shared":  # one U-Net, three maps: the mask reads the same features as the cost
+            self.trunk = LanguageUNet(cfg, 3)
+        else:
+            self.cost_net = LanguageUNet(cfg, 2)
+            self.mask_net = LanguageUNet(cfg, 1)
         # a fixed whitening of the frozen text embedding, fitted on the training texts (see fit_text_whitening)
         self.register_buffer("text_mean", torch.zeros(cfg.text_dim))
         self.register_buffer("text_whiten", torch.eye(cfg.text_dim))
@@ -159,6 +164,9 @@ class LanguageCostModel(nn.Module):
         self, image: torch.Tensor, state: torch.Tensor, text: torch.Tensor, vision: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         text = (text - self.text_mean) @ self.text_whiten
+        if self.cfg.trunk == "shared":
+            out = self.trunk(image, state, text, vision)
+            return torch.sigmoid(out[:, :2]), out[:, 2:]
         cost = torch.sigmoid(self.cost_net(image, state, text, vision))
         mask_logits = self.mask_net(image, state, text, vision)
         return cost, mask_logits
