@@ -6,6 +6,8 @@ Examples::
     lc-client say "go slower" --env 0 --env 3 --json
     lc-client say --keep "stay away from the mustard"   # survives reset, grounded again in each new scene
     lc-client say --preview out.png "stay away from the mug" --env 0
+    lc-client confirm say-1a2b                # yes to "did you mean: go to the left of the bleach bottle?"
+    lc-client say --yes "go left of the clorox"   # apply an unsure reading without asking back
     lc-client envs --json
     lc-client status --env 0
     lc-client goal 0.4 0.1 --env 0        (lc-client goal --unset --env 0)
@@ -22,9 +24,12 @@ correction applied; it prints one line per env and the split ("6 applied,
 10 refused: no bleach bottle in view"). A correction that names an object is
 applied only in the envs whose camera shows it; a text that is not a
 correction is refused everywhere. ``say`` exits 0 when at least one env
-applied it and 1 when none did. Exit codes: 0 ok, 1 a command failed or no
-env applied the correction, 2 no router (or bad usage), 3 a service the
-command needs is not running, 4 access denied (the --role may not do that).
+applied it and 1 when none did. A command first waits (at most --wait-s,
+LC_CLIENT_WAIT_S) until the services it needs answer, printing what it waits
+for, so it can be run while `langcost up` is still starting. Exit codes: 0 ok,
+1 a command failed or no env applied the correction, 2 no router (or bad
+usage), 3 a service the command needs is down or not ready within --wait-s,
+4 access denied (the --role may not do that), 130 interrupted.
 Connects to LC_ZENOH_CONNECT (default tcp/127.0.0.1:7447) or --connect.
 With --secure DIR (a stack started by `langcost up --secure DIR`) it connects
 over mutual TLS with the certificate of --role: the operator may do
@@ -39,10 +44,10 @@ import sys
 import time
 from typing import Any
 
-from langcost.config.stack import ZenohConfig, load
-from langcost.stack import acl, protocol, secure
-from langcost.stack.clientlib import AccessDenied, Client, SayResult, StackError
-from langcost.stack.session import NoRouterError, QueryFailed, open_session
+from langcost.config.stack import ClientConfig, ZenohConfig, load
+from langcost.stack import acl, exits, protocol, secure
+from langcost.stack.clientlib import Client, SayResult, StackError
+from langcost.stack.session import QueryFailed, open_session
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -66,6 +71,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --secure: operator (default; say, goal, clear, remove, reset, read everything) or "
         "viewer (read states, statuses, scenes and cost maps only)",
     )
+    p.add_argument(
+        "--wait-s",
+        type=float,
+        default=None,
+        help="seconds to wait for the services a command needs to answer (LC_CLIENT_WAIT_S; default "
+        f"{ClientConfig.wait_s:.0f}: a cold first start on a busy machine); 0 sends at once",
+    )
     sub = p.add_subparsers(dest="cmd", required=True)
 
     s = sub.add_parser("say", help="send a correction to live envs and wait until control applies it")
@@ -85,6 +97,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help='print {"id", "acks": [{"env", "kind", "ok", "error"}, ...]}')
     s.add_argument("--preview", metavar="OUT.png", default=None, help="draw the predicted C, M and C*M; apply nothing")
     s.add_argument("--no-wait", action="store_true", help="return after inference's acks, without waiting for control")
+    s.add_argument(
+        "--yes",
+        action="store_true",
+        help="apply a reading the model is unsure of without asking back (by default such a correction is refused "
+        "with 'did you mean: ...?' and an id for `confirm`)",
+    )
+
+    cf = sub.add_parser("confirm", help="yes to 'did you mean ...?': apply the reading a refused correction proposed")
+    cf.add_argument("id", help="the refused correction's id (its ack says `lc-client confirm ID`)")
+    cf.add_argument("--env", type=int, action="append", help="env (repeatable; default where it was said)")
+    cf.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for acks and application")
+    cf.add_argument("--json", action="store_true")
 
     e = sub.add_parser("envs", help="live env ids (from lc/alive/env/*)")
     e.add_argument("--json", action="store_true")
@@ -201,7 +225,13 @@ def cmd_say(cl: Client, a: argparse.Namespace) -> int:
             else f"env {pv.env}: {res.acks[0].kind}: wrote {path}"
         )
         return 0
-    res = cl.say(text, a.env, timeout=a.timeout, wait_applied=not a.no_wait, keep=a.keep)
+    res = cl.say(text, a.env, timeout=a.timeout, wait_applied=not a.no_wait, keep=a.keep, yes=a.yes)
+    print_say(res, a.json)
+    return 0 if res.applied else 1
+
+
+def cmd_confirm(cl: Client, a: argparse.Namespace) -> int:
+    res = cl.confirm(a.id, a.env, timeout=a.timeout)
     print_say(res, a.json)
     return 0 if res.applied else 1
 
@@ -237,9 +267,33 @@ def cmd_watch(cl: Client, a: argparse.Namespace) -> int:
     return 0
 
 
+# command -> the services it needs answering before it runs (the rest need only the router)
+NEEDS: dict[str, tuple[str, ...]] = {
+    "say": ("inference", "control"),
+    "confirm": ("inference", "control"),
+    "status": ("control",),
+    "goal": ("control",),
+    "clear": ("control",),
+    "undo": ("control",),
+    "remove": ("control",),
+    "reset": ("sim",),
+    "snapshot": ("sim",),
+}
+
+
 def run(cl: Client, a: argparse.Namespace) -> int:
+    if a.cmd in NEEDS:
+        cc = load(ClientConfig, "client", wait_s=a.wait_s)
+        cl.wait_ready(
+            NEEDS[a.cmd],
+            cc.wait_s,
+            cc.progress_every_s,
+            report=lambda line: print(f"lc-client {a.cmd}: {line}", file=sys.stderr, flush=True),
+        )
     if a.cmd == "say":
         return cmd_say(cl, a)
+    if a.cmd == "confirm":
+        return cmd_confirm(cl, a)
     if a.cmd == "envs":
         envs = cl.envs()
         print(json.dumps(envs) if a.json else "\n".join(map(str, envs)))
@@ -315,29 +369,18 @@ def main(argv: list[str] | None = None) -> int:
         print("lc-client: --role needs --secure DIR (a role is a certificate of a secure stack)", file=sys.stderr)
         return 2
     role = (a.role or "operator") if a.secure else None
-    try:
+
+    def connect_and_run() -> int:
         zc = load(ZenohConfig, "zenoh", connect=a.connect, user=a.user, password=a.password)
         if role is not None:
-            zc = secure.load(a.secure, (role,)).client_config(zc, role)
+            try:
+                zc = secure.load(a.secure, (role,)).client_config(zc, role)
+            except secure.TrustError as e:
+                raise secure.TrustError(f"--secure: {e}") from None
         with open_session(zc) as sess:
             return run(Client(sess, role), a)
-    except secure.TrustError as e:
-        print(f"lc-client: --secure: {e}", file=sys.stderr)
-        return 2
-    except NoRouterError as e:
-        print(f"lc-client: {e}", file=sys.stderr)
-        return 2
-    except StackError as e:
-        print(f"lc-client: {e}", file=sys.stderr)
-        return 3
-    except AccessDenied as e:
-        print(f"lc-client {a.cmd}: {e}", file=sys.stderr)
-        return 4
-    except (QueryFailed, protocol.ProtocolError, ValueError, OSError) as e:
-        print(f"lc-client {a.cmd}: {e}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        return 130
+
+    return exits.run(f"lc-client {a.cmd}", connect_and_run)
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ Examples::
     langcost up --envs 16            # the whole stack as local processes
     langcost report --quick --out report/
 
-Every command exits non-zero on failure and prints what went wrong.
+Every command exits non-zero on failure and prints one line naming what went wrong.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ import sys
 from pathlib import Path
 
 from langcost.bench import TARGETS
+from langcost.stack import exits
 
 # service sub-commands live in the services package; each module has main(argv) -> int
 SERVICE_COMMANDS = {
@@ -356,7 +357,7 @@ def _add_precision(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="langcost", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="langcost", description=__doc__, epilog=exits.HELP, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -609,34 +610,28 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in SERVICE_COMMANDS:
         return run_service(argv[0], argv[1:])
-    if argv[:2] == ["bench", "stack"]:  # the stack benchmark has flags of its own
-        from langcost.bench import stack as bench_stack
+    prog = "langcost " + " ".join(argv[:2] if argv[:1] == ["bench"] else argv[:1])
+    return exits.run(prog.strip(), lambda: _dispatch(argv))
 
-        return int(bench_stack.main(argv[2:]) or 0)
-    if argv[:2] == ["bench", "chaos"]:  # so has the fault benchmark
-        from langcost.bench import chaos as bench_chaos
 
-        return int(bench_chaos.main(argv[2:]) or 0)
-    if argv[:2] == ["bench", "soak"]:  # and the soak
-        from langcost.bench import soak as bench_soak
+def _dispatch(argv: list[str]) -> int:
+    """The command's own main: the stack benchmarks and the report parse flags of their own."""
+    own = {
+        ("bench", "stack"): "langcost.bench.stack",
+        ("bench", "chaos"): "langcost.bench.chaos",
+        ("bench", "soak"): "langcost.bench.soak",
+        ("bench", "load"): "langcost.bench.load",
+    }
+    if tuple(argv[:2]) in own:
+        import importlib
 
-        return int(bench_soak.main(argv[2:]) or 0)
-    if argv[:2] == ["bench", "load"]:  # and the CPU load per service
-        from langcost.bench import load as bench_load
-
-        return int(bench_load.main(argv[2:]) or 0)
+        return int(importlib.import_module(own[tuple(argv[:2])]).main(argv[2:]) or 0)
     if argv and argv[0] == "report":
         from langcost.evaluation import report
 
         return int(report.main(argv[1:]) or 0)
     args = build_parser().parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except (FileNotFoundError, ValueError, KeyError) as exc:
-        print(f"langcost {args.command}: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
+    return int(args.func(args) or 0)
 
 
 if __name__ == "__main__":

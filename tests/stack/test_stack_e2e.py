@@ -139,6 +139,36 @@ def test_a_broadcast_about_an_object_applies_only_where_it_is_seen(stack: LocalS
     assert f"0 applied, {N_ENVS} refused: not a correction this system understands" in r.stdout, r.stdout
 
 
+def test_an_unsure_reading_is_asked_back_and_confirm_applies_it_where_the_object_is_seen(
+    stack: LocalStack, client: Client
+) -> None:
+    """ "move further from the sauce" is a text the shipped reader reads right (stay away from the mustard) but
+    unsure: it is asked back, and `confirm` (or `say --yes`) applies that reading, grounded per env."""
+    for seed in range(300, 360):
+        fresh_scenes(stack, client, seed=seed)
+        held = {e: "mustard" in {o.key for o in client.scene(e).objects} for e in ALL}
+        if 0 < sum(held.values()) < N_ENVS:
+            break
+    assert 0 < sum(held.values()) < N_ENVS, "no seed gives envs that differ in the mustard"
+    rc, asked = say_json(stack, "move further from the sauce")
+    assert rc == 1 and asked["applied"] == 0, asked
+    proposals = {a["proposal"] for a in asked["acks"]}
+    assert len(proposals) == 1 and "mustard" in next(iter(proposals)), asked
+    assert all(f"did you mean: {a['proposal']}? (lc-client confirm {asked['id']})" in a["error"] for a in asked["acks"])
+    r = run_client(stack, "confirm", asked["id"], "--json", "--timeout", "20")
+    done = json.loads(r.stdout)
+    assert r.returncode == 0, r.stdout + r.stderr
+    for a in done["acks"]:
+        assert a["ok"] == held[a["env"]] and (a["ok"] or "no mustard bottle in view" in a["error"]), a
+        assert not a["ok"] or a["reading"] == "stay_away mustard", a
+    for st in client.statuses():
+        assert (st.correction(done["id"]) is not None) == held[st.env], st
+    rc, yes = say_json(stack, "move further from the sauce", "--yes")
+    assert rc == 0 and yes["applied"] == sum(held.values()), yes
+    r = run_client(stack, "confirm", "say-never-asked", "--timeout", "10")
+    assert r.returncode == 1 and "no question 'say-never-asked' to confirm" in r.stdout, r.stdout + r.stderr
+
+
 def test_a_second_correction_stacks_in_order(stack: LocalStack, client: Client) -> None:
     rc1, first = say_json(stack, "go left")
     rc2, second = say_json(stack, "go slower")
@@ -445,7 +475,7 @@ def test_inference_killed_while_say_waits(stack: LocalStack, client: Client) -> 
     try:
         t0 = time.monotonic()
         proc = subprocess.Popen(
-            [sys.executable, "-m", "services.client", "say", "go slower", "--timeout", "8"],
+            [sys.executable, "-m", "services.client", "--wait-s", "0", "say", "go slower", "--timeout", "8"],
             env=env,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -464,8 +494,10 @@ def test_inference_killed_while_say_waits(stack: LocalStack, client: Client) -> 
     # control keeps the costs it had
     for st in client.statuses():
         assert applied["id"] in st.active
-    r = run_client(stack, "say", "go slower", "--timeout", "5")
-    assert r.returncode == 3 and "no inference service is live" in r.stderr
+    r = run_client(stack, "--wait-s", "3", "say", "go slower", "--timeout", "5")
+    last = r.stderr.strip().splitlines()[-1]
+    assert r.returncode == 3 and "not ready after 3 s: waiting for inference" in last, r.stderr
+    assert "Traceback" not in r.stderr, r.stderr
     stack.start("inference")
     stack.wait_alive(["inference"], timeout=90)
     rc, again = say_json(stack, "go left")
@@ -490,3 +522,38 @@ def test_control_killed_the_simulator_brakes(stack: LocalStack, client: Client) 
     sim_stats = client.stats("sim")[0]
     assert sim_stats.counter("watchdog_brakes") >= 1
     assert "watchdog: braking" in stack.log("sim")
+    # a command that needs control now names it in one line and exits 3; the demo does too
+    for cmd in (("status",), ("goal", "0.3", "0.2", "--env", "0"), ("say", "go slower")):
+        r = run_client(stack, "--wait-s", "2", *cmd)
+        assert r.returncode == 3 and "Traceback" not in r.stderr, (cmd, r.stderr)
+        assert "waiting for control" in r.stderr.strip().splitlines()[-1], (cmd, r.stderr)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("LC_")}
+    demo = subprocess.run(
+        [sys.executable, "-m", "langcost.checks.demo", "--text", "go slower", "--connect", stack.endpoint]
+        + ["--wait-s", "2"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert demo.returncode == 3 and "Traceback" not in demo.stderr, demo.stderr
+    assert demo.stderr.strip().splitlines()[-1].startswith("demo: not ready after 2 s: waiting for control")
+
+
+@pytest.mark.parametrize("service", ["sim", "perception"])
+def test_a_command_names_the_service_that_is_down(stack: LocalStack, service: str) -> None:
+    stack.kill(service)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("LC_")}
+    demo = subprocess.run(
+        [sys.executable, "-m", "langcost.checks.demo", "--text", "go slower", "--connect", stack.endpoint]
+        + ["--wait-s", "2"],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert demo.returncode == 3 and "Traceback" not in demo.stderr, demo.stderr
+    assert f"waiting for {service}" in demo.stderr.strip().splitlines()[-1], demo.stderr
+    if service == "sim":
+        r = run_client(stack, "--wait-s", "2", "reset", "--seed", "4")
+        assert r.returncode == 3 and "waiting for sim" in r.stderr.strip().splitlines()[-1], r.stderr

@@ -183,9 +183,14 @@ class FakePredictor:
     def read(self, text: str) -> Intent | None:
         if "coffee" in text:
             return Intent(text, "none", "-", 0.9, 0.9, error="not a correction this system understands")
+        if "white jug" in text:  # read right but unsure: asked back
+            return Intent(text, "left_of", "-", 0.9, 0.3, "not sure which object it names", ("left_of", "bleach"))
         if "bleach" in text:
             return Intent(text, "left_of", "bleach", 0.9, 0.9)
         return None
+
+    def wording(self, intent: Intent) -> str:
+        return f"go {intent.type} the {intent.object}"
 
     def predict(
         self,
@@ -298,6 +303,49 @@ def test_a_text_that_is_not_a_correction_is_refused_everywhere_without_a_model_c
     assert [a.ok for a in ans.reply.acks] == [False, False]
     assert all(a.error.startswith("not a correction this system understands") for a in ans.reply.acks)
     assert not ans.lcosts and not fp.calls
+
+
+def test_an_unsure_reading_is_asked_back_and_a_confirm_applies_exactly_it_grounded_per_env() -> None:
+    core, fp = inference(2)
+    core.on_observation(obs(0, objects=("bleach",)))
+    (ans,) = core.answer([req("q1", "go left of the white jug", (0, 1))])
+    assert not ans.lcosts and not fp.calls
+    for a in ans.reply.acks:
+        assert not a.ok and a.proposal == "go left_of the bleach"
+        assert "did you mean: go left_of the bleach? (lc-client confirm q1)" in a.error
+    (yes,) = core.answer([Pending(protocol.CorrectRequest(id="c1", text="confirm q1", confirm="q1"), 99.5)])
+    assert [(a.env, a.ok) for a in yes.reply.acks] == [(0, True), (1, False)]
+    assert yes.reply.acks[1].error == "env 1: no bleach bottle in view"
+    assert [lc.env for lc in yes.lcosts] == [0] and yes.lcosts[0].text == "go left_of the bleach"
+    assert fp.calls == [("go left_of the bleach", 1)]
+    (again,) = core.answer(
+        [Pending(protocol.CorrectRequest(id="y1", text="go left of the white jug", envs=(0,), yes=True), 99.5)]
+    )
+    assert [(a.env, a.ok, a.reading) for a in again.reply.acks] == [(0, True, "left_of bleach")]
+    (unknown,) = core.answer([Pending(protocol.CorrectRequest(id="c2", text="confirm nope", confirm="nope"), 99.5)])
+    assert all(not a.ok and "no question 'nope' to confirm" in a.error for a in unknown.reply.acks)
+    (sure,) = core.answer([req("n1", "make me a coffee", ())])
+    assert all(a.proposal == "" and "did you mean" not in a.error for a in sure.reply.acks)
+
+
+def test_a_proposal_is_made_only_for_a_known_object_read_unsure() -> None:
+    from langcost.language.grammar import REFERENTS, UNKNOWN_OBJECT
+    from langcost.language.intent import IntentThresholds, proposal
+
+    th = IntentThresholds()
+
+    def probs(**p: float) -> np.ndarray:
+        out = np.zeros(len(REFERENTS), np.float32)
+        for k, v in p.items():
+            out[REFERENTS.index(UNKNOWN_OBJECT if k == "unknown" else k)] = v
+        return out
+
+    assert proposal("left_of", 0.9, probs(bleach=0.4, mustard=0.3), th) == ("left_of", "bleach")
+    assert proposal("left_of", 0.9, probs(bleach=0.3, unknown=0.5), th) is None  # a thing it does not know
+    assert proposal("left_of", 0.9, probs(bleach=0.1, mustard=0.1), th) is None  # no object it is sure enough of
+    assert proposal("none", 0.4, probs(bleach=0.5), th) is None  # not a correction
+    assert proposal("slower", 0.3, probs(), th) == ("slower", "-")
+    assert proposal("slower", 0.1, probs(), th) is None
 
 
 def test_preview_returns_maps_and_publishes_nothing() -> None:

@@ -82,6 +82,17 @@ def test_a_refusal_is_an_ack_with_its_reason(api: TestClient, stack: LocalStack)
     assert all(not a["ok"] and a["error"] for a in got["acks"])
 
 
+def test_an_unsure_reading_is_asked_back_and_confirm_applies_it(api: TestClient, stack: LocalStack) -> None:
+    asked = api.post("/api/say", json={"text": "move further from the sauce"}).json()
+    assert asked["applied"] == 0 and all("mustard" in a["proposal"] for a in asked["acks"]), asked
+    done = api.post("/api/confirm", json={"id": asked["id"]}).json()
+    assert {a["env"] for a in done["acks"]} == {a["env"] for a in asked["acks"]}, done
+    assert all(a["ok"] or "no mustard bottle in view" in a["error"] for a in done["acks"]), done
+    assert all(a["reading"] == "stay_away mustard" for a in done["acks"] if a["ok"]), done
+    gone = api.post("/api/confirm", json={"id": "say-never-asked"}).json()
+    assert gone["applied"] == 0 and all("no question" in a["error"] for a in gone["acks"]), gone
+
+
 @pytest.mark.parametrize(
     ("body", "status", "field"),
     [
@@ -120,6 +131,9 @@ def test_bad_bodies_of_the_other_calls(api: TestClient, stack: LocalStack) -> No
         ("/api/clear", {"envs": "all"}, 422, "envs"),
         ("/api/reset", {"seed": -1}, 422, "seed"),
         ("/api/reset", {"seed": "7"}, 422, "seed"),
+        ("/api/confirm", {}, 422, "id"),
+        ("/api/confirm", {"id": "no spaces allowed"}, 422, "id"),
+        ("/api/confirm", {"id": "say-1", "envs": [42]}, 422, "envs"),
     ]
     for path, body, status, field in cases:
         r = api.post(path, content=body) if isinstance(body, bytes) else api.post(path, json=body)
@@ -196,6 +210,7 @@ def test_read_only_refuses_what_changes_the_stack(stack: LocalStack) -> None:
             ("/api/goal", {"goal": [0.1, 0.1]}),
             ("/api/clear", {}),
             ("/api/reset", {}),
+            ("/api/confirm", {"id": "say-1"}),
         ]:
             r = ro.post(path, json=body)
             assert r.status_code == 403 and "read-only" in r.json()["error"], (path, r.text)

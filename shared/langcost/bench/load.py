@@ -32,7 +32,8 @@ from typing import Any
 
 from langcost.bench.timing import run_stack_bench
 from langcost.config import WorldConfig
-from langcost.stack.clientlib import Client, StackError
+from langcost.config.stack import ClientConfig, load
+from langcost.stack.clientlib import CORRECTION_SERVICES, Client, StackError
 from langcost.stack.launch import LocalStack
 from langcost.stack.session import QueryFailed
 
@@ -213,7 +214,9 @@ def bench_load(
         if viewer:
             stack.start_viewer()
         cl = Client(stack.session())
-        statuses = cl.wait_observed(n, max(60.0, float(n)))
+        cc = load(ClientConfig, "client")
+        cl.wait_ready(CORRECTION_SERVICES, cc.wait_s, report=lambda line: print(f"bench load: {line}", file=sys.stderr))
+        statuses = cl.wait_observed(n, cc.wait_s)
         out["startup_s"] = round(time.monotonic() - t0, 1)
         out["goals_before"] = sum(st.goal is not None for st in statuses)
         names = stack.names() + (["viewer"] if viewer else [])

@@ -33,8 +33,9 @@ from pathlib import Path
 from typing import Any
 
 from langcost.bench.timing import run_stack_bench
+from langcost.config.stack import ClientConfig
 from langcost.stack import protocol
-from langcost.stack.clientlib import Client, SayResult
+from langcost.stack.clientlib import CORRECTION_SERVICES, Client, SayResult
 from langcost.stack.launch import LocalStack
 
 # texts that apply in every scene (a text naming an object is refused where the object is not in view, and a
@@ -49,6 +50,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--envs", default="1,16,64", help="comma-separated stack sizes (default 1,16,64)")
     p.add_argument("--repeats", type=int, default=15, help="corrections per size (default 15)")
     p.add_argument("--timeout", type=float, default=30.0, help="per correction, seconds")
+    p.add_argument(
+        "--wait-s",
+        type=float,
+        default=ClientConfig.wait_s,
+        help="seconds to wait for the started services to answer and observe every env",
+    )
     p.add_argument("--json", dest="json_out", default=None, metavar="OUT", help="write the result here")
     p.add_argument("--workdir", default=None, help="keep the services' logs here (default: a temporary directory)")
     p.add_argument("--checkpoint", default=None, help="model checkpoint for inference (default: the shipped model)")
@@ -139,6 +146,7 @@ def bench_size(
     map_workers: int | None = None,
     shards: int = 1,
     inference_threads: int | None = None,
+    wait_s: float = ClientConfig.wait_s,
 ) -> dict[str, Any]:
     env = {"LC_INFERENCE_CHECKPOINT": checkpoint} if checkpoint else {}
     if map_workers is not None:
@@ -151,7 +159,8 @@ def bench_size(
         stack.up(timeout=max(120.0, 1.5 * n))  # 256 envs over 4 shards take minutes on 2 cores
         startup_s = time.monotonic() - t0
         cl = Client(stack.session())
-        cl.wait_observed(n, 60.0)
+        cl.wait_ready(CORRECTION_SERVICES, wait_s, report=lambda line: print(f"bench stack: {line}", file=sys.stderr))
+        cl.wait_observed(n, wait_s)
         for text in TEXTS[:2]:  # warm-up: text encoder cache, first model call
             stack.check_running()
             cl.say(text, timeout=timeout)
@@ -207,7 +216,9 @@ def main(argv: list[str] | None = None) -> int:
     def body(workdir: Path) -> dict[str, Any]:
         for n in sizes:
             print(f"bench stack: {n} envs ...", file=sys.stderr, flush=True)
-            r = bench_size(n, a.repeats, a.timeout, workdir, a.checkpoint, a.map_workers, a.shards, a.inference_threads)
+            r = bench_size(
+                n, a.repeats, a.timeout, workdir, a.checkpoint, a.map_workers, a.shards, a.inference_threads, a.wait_s
+            )
             out["say_to_applied_ms"][str(n)] = r["median"]["say_to_applied_ms"]
             out["max_cmd_gap_ms"][str(n)] = r["max_cmd_gap_ms"]
             out["breakdown"][str(n)] = r

@@ -17,9 +17,10 @@ import sys
 import time
 from collections import Counter
 
-from langcost.config.stack import ZenohConfig, load
-from langcost.stack.clientlib import Client, StackError
-from langcost.stack.session import NoRouterError, open_session
+from langcost.config.stack import ClientConfig, ZenohConfig, load
+from langcost.stack import exits
+from langcost.stack.clientlib import CORRECTION_SERVICES, Client
+from langcost.stack.session import open_session
 from langcost.world.scene import generate_scene
 
 
@@ -33,20 +34,23 @@ def summarise(statuses: list, cid: str) -> str:
     return ", ".join(f"{n} {k}" for k, n in sorted(states.items()))
 
 
-def set_task_goals(client: Client) -> None:
+def set_task_goals(client: Client, timeout: float = 10.0) -> None:
     """Give every robot a task: the edge goal of its scene farthest from where it starts."""
     for env in client.envs():
-        info = client.scene(env)
+        info = client.scene(env, timeout=timeout)
         goals = generate_scene(info.scene_seed).edge_goals()
         if goals:
             g = max(goals, key=lambda g: (g.x - info.start[0]) ** 2 + (g.y - info.start[1]) ** 2)
-            client.set_goal(env, (g.x, g.y))
+            client.set_goal(env, (g.x, g.y), timeout=timeout)
     print(f"task goals set for {len(client.envs())} environments", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
-        prog="langcost.checks.demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="langcost.checks.demo",
+        description=__doc__,
+        epilog=exits.HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--text", required=True, help="the correction to broadcast")
     p.add_argument(
@@ -58,36 +62,43 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--no-task-goals", action="store_true", help="leave the robots without a task goal (language is the only goal)"
     )
+    p.add_argument(
+        "--wait-s",
+        type=float,
+        default=None,
+        help=f"seconds to wait for the services to answer (LC_CLIENT_WAIT_S; default {ClientConfig.wait_s:.0f})",
+    )
     a = p.parse_args(argv)
-    try:
-        with open_session(load(ZenohConfig, "zenoh", connect=a.connect)) as sess:
-            client = Client(sess)
-            if not a.no_task_goals:
-                set_task_goals(client)
-            none_applied = False
-            said = []
-            for text in [a.text] + ([a.then] if a.then else []):
-                res = client.say(text, timeout=a.timeout)
-                said.append(res.id)
-                for ack in res.acks:
-                    status = f"ok {ack.kind or ''}" if ack.ok else f"refused: {ack.error or ''}"
-                    print(f"env {ack.env:3d}: {status}".rstrip(), flush=True)
-                none_applied |= res.applied == 0
-                print(f"'{text}': {res.summary()} ({len(res.acks)} environments, {res.elapsed_ms:.0f} ms)", flush=True)
-            end = time.monotonic() + a.watch
-            while time.monotonic() < end:
-                time.sleep(min(5.0, max(0.0, end - time.monotonic())))
-                print(
-                    f"t+{a.watch - (end - time.monotonic()):4.0f} s: {summarise(client.statuses(), said[0])}",
-                    flush=True,
-                )
-            return 1 if none_applied else 0
-    except NoRouterError as e:
-        print(f"demo: {e}", file=sys.stderr)
-        return 2
-    except StackError as e:
-        print(f"demo: {e}", file=sys.stderr)
-        return 3
+    return exits.run("demo", lambda: run(a))
+
+
+def run(a: argparse.Namespace) -> int:
+    cc = load(ClientConfig, "client", wait_s=a.wait_s)
+    with open_session(load(ZenohConfig, "zenoh", connect=a.connect)) as sess:
+        client = Client(sess)
+        client.wait_ready(
+            CORRECTION_SERVICES, cc.wait_s, cc.progress_every_s, report=lambda line: print(f"demo: {line}", flush=True)
+        )
+        if not a.no_task_goals:
+            set_task_goals(client, cc.query_timeout_s)
+        none_applied = False
+        said = []
+        for text in [a.text] + ([a.then] if a.then else []):
+            res = client.say(text, timeout=a.timeout)
+            said.append(res.id)
+            for ack in res.acks:
+                status = f"ok {ack.kind or ''}" if ack.ok else f"refused: {ack.error or ''}"
+                print(f"env {ack.env:3d}: {status}".rstrip(), flush=True)
+            none_applied |= res.applied == 0
+            print(f"'{text}': {res.summary()} ({len(res.acks)} environments, {res.elapsed_ms:.0f} ms)", flush=True)
+        end = time.monotonic() + a.watch
+        while time.monotonic() < end:
+            time.sleep(min(5.0, max(0.0, end - time.monotonic())))
+            print(
+                f"t+{a.watch - (end - time.monotonic()):4.0f} s: {summarise(client.statuses(), said[0])}",
+                flush=True,
+            )
+        return 1 if none_applied else 0
 
 
 if __name__ == "__main__":

@@ -30,6 +30,7 @@ PREFIXES = {
     "inference": "LC_INFERENCE",
     "control": "LC_CONTROL",
     "viewer": "LC_VIEWER",
+    "client": "LC_CLIENT",
     "restart": "LC_RESTART",
     "world": "LC_WORLD",
     "planner": "LC_PLANNER",
@@ -150,10 +151,12 @@ class InferenceConfig:
     observation_queue: int = 1  # observations kept per env (1: only the latest)
     fetch_timeout_s: float = 1.0  # asking perception for observations it has not published yet
     max_preview_envs: int = 4
+    max_questions: int = 256  # readings asked back about ("did you mean ...?") kept for `confirm`, latest first
     instance: str = "0"
 
     def __post_init__(self) -> None:
         _check(self.threads >= 1, "threads", "must be >= 1")
+        _check(1 <= self.max_questions <= 100_000, "max_questions", "must be in [1, 100000]")
         _check(self.world in WORLDS, "world", f"must be one of {WORLDS}")
         _check(self.precision in PRECISIONS, "precision", f"must be one of {PRECISIONS}")
         _check(16 <= self.cost_px <= 1024, "cost_px", "must be in [16, 1024]")
@@ -241,6 +244,25 @@ class ViewerConfig:
         _check(0 < self.say_timeout_s <= 120, "say_timeout_s", "must be in (0, 120]")
         _check(0 < self.query_timeout_s <= 30, "query_timeout_s", "must be in (0, 30]")
         _check_instance(self.instance)
+
+
+@dataclass(frozen=True)
+class ClientConfig:
+    """How long a client (``lc-client``, the demo, ``langcost bench``) waits for the services it needs.
+
+    Ready means answering, not only holding a liveliness token: a service that has declared its token may
+    still be importing torch or compiling its kernels, and on a busy two-core machine a cold first start
+    takes minutes. ``wait_s`` bounds that wait; ``query_timeout_s`` bounds each request once ready.
+    """
+
+    wait_s: float = 300.0
+    query_timeout_s: float = 10.0
+    progress_every_s: float = 5.0  # a progress line on stderr this often while waiting
+
+    def __post_init__(self) -> None:
+        _check(0 <= self.wait_s <= 3600, "wait_s", "must be in [0, 3600]")
+        _check(0 < self.query_timeout_s <= 120, "query_timeout_s", "must be in (0, 120]")
+        _check(0 < self.progress_every_s <= 600, "progress_every_s", "must be in (0, 600]")
 
 
 def _check_instance(instance: str) -> None:

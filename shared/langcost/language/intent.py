@@ -103,10 +103,24 @@ class Intent:
     type_p: float
     referent_p: float
     error: str | None = None
+    # (type, object) the reader would apply were it sure: set only on a refusal for low confidence
+    proposal: tuple[str, str] | None = None
 
     @property
     def ok(self) -> bool:
         return self.error is None
+
+    @property
+    def unsure(self) -> bool:
+        """Refused only for low confidence, with a reading worth asking back about."""
+        return self.error is not None and self.proposal is not None
+
+    def proposed(self) -> Intent:
+        """The proposal as a reading to apply (what a "yes" to "did you mean ...?" applies)."""
+        if self.proposal is None:
+            raise ValueError(f"{self.text!r}: no reading to propose ({self.error})")
+        t, r = self.proposal
+        return Intent(self.text, t, r, self.type_p, self.referent_p)
 
     @property
     def object(self) -> str | None:
@@ -120,6 +134,8 @@ class IntentThresholds:
 
     type_p: float = 0.5
     referent_p: float = 0.5
+    # a refusal for low confidence asks back ("did you mean ...?") when the best reading is at least this sure
+    ask_p: float = 0.2
 
 
 def refusal(intent_type: str, referent: str, type_p: float, referent_p: float, th: IntentThresholds) -> str | None:
@@ -134,6 +150,29 @@ def refusal(intent_type: str, referent: str, type_p: float, referent_p: float, t
         if referent == NO_OBJECT or referent_p < th.referent_p:
             return "not sure which object it names"
     return None
+
+
+KNOWN_OBJECTS = tuple(r for r in REFERENTS if r not in (NO_OBJECT, UNKNOWN_OBJECT))
+
+
+def proposal(
+    intent_type: str, type_p: float, referent_probs: np.ndarray, th: IntentThresholds
+) -> tuple[str, str] | None:
+    """The reading to ask back about when a text is refused for low confidence, or None to refuse outright.
+
+    Never for a text read as not a correction or as naming an object the system does not know (the likelier
+    referent): those are refused as they are. For a type about an object, the proposal names the likeliest
+    known object, and only where it is at least ``ask_p`` sure.
+    """
+    if intent_type == OUT_OF_SCOPE or type_p < th.ask_p:
+        return None
+    if intent_type not in OBJECT_TYPES:
+        return (intent_type, NO_OBJECT)
+    known = {r: float(referent_probs[REFERENTS.index(r)]) for r in KNOWN_OBJECTS}
+    best = max(known, key=known.__getitem__)
+    if known[best] < th.ask_p or float(referent_probs[REFERENTS.index(UNKNOWN_OBJECT)]) >= known[best]:
+        return None
+    return (intent_type, best)
 
 
 @dataclass
@@ -166,7 +205,11 @@ class IntentReader:
                 r, rprob = NO_OBJECT, 1.0
             else:
                 rprob = float(rpi[ri])
-            out.append(Intent(text, t, r, float(tpi[ti]), rprob, refusal(t, r, float(tpi[ti]), rprob, self.thresholds)))
+            why = refusal(t, r, float(tpi[ti]), rprob, self.thresholds)
+            ask = None
+            if why is not None and why.startswith("not sure"):
+                ask = proposal(t, float(tpi[ti]), rpi, self.thresholds)
+            out.append(Intent(text, t, r, float(tpi[ti]), rprob, why, ask))
         return out
 
     def read_many(self, texts: list[str]) -> list[Intent]:

@@ -157,6 +157,12 @@ class CostPredictor:
         with self._lock:
             return self.intents.read(text)
 
+    def wording(self, intent: Intent) -> str:
+        """An intent in words: the training phrasing the network is conditioned on (what "did you mean" says)."""
+        if self.intents is None:
+            return intent.text
+        return self.intents.canonical_text(intent)
+
     def model_text(self, text: str, intent: Intent | None = None) -> str:
         """What the cost network is conditioned on for ``text``; RefusedText when the intent is refused."""
         text = validate_text(text)

@@ -11,12 +11,16 @@ from __future__ import annotations
 import threading
 import time
 import uuid
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 from langcost.config.stack import fmt_envs
 from langcost.stack import acl, protocol
 from langcost.stack.session import QueryFailed, alive, error_text, live_envs, query
+
+# the services a correction passes through, from the camera frame to the robot's command
+CORRECTION_SERVICES = ("sim", "perception", "inference", "control")
 
 
 class StackError(RuntimeError):
@@ -41,6 +45,7 @@ class EnvResult:
     part: int = 0
     part_text: str = ""
     waits_for: str | None = None  # the goal part this one runs after
+    proposal: str = ""  # refused as unsure: the reading asked back about (`confirm` this result's cid applies it)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -53,6 +58,7 @@ class EnvResult:
             "ok": self.ok,
             "error": self.error,
             "reading": self.reading,
+            "proposal": self.proposal,
             "latency_ms": round(self.latency_ms, 3),
             "applied_ms": None if self.applied_ms is None else round(self.applied_ms, 3),
         }
@@ -176,6 +182,72 @@ class Client:
                 "— start it with `langcost router`, or the whole stack with `langcost up`"
             )
 
+    def not_ready(self, need: Sequence[str], timeout: float = 2.0) -> list[str]:
+        """What is not ready yet, one phrase each; empty when every service in ``need`` answers.
+
+        A service is ready when its liveliness token is up (it declares it once loaded) and it answers a
+        stats query (it is not stuck importing or compiling); control also has to report every live env
+        observed, since a correction said before that is refused there.
+        """
+        if not alive(self.s, "router"):
+            return ["the router (no lc/alive/router/* token)"]
+        waiting: list[str] = []
+        may_ask_stats = self.role is None or acl.PRINCIPALS[self.role].grants.may_ask(protocol.pattern("stats"))
+        for entity in need:
+            if not alive(self.s, entity):
+                waiting.append(f"{entity} (no liveliness token yet)")
+                continue
+            if not may_ask_stats:  # a read-only role sees the token only
+                continue
+            try:
+                answered = bool(self.stats(entity, timeout=timeout))
+            except QueryFailed:
+                answered = False
+            if not answered:
+                waiting.append(f"{entity} (token up, no answer to lc/stats/{entity}/* yet)")
+        if "control" in need and not any(w.startswith("control") for w in waiting):
+            live = self.envs()
+            try:
+                observed = {st.env for st in self.statuses(timeout=timeout) if st.observed}
+            except QueryFailed:
+                observed = set()
+            if not live:
+                waiting.append("the simulator (no live environment)")
+            elif not set(live) <= observed:
+                waiting.append(f"control (observes {len(observed & set(live))} of {len(live)} envs)")
+        return waiting
+
+    def wait_ready(
+        self,
+        need: Sequence[str],
+        wait_s: float,
+        progress_every_s: float = 5.0,
+        report: Callable[[str], None] | None = None,
+    ) -> None:
+        """Block until :meth:`not_ready` is empty; StackError naming what is not ready after ``wait_s``.
+
+        ``report`` gets a progress line every ``progress_every_s`` while it waits (nothing when all is ready
+        at once). ``wait_s`` 0 checks nothing: the request goes out at once and its own timeout bounds it.
+        """
+        if wait_s <= 0:
+            return
+        start = time.monotonic()
+        next_report = start + min(progress_every_s, 1.0)
+        while True:
+            waiting = self.not_ready(need)
+            if not waiting:
+                return
+            now = time.monotonic()
+            if now - start >= wait_s:
+                raise StackError(
+                    f"not ready after {wait_s:.0f} s: waiting for {'; '.join(waiting)} — is `langcost up` running "
+                    "(its log names a service that failed)? wait longer with --wait-s"
+                )
+            if report is not None and now >= next_report:
+                report(f"waiting for {'; '.join(waiting)} ({now - start:.0f} s of at most {wait_s:.0f} s)")
+                next_report = now + progress_every_s
+            time.sleep(0.5)
+
     def target_envs(self, envs: list[int] | None) -> list[int]:
         if envs:
             return list(dict.fromkeys(envs))
@@ -197,8 +269,14 @@ class Client:
         preview: bool = False,
         cid: str | None = None,
         keep: bool = False,
+        yes: bool = False,
+        confirm: str | None = None,
     ) -> SayResult:
-        """Send a correction and wait for its acks (and, unless ``wait_applied`` is False, for control to apply it)."""
+        """Send a correction and wait for its acks (and, unless ``wait_applied`` is False, for control to apply it).
+
+        ``yes`` applies a reading the reader is unsure of without asking back; ``confirm`` answers yes to the
+        question an earlier correction of that id was asked back with (``text`` is then only a label).
+        """
         self.check_may("correct")
         t0 = time.monotonic()
         deadline = t0 + timeout
@@ -207,7 +285,14 @@ class Client:
         if wait_applied and not preview:  # inference would ground it, but nothing would apply it
             self.require("control", "start it with `langcost control`, or the whole stack with `langcost up`")
         req = protocol.CorrectRequest(
-            id=cid or new_id(), text=text, envs=tuple(targets), stamp=time.time(), preview=preview, keep=keep
+            id=cid or new_id(),
+            text=text,
+            envs=() if confirm and not envs else tuple(targets),  # a confirm goes where its question was asked
+            stamp=time.time(),
+            preview=preview,
+            keep=keep,
+            yes=yes,
+            confirm=confirm,
         )
         res = SayResult(id=req.id, text=text, said=req.stamp)
         seen: dict[tuple[int, str], protocol.CorrectionInfo] = {}
@@ -253,6 +338,8 @@ class Client:
                 res.acks = [EnvResult(e, False, error=why) for e in targets]
                 return res
             res.reply = rep = protocol.CorrectReply.decode(r.ok.payload.to_bytes())
+            if not req.envs:
+                targets = list(dict.fromkeys(a.env for a in rep.acks))
             for a in rep.acks:
                 if a.env in targets:
                     res.acks.append(
@@ -267,6 +354,7 @@ class Client:
                             part=a.part,
                             part_text=a.part_text or text,
                             waits_for=a.waits_for,
+                            proposal=a.proposal,
                         )
                     )
             acked = {a.env for a in res.acks}
@@ -300,6 +388,11 @@ class Client:
             if sub is not None:
                 sub.undeclare()
             res.elapsed_ms = (time.monotonic() - t0) * 1e3
+
+    def confirm(self, cid: str, envs: list[int] | None = None, timeout: float = 10.0) -> SayResult:
+        """Yes to "did you mean ...?": apply the reading correction ``cid`` was asked back with, where it was said
+        (or in ``envs``), grounded per env like any correction."""
+        return self.say(f"confirm {cid}", envs, timeout=timeout, confirm=cid)
 
     def _poll_applied(
         self,

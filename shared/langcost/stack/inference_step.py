@@ -16,11 +16,17 @@ that env accepted carries that part's id in ``waits_for`` (and its map in
 ``after``), so control runs it once the goal is done. A request with ``keep``,
 or worded as a standing order ("from now on, stay away from the mustard"),
 marks its constraint maps ``keep``: control grounds them again after a reset.
+
+A text refused only because the reader is unsure is asked back: its acks carry the reading it would apply
+(``proposal``, in words) and the core remembers it under the request's id, so a later request with
+``confirm`` set to that id applies exactly that reading, grounded per env like any correction. A request
+with ``yes`` applies such a reading at once.
 """
 
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -42,6 +48,8 @@ class PredictorLike(Protocol):
 
     def read(self, text: str) -> Intent | None: ...
 
+    def wording(self, intent: Intent) -> str: ...
+
     def predict(
         self,
         text: str,
@@ -57,6 +65,16 @@ class PredictorLike(Protocol):
 class Pending:
     request: protocol.CorrectRequest
     received: float  # inference clock at arrival
+
+
+@dataclass(frozen=True)
+class Question:
+    """A reading asked back about: what ``confirm`` applies, and where it was said."""
+
+    intent: Intent  # the proposed reading, ready to apply
+    wording: str  # the reading in words, as the ack proposed it
+    envs: tuple[int, ...]  # the envs the refused request targeted (empty: every env)
+    keep: bool
 
 
 @dataclass
@@ -76,6 +94,7 @@ class InferenceCore:
         self.observations: dict[int, protocol.Observation] = {}
         self.states: dict[int, protocol.EnvState] = {}
         self.model_calls = 0
+        self.questions: OrderedDict[str, Question] = OrderedDict()  # correction id -> its question, oldest first
 
     # ---- inputs -----------------------------------------------------------
     def on_observation(self, obs: protocol.Observation) -> None:
@@ -145,9 +164,13 @@ class InferenceCore:
         owners: list[tuple[int, int, str]] = []  # (request, part, part text) per expanded entry
         intents: dict[str, Intent | None] = {}
         for i, p in enumerate(batch):
+            if p.request.confirm is not None and p.request.confirm in self.questions:
+                p = self.confirmed(p, intents)
             text, standing = standing_order(p.request.text)
             keep = p.request.keep or standing
             parts = self.parts(text, intents)
+            if p.request.yes:
+                parts = [self.accepted(part, intents) for part in parts]
             for k, part in enumerate(parts):
                 cid = p.request.id if len(parts) == 1 else part_id(p.request.id, k)
                 if (cid, part, keep) == (p.request.id, p.request.text, p.request.keep):
@@ -161,6 +184,42 @@ class InferenceCore:
             mine[i].append((k, part, ans))
         return [merge_parts(p, m) for p, m in zip(batch, mine, strict=True)]
 
+    def confirmed(self, p: Pending, intents: dict[str, Intent | None]) -> Pending:
+        """A ``confirm`` request as the correction its question proposed: that reading, in its words."""
+        assert p.request.confirm is not None
+        q = self.questions[p.request.confirm]
+        intents[validate_text(q.wording)] = q.intent
+        req = p.request.replace(text=q.wording, envs=p.request.envs or q.envs, keep=p.request.keep or q.keep)
+        return Pending(req.replace(confirm=None), p.received)
+
+    def accepted(self, part: str, intents: dict[str, Intent | None]) -> str:
+        """A part said with ``yes``: an unsure reading becomes its proposal (in its words); others stay."""
+        try:
+            key = validate_text(part)
+        except ValueError:
+            return part
+        if key not in intents:
+            try:
+                intents[key] = self.predictor.read(key)
+            except Exception:  # reported when the part is answered
+                return part
+        intent = intents[key]
+        if intent is None or not intent.unsure:
+            return part
+        proposed = intent.proposed()
+        wording = validate_text(self.predictor.wording(proposed))
+        intents[wording] = proposed
+        return wording
+
+    def ask(self, p: Pending, intent: Intent) -> str:
+        """Remember the question an unsure reading asks; its proposal in words."""
+        wording = self.predictor.wording(intent.proposed())
+        self.questions[p.request.id] = Question(intent.proposed(), wording, p.request.envs, p.request.keep)
+        self.questions.move_to_end(p.request.id)
+        while len(self.questions) > self.cfg.max_questions:
+            self.questions.popitem(last=False)
+        return wording
+
     def _answer_texts(self, batch: list[Pending], intents: dict[str, Intent | None]) -> list[Answer]:
         """One model call per distinct text over all envs the batch targets; an Answer per request.
 
@@ -170,6 +229,16 @@ class InferenceCore:
         texts: list[str | None] = []
         groups: dict[tuple[str, float], list[int]] = {}  # (text, size_m) -> envs, in first-seen order
         for i, p in enumerate(batch):
+            if p.request.confirm is not None:  # a question answer() did not find
+                texts.append(None)
+                for e in self.targets(p.request):
+                    acks[i][e] = protocol.Ack(
+                        env=e,
+                        ok=False,
+                        error=f"no question {p.request.confirm!r} to confirm (it was never asked back, or inference "
+                        "restarted since): say the correction again",
+                    )
+                continue
             try:
                 text = validate_text(p.request.text)
                 if text not in intents:
@@ -190,10 +259,12 @@ class InferenceCore:
             intent = intents[text]
             if intent is not None and not intent.ok:
                 texts[-1] = None
+                error, wording = f"{intent.error}: {text[:80]!r}", ""
+                if intent.unsure:
+                    wording = self.ask(p, intent)
+                    error += f"; did you mean: {wording}? (lc-client confirm {p.request.id})"
                 for e in self.targets(p.request):
-                    acks[i][e] = protocol.Ack(
-                        env=e, ok=False, error=f"{intent.error}: {text[:80]!r}", reading=describe(intent)
-                    )
+                    acks[i][e] = protocol.Ack(env=e, ok=False, error=error, reading=describe(intent), proposal=wording)
                 continue
             for e in self.targets(p.request):
                 if e not in self.observations:

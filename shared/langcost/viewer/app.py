@@ -1,7 +1,8 @@
 """The viewer's ASGI application: the page, the JSON API (the CLI's semantics) and the tile stream.
 
 ``GET /`` the page; ``GET /api/envs``, ``GET /api/status``, ``POST /api/say`` (answers what
-``lc-client say --json`` prints: :meth:`SayResult.as_dict`), ``POST /api/goal``, ``POST /api/clear``,
+``lc-client say --json`` prints: :meth:`SayResult.as_dict`), ``POST /api/confirm`` (yes to a say's "did you
+mean ...?": ``lc-client confirm``), ``POST /api/goal``, ``POST /api/clear``,
 ``POST /api/reset``; ``/ws`` streams each watched tile's changed parts (a keepalive when nothing changed).
 Bad input gets a 4xx naming the field (a service refusing a value, e.g. a goal off the table, is a 422 too);
 a stack that is not there gets 503 and a query nobody answered 504, and the server keeps serving.
@@ -33,6 +34,7 @@ from langcost.viewer import frames
 from langcost.viewer.feed import Feed, Sent
 from langcost.viewer.requests import (
     BadRequest,
+    parse_confirm,
     parse_env_query,
     parse_envs_only,
     parse_goal,
@@ -153,6 +155,15 @@ class Viewer:
                 return say_answer(res)
             self._writable("say")
             return say_answer(cl.say(b.text, b.envs or None, timeout=self.cfg.say_timeout_s, keep=b.keep))
+
+        return await self.post(request, work)
+
+    async def confirm(self, request: Request) -> Response:
+        def work(body: Any) -> Any:
+            cl = self.feed.client()
+            b = parse_confirm(body, cl.envs())
+            self._writable("confirm")
+            return say_answer(cl.confirm(b.id, b.envs or None, timeout=self.cfg.say_timeout_s))
 
         return await self.post(request, work)
 
@@ -290,6 +301,7 @@ def make_app(feed: Feed, cfg: ViewerConfig) -> Starlette:
         Route("/api/envs", v.envs),
         Route("/api/status", v.status),
         Route("/api/say", v.say, methods=["POST"]),
+        Route("/api/confirm", v.confirm, methods=["POST"]),
         Route("/api/goal", v.goal, methods=["POST"]),
         Route("/api/clear", v.clear, methods=["POST"]),
         Route("/api/reset", v.reset, methods=["POST"]),

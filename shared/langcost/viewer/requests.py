@@ -88,6 +88,25 @@ def parse_say(body: Any, live: list[int] | None) -> SayBody:
 
 
 @dataclass(frozen=True)
+class ConfirmBody:
+    id: str
+    envs: list[int]
+
+
+def parse_confirm(body: Any, live: list[int] | None) -> ConfirmBody:
+    """``{"id", "envs"}``: ``lc-client confirm ID`` (yes to a say's "did you mean ...?")."""
+    b = _object(body, ("id", "envs"))
+    cid = b.get("id")
+    if not isinstance(cid, str) or not cid:
+        raise BadRequest("id", "missing (the id of the correction that was asked back, as its acks give it)")
+    try:
+        protocol.CORRECTION_ID.check(cid, "id")
+    except protocol.ProtocolError as e:
+        raise BadRequest("id", str(e)) from None
+    return ConfirmBody(cid, _envs(b, live))
+
+
+@dataclass(frozen=True)
 class GoalBody:
     envs: list[int]
     goal: tuple[float, float] | None

@@ -229,6 +229,13 @@ class CorrectRequest(Message):
     stamp: float = fld(STAMP, default=0.0, doc="client clock when said")
     preview: bool = fld(Bool(), default=False, doc="predict and return the maps, apply nothing")
     keep: bool = fld(Bool(), default=False, doc="constraints survive a reset of the env, re-grounded in the new scene")
+    yes: bool = fld(Bool(), default=False, doc="apply a reading refused only as unsure without asking back")
+    confirm: str | None = fld(
+        Opt(CORRECTION_ID),
+        default=None,
+        doc="answer yes to the question an earlier correction of this id was asked back with: apply exactly the "
+        "reading it proposed (text is then only a label)",
+    )
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -246,6 +253,12 @@ class Ack(Message):
     part: int = fld(Int(0, MAX_PARTS - 1), default=0, doc="which part of a compound text, 0-based")
     part_text: str = fld(Str(MAX_TEXT_CHARS), default="", doc="the words of that part")
     waits_for: str | None = fld(Opt(CORRECTION_ID), default=None, doc="the goal part it runs after, or null")
+    proposal: str = fld(
+        Str(MAX_TEXT_CHARS),
+        default="",
+        doc="refused only as unsure: the reading asked back about, in words ('go to the left of the bleach "
+        "bottle'); `confirm` with this ack's id applies it",
+    )
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)

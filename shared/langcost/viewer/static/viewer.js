@@ -218,6 +218,29 @@ async function say(preview) {
   view.acks = byEnv;  // a tile the correction did not target shows no ack
   for (const env of new Set([...pageEnvs(), ...byEnv.keys()])) paint(env, view.tiles.get(env) || {});
   showResult(`“${res.text}”: ${res.summary}`, !res.applied);
+  askBack(res, envs);
+}
+
+// a reading refused only as unsure comes back as a question: one button answers yes (POST /api/confirm)
+function askBack(res, envs) {
+  const asked = res.acks.find((a) => a.proposal);
+  if (!asked || view.readOnly) return;
+  const btn = document.createElement("button");
+  btn.type = "button"; btn.id = "confirm"; btn.textContent = `Yes: ${asked.proposal}`;
+  btn.title = `did you mean: ${asked.proposal}? (apply that reading where it was said)`;
+  btn.onclick = async () => {
+    btn.disabled = true;
+    showResult(`applying “${asked.proposal}”…`);
+    let r;
+    try { r = await api("/api/confirm", { id: asked.id, envs }); }
+    catch (e) { showResult(`the viewer did not answer: ${e}`, true); return; }
+    if (!r.ok) { showResult(r.data.error || `HTTP ${r.status}`, true); return; }
+    const byEnv = new Map(r.data.acks.map((a) => [a.env, { ok: a.ok, text: a.ok ? `applied (${a.kind}, ${a.reading})` : `refused: ${a.error}` }]));
+    view.acks = byEnv;
+    for (const env of new Set([...pageEnvs(), ...byEnv.keys()])) paint(env, view.tiles.get(env) || {});
+    showResult(`“${asked.proposal}”: ${r.data.summary}`, !r.data.applied);
+  };
+  $("say-result").append(" ", btn);
 }
 
 function showPreviews(res) {
