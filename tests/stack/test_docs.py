@@ -99,6 +99,7 @@ def test_variable_table_matches_the_configs() -> None:
         ("control", configs.ControlConfig),
         ("viewer", configs.ViewerConfig),
         ("restart", configs.RestartConfig),
+        ("client", configs.ClientConfig),
     ):
         for f in dataclasses.fields(cls):
             d = f.default
