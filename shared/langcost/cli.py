@@ -220,10 +220,11 @@ def cmd_eval(a: argparse.Namespace) -> int:
             a.max_episodes,
             progress=not a.quiet,
             world_kind=a.world,
+            ask_back=a.ask_back,
         )
         if not a.rows:
             res.pop("rows", None)
-        keys = ["episodes", "success_rate", "seconds"]
+        keys = ["episodes", "success_rate", "seconds"] + (["asking"] if a.ask_back else [])
         if not a.json:
             for t, v in res["by_type"].items():
                 print(f"{t:>14}: {v['success_rate']:.2f} of {v['episodes']}")
@@ -241,6 +242,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
             a.max_episodes,
             world_kind=a.world,
             progress=not a.quiet,
+            ask_back=a.ask_back,
         )
         if not a.rows:
             res.pop("rows", None)
@@ -505,7 +507,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--phrasings",
         default=None,
-        help="phrasings JSON replacing the training templates (or default, unseen, heldout: the shipped files)",
+        help="phrasings JSON replacing the training templates "
+        "(or default, unseen, heldout, people_heldout: the shipped files)",
     )
     e.add_argument(
         "--out-of-scope",
@@ -539,6 +542,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", dest="json_out", default=None, metavar="OUT", help="write the result JSON here")
     e.add_argument("--print-json", dest="json", action="store_true", help="print the whole result as JSON")
     e.add_argument("--rows", action="store_true", help="keep the per-episode rows in the JSON")
+    e.add_argument(
+        "--ask-back",
+        action="store_true",
+        help="goal-as-language, grounding: a reading refused only as unsure is asked back ('did you mean ...?') and "
+        "the simulated user confirms a right proposal or says the correction again in other words (at most 3 times)",
+    )
     e.add_argument(
         "--former-rules",
         action="store_true",

@@ -24,9 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from langcost.config import WorldConfig
+from langcost.evaluation.asking import AskBack, converse, meant, summarise_asking
 from langcost.evaluation.language_eval import SceneCamera
 from langcost.instructions import OBJECT_TYPES
 from langcost.language.grounding import ground
+from langcost.language.intent import Intent
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor
 from langcost.world.objects import OBJECT_KEYS
@@ -104,7 +106,10 @@ def evaluate_grounding(
     max_episodes: int = 0,
     world_kind: str = "2d",
     progress: bool = True,
+    ask_back: bool = False,
 ) -> dict:
+    """The pairs' shares; ``ask_back``: an unsure reading is asked back and the simulated user answers it (a text
+    that is not a correction is never confirmed nor said again: its user meant no correction)."""
     from tqdm import tqdm
 
     if predictor.intents is None:
@@ -120,9 +125,31 @@ def evaluate_grounding(
         pairs = [pairs[i] for i in sorted(rng.choice(len(pairs), max_episodes, replace=False))]
     camera = SceneCamera(world_kind, WorldConfig())
     intents = dict(zip(texts := sorted({p["text"] for p in pairs}), predictor.intents.read_many(texts), strict=True))
+    reader = predictor.intents
+
+    def read(text: str) -> Intent:
+        if text not in intents:
+            intents[text] = reader.read(text)
+        return intents[text]
+
+    asking = AskBack(phr, np.random.default_rng([seed, 1])) if ask_back else None
     rows = []
     for p in tqdm(pairs, desc="grounding", unit="pair", disable=not progress):
         intent = intents[p["text"]]
+        if asking is not None:
+            in_scope = p["case"] != "out_of_scope"
+            ex = converse(
+                p["text"],
+                intent,
+                meant(p["type"], p["object"]) if in_scope else ("none", ""),
+                read,
+                asking.rephraser(p["type"], p["object"], p["text"]),
+                max_utterances=3 if in_scope else 1,
+            )
+            asking.exchanges.append(ex)
+            assert ex.intent is not None
+            intent = ex.intent
+            p = {**p, "text": ex.text, **ex.as_row()}
         why = ground(intent, camera.objects(scenes[p["scene"]]))
         applied = why is None
         read_right = applied and intent.type == p["type"] and (p["object"] is None or intent.object == p["object"])
@@ -167,6 +194,8 @@ def evaluate_grounding(
         "absent_refused": share(by_case["absent"], "applied", False),
         "no_object_accepted": share(by_case["no_object"], "applied"),
         "out_of_scope_refused": share(by_case["out_of_scope"], "applied", False),
+        "ask_back": ask_back,
+        **({"asking": summarise_asking(asking.exchanges)} if asking is not None else {}),
         "by_case": {k: len(v) for k, v in by_case.items()},
         "by_type": by_type,
         "seconds": time.time() - t0,

@@ -27,9 +27,11 @@ from pathlib import Path
 import numpy as np
 
 from langcost.config import FrankaConfig, PlannerConfig, WorldConfig
+from langcost.evaluation.asking import AskBack, converse, meant, summarise_asking
 from langcost.geometry import footprint_distance, footprint_distances
 from langcost.instructions import STAY_AWAY_REACH_M, instruction_type
 from langcost.language.grounding import ground
+from langcost.language.intent import Intent
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor, Prediction
 from langcost.perception.objects import objects_seen
@@ -176,22 +178,40 @@ def sample_tasks(
 
 
 def predict_tasks(
-    predictor: CostPredictor, tasks: list[LanguageTask], camera: SceneCamera, wcfg: WorldConfig, progress: bool = True
+    predictor: CostPredictor,
+    tasks: list[LanguageTask],
+    camera: SceneCamera,
+    wcfg: WorldConfig,
+    progress: bool = True,
+    ask_back: AskBack | None = None,
 ) -> tuple[list[Prediction | None], list[str | None]]:
-    """One forward pass per distinct text, over every task that uses it and is grounded in its scene.
+    """One forward pass per distinct text and reading, over every task that uses it and is grounded in its scene.
 
     Returns the predictions (None where refused) and the refusal reasons (None where applied), as the
-    inference service would answer each env.
+    inference service would answer each env. With ``ask_back`` a reading refused only as unsure is asked
+    back and the simulated user answers (``asking.converse``); each task's exchange is appended to
+    ``ask_back.exchanges`` and ``task.text`` becomes the words that were read last.
     """
     from tqdm import tqdm
 
-    by_text: dict[str, list[int]] = defaultdict(list)
+    readings: dict[str, Intent | None] = {}
+
+    def read(text: str) -> Intent | None:
+        if text not in readings:
+            readings[text] = predictor.read(text)
+        return readings[text]
+
+    by_reading: dict[tuple[str, Intent | None], list[int]] = defaultdict(list)
     for i, t in enumerate(tasks):
-        by_text[t.text].append(i)
+        intent = read(t.text)
+        if ask_back is not None:
+            ex = converse(t.text, intent, meant(t.type, t.object), read, ask_back.rephraser(t.type, t.object, t.text))
+            ask_back.exchanges.append(ex)
+            t.text, intent = ex.text, ex.intent
+        by_reading[(t.text, intent)].append(i)
     preds: list[Prediction | None] = [None] * len(tasks)
     refused: list[str | None] = [None] * len(tasks)
-    for text, all_idx in tqdm(by_text.items(), desc="inference", unit="text", disable=not progress):
-        intent = predictor.read(text)
+    for (text, intent), all_idx in tqdm(by_reading.items(), desc="inference", unit="text", disable=not progress):
         idx = []
         for i in all_idx:
             why = ground(intent, camera.objects(tasks[i].scene)) if intent is not None else None
@@ -229,8 +249,13 @@ def evaluate_goal_as_language(
     planner: PlannerConfig | None = None,
     progress: bool = True,
     world_kind: str = "2d",
+    ask_back: bool = False,
 ) -> dict:
-    """Run the evaluation; ``world_kind="franka"`` renders and plans in the pybullet Franka world."""
+    """Run the evaluation; ``world_kind="franka"`` renders and plans in the pybullet Franka world.
+
+    ``ask_back``: a reading refused only as unsure is asked back and the simulated user answers it
+    (``evaluation/asking.py``); the JSON adds ``asking`` and per-row ``utterances`` and ``confirmed``.
+    """
     from tqdm import tqdm
 
     t0 = time.time()
@@ -249,7 +274,8 @@ def evaluate_goal_as_language(
         arm = ArmFit(world=wcfg)
         tasks, dropped_for_arm = arm.tasks(tasks)
     camera = SceneCamera(world_kind, wcfg)
-    preds, refused = predict_tasks(predictor, tasks, camera, wcfg, progress)
+    asking = AskBack(phr, np.random.default_rng([seed, 1])) if ask_back else None
+    preds, refused = predict_tasks(predictor, tasks, camera, wcfg, progress, asking)
 
     specs: list[EpisodeSpec] = []
     refused_rows: dict[int, dict] = {}
@@ -281,6 +307,7 @@ def evaluate_goal_as_language(
     for i in refused_rows:
         paired[i] = {}
     rows = []
+    counted: list[int] = []  # the tasks the rows are of
     dropped = {"unsolvable": 0, "out_of_reach": 0}
     for i, pair in sorted(paired.items()):
         t = tasks[i]
@@ -289,6 +316,9 @@ def evaluate_goal_as_language(
             dropped[why] += 1
             continue
         row = {"scene_seed": t.scene.seed, "type": t.type, "object": t.object, "text": t.text, "length": t.length}
+        counted.append(i)
+        if asking is not None:
+            row.update(asking.exchanges[i].as_row())
         if refused[i] is not None:  # a correction wrongly refused is a failed episode
             rows.append({**row, "success": False, "refused": refused[i]})
             continue
@@ -333,6 +363,8 @@ def evaluate_goal_as_language(
         **summarise(rows),
         "text_reading": predictor.text_reading,
         "refused": sum(1 for r in rows if r.get("refused")),
+        "ask_back": ask_back,
+        **({"asking": summarise_asking([asking.exchanges[i] for i in counted])} if asking is not None else {}),
         **arm_rates(rows),
         "constraint_tasks_dropped_unsolvable": dropped["unsolvable"],
         "constraint_tasks_dropped_out_of_reach": dropped["out_of_reach"],

@@ -71,12 +71,16 @@ class Phrasings:
         return sorted(set(out))
 
 
+# the phrasings shipped with the package: the training set, and three never trained or chosen on
+SHIPPED_PHRASINGS = ("default", "unseen", "heldout", "people_heldout")
+
+
 def load_phrasings(path: str | Path | None = None) -> Phrasings:
     """Load a phrasings file; ``None`` gives the shipped training set."""
     if path is None:
         text = resources.files("langcost").joinpath("phrasings/default.json").read_text()
         name = "default"
-    elif str(path) in ("default", "unseen", "heldout"):
+    elif str(path) in SHIPPED_PHRASINGS:
         text = resources.files("langcost").joinpath(f"phrasings/{path}.json").read_text()
         name = str(path)
     else:
