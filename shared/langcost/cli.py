@@ -272,6 +272,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
             a.rows,
             progress=not a.quiet,
             former_rules=a.former_rules,
+            ask_back=a.ask_back,
         )
         keys = ["episodes", "success_rate", "seconds"]
         if a.mode == "generalisation" and not a.json:
@@ -545,8 +546,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument(
         "--ask-back",
         action="store_true",
-        help="goal-as-language, grounding: a reading refused only as unsure is asked back ('did you mean ...?') and "
-        "the simulated user confirms a right proposal or says the correction again in other words (at most 3 times)",
+        help="goal-as-language, grounding and the corrections modes: a reading refused only as unsure is asked "
+        "back ('did you mean ...?') and the simulated user confirms a right proposal or says the correction again "
+        "in other words (at most 3 times)",
     )
     e.add_argument(
         "--former-rules",

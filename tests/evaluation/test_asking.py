@@ -50,7 +50,7 @@ def test_a_wrong_proposal_is_said_again_in_other_words_at_most_three_times() -> 
     )
     assert ex.intent is sure and not ex.confirmed and (ex.utterances, ex.questions) == (2, 1)
     s = summarise_asking([ex, converse("x", sure, ("left_of", "bleach"), read, rephrase)])
-    assert s["asked_tasks"] == 1 and s["utterances_per_task"] == 1.5 and s["right_proposal_share"] == 0.0
+    assert s["asked"] == 1 and s["utterances_per_task"] == 1.5 and s["right_proposal_share"] == 0.0
 
 
 def test_a_text_that_is_not_a_correction_is_never_confirmed() -> None:

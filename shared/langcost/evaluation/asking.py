@@ -92,11 +92,16 @@ class AskBack:
 
 
 def summarise_asking(exchanges: list[Exchange]) -> dict:
-    """The figures asking back is judged by: how often it asked, how often its proposal was right, and the cost."""
+    """The figures asking back is judged by: how often it asked, how often its proposal was right, and the cost.
+
+    One exchange is one correction a user set out to say (a task's, in goal-as-language and grounding; each
+    correction of an episode in the corrections modes), so ``utterances_per_task`` is per such correction.
+    """
     questions = sum(e.questions for e in exchanges)
     right = sum(e.right_proposals for e in exchanges)
     return {
-        "asked_tasks": sum(e.questions > 0 for e in exchanges),
+        "exchanges": len(exchanges),
+        "asked": sum(e.questions > 0 for e in exchanges),
         "questions": questions,
         "right_proposal_share": right / questions if questions else None,
         "confirmed": sum(e.confirmed for e in exchanges),

@@ -6,11 +6,14 @@ The experiments live in :mod:`~langcost.evaluation.table1`, :mod:`~langcost.eval
 
 from __future__ import annotations
 
+import numpy as np
+
 from langcost.config import WorldConfig
+from langcost.evaluation.asking import AskBack, summarise_asking
 from langcost.evaluation.composition import FORMER_RULES, CompositionRules, evaluate_composition
 from langcost.evaluation.correction_runs import RunSettings
 from langcost.evaluation.generalisation import evaluate_generalisation
-from langcost.evaluation.speakers import make_speaker
+from langcost.evaluation.speakers import ModelSpeaker, make_speaker
 from langcost.evaluation.table1 import evaluate_corrections
 from langcost.language.templates import load_phrasings
 
@@ -32,12 +35,15 @@ def run_corrections_mode(
     rows: bool = False,
     progress: bool = True,
     former_rules: bool = False,
+    ask_back: bool = False,
 ) -> dict:
     """One corrections experiment as ``langcost eval`` runs it.
 
     ``suite`` matters to single- and two-corrections only: ``hard`` (the default) or ``all``; the
     correction tables have no solvable-only column, so ``solvable`` is an error rather than a silent
     change of suite. ``former_rules`` is composition's only (:data:`~langcost.evaluation.composition.FORMER_RULES`).
+    ``ask_back``: the model's unsure readings are asked back and the simulated user answers
+    (``evaluation/asking.py``); the JSON adds ``asking``.
     """
     if mode not in CORRECTION_MODES:
         raise ValueError(f"--mode {mode}: not a corrections mode ({', '.join(CORRECTION_MODES)})")
@@ -49,6 +55,10 @@ def run_corrections_mode(
     wcfg = WorldConfig()
     speaker = make_speaker(model, wcfg, precision)
     phr = load_phrasings(phrasings) if phrasings else None
+    if ask_back:
+        if not isinstance(speaker, ModelSpeaker):
+            raise ValueError("--ask-back: the oracle reads no text, so it has nothing to ask back")
+        speaker.ask_back = AskBack(phr or load_phrasings(), np.random.default_rng([seed, 1]))
     run = RunSettings(seed=seed, max_episodes=max_episodes, world=wcfg, progress=progress, world_kind=world_kind)
     if mode in ("single-correction", "two-corrections"):
         res = evaluate_corrections(speaker, data, 1 if mode == "single-correction" else 2, split, suite, phr, run)
@@ -57,6 +67,9 @@ def run_corrections_mode(
         res = evaluate_composition(speaker, data, split, phr, run, rules=rules)
     else:
         res = evaluate_generalisation(speaker, data, split, run)
+    if speaker_asks := getattr(speaker, "ask_back", None):
+        res["ask_back"] = True
+        res["asking"] = summarise_asking(speaker_asks.exchanges)
     if not rows:
         res.pop("rows", None)
     return res

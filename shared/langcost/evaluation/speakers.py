@@ -21,6 +21,7 @@ from langcost.data.targets import (
     stay_away_cost,
     velocity_code,
 )
+from langcost.evaluation.asking import AskBack, converse, meant
 from langcost.evaluation.language_eval import SceneCamera
 from langcost.language.grounding import ground
 from langcost.language.templates import Instruction
@@ -65,6 +66,7 @@ class ModelSpeaker:
         self.camera = SceneCamera("2d", world)
         self.shipped = shipped
         self._by_world: dict[str, CostPredictor] = {"2d": predictor}
+        self.ask_back: AskBack | None = None  # set: an unsure reading is asked back and the user answers
 
     def predictor_for(self, kind: str) -> CostPredictor:
         """The model this speaker uses in world ``kind``: its own checkpoint, or the one shipped for that camera."""
@@ -87,6 +89,16 @@ class ModelSpeaker:
     ) -> Spoken:
         image = self.render(scene)
         intent = self.predictor.read(ins.text)
+        if self.ask_back is not None:
+            ex = converse(
+                ins.text,
+                intent,
+                meant(ins.type, ins.object),
+                self.predictor.read,
+                self.ask_back.rephraser(ins.type, ins.object, ins.text),
+            )
+            self.ask_back.exchanges.append(ex)
+            ins, intent = dataclasses.replace(ins, text=ex.text), ex.intent
         if intent is not None and ground(intent, self.camera.objects(scene)) is not None:  # refused, as inference would
             blank = np.zeros((self.predictor.px, self.predictor.px), np.float32)
             return Spoken(None, "refused", image, blank, blank)
