@@ -73,13 +73,45 @@ def test_the_shipped_speaker_takes_each_worlds_model_and_a_given_checkpoint_stay
     assert given.predictor is mine
 
 
+def test_the_small_model_is_named_an_eighth_of_the_work_and_fine_tuned_for_the_arm_the_same_way() -> None:
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from langcost.world.render import render_frame
+    from langcost.world.scene import generate_scene
+
+    pred = CostPredictor("small")
+    assert pred.cfg.trunk == "shared" and pred.loaded_from == "shipped small.pt"
+    ims = np.stack([render_frame(generate_scene(s)).rgb for s in (1, 2)])
+    xy = np.array([[0.1, 0.1], [0.2, 0.3]])
+
+    pred.predict("go to the left of the bleach", ims[:1], xy[:1])  # the text's encoding cached, as envs share it
+
+    def flops(n: int) -> int:
+        with FlopCounterMode(display=False) as c:
+            pred.predict("go to the left of the bleach", ims[:n], xy[:n])
+        return c.get_total_flops()
+
+    assert (flops(2) - flops(1)) / 1e9 <= 0.12  # an env's share of a batched call
+    _, base = load_checkpoint("small")
+    _, arm = load_checkpoint("small", world="franka")
+    assert arm["model_config"] == base["model_config"] and arm["meta"]["mask_reading"] == base["meta"]["mask_reading"]
+    assert arm["meta"]["fine_tuned_from"]["data_fingerprint"] == base["meta"]["data_fingerprint"]
+
+
 @pytest.mark.slow
-def test_shipped_model_goal_as_language_success(fixed_eval_data: Path) -> None:
+@pytest.mark.parametrize("name", ["default", "small"])
+def test_shipped_model_goal_as_language_success(fixed_eval_data: Path, name: str) -> None:
     res = evaluate_goal_as_language(
-        CostPredictor(), fixed_eval_data, split="all", suite="solvable", seed=0, max_episodes=EPISODES, progress=False
+        CostPredictor(name),
+        fixed_eval_data,
+        split="all",
+        suite="solvable",
+        seed=0,
+        max_episodes=EPISODES,
+        progress=False,
     )
     assert res["episodes"] == EPISODES
-    print(f"shipped model, training phrasings: {res['success_rate']:.1%} of {EPISODES}")
+    print(f"shipped model {name}, training phrasings: {res['success_rate']:.1%} of {EPISODES}")
     assert res["success_rate"] >= MIN_SUCCESS, res["by_type"]
 
 
@@ -102,9 +134,10 @@ def test_shipped_model_goal_as_language_success_with_heldout_wording(fixed_eval_
 
 @pytest.mark.slow
 @pytest.mark.franka
-def test_shipped_franka_model_goal_as_language_success(fixed_eval_data: Path) -> None:
+@pytest.mark.parametrize("name", ["default", "small"])
+def test_shipped_franka_model_goal_as_language_success(fixed_eval_data: Path, name: str) -> None:
     res = evaluate_goal_as_language(
-        CostPredictor(world="franka"),
+        CostPredictor(name, world="franka"),
         fixed_eval_data,
         split="all",
         suite="solvable",
@@ -115,7 +148,7 @@ def test_shipped_franka_model_goal_as_language_success(fixed_eval_data: Path) ->
     )
     # at least 20 episodes counted (tasks the arm does not fit are dropped): one episode moves the rate 5 points
     assert res["episodes"] >= 20 and res["entered_object_rate"] == 0.0, res["episodes"]
-    print(f"shipped Franka model: {res['success_rate']:.1%} of {res['episodes']}")
+    print(f"shipped Franka model {name}: {res['success_rate']:.1%} of {res['episodes']}")
     assert res["success_rate"] >= MIN_SUCCESS_FRANKA, res["by_type"]
 
 

@@ -25,6 +25,7 @@ from langcost.evaluation.asking import AskBack, converse, meant
 from langcost.evaluation.language_eval import SceneCamera
 from langcost.language.grounding import ground
 from langcost.language.templates import Instruction
+from langcost.model.checkpoint import MODEL_NAMES
 from langcost.model.inference import CostPredictor, Prediction
 from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL, LanguageCost
 from langcost.rollout.corrector import CorrectorConfig, Grid, route
@@ -57,10 +58,11 @@ class ModelSpeaker:
 
     The render is the 2-D world's or the Franka world's overhead camera (``use_world``), the same camera the
     episodes run under, so the model sees what perception would hand it. A speaker made without a checkpoint
-    (``shipped``) also switches to the model shipped for that world's camera, as the stack's inference does.
+    or with a shipped model's name (``shipped``: ``default``, ``small``) also switches to that model's file for each
+    world's camera, as the stack's inference does.
     """
 
-    def __init__(self, predictor: CostPredictor, world: WorldConfig, shipped: bool = False) -> None:
+    def __init__(self, predictor: CostPredictor, world: WorldConfig, shipped: str | None = None) -> None:
         self.predictor = predictor
         self.world = world
         self.camera = SceneCamera("2d", world)
@@ -73,7 +75,7 @@ class ModelSpeaker:
         if not self.shipped:
             return self.predictor
         if kind not in self._by_world:
-            self._by_world[kind] = CostPredictor(precision=self.predictor.precision, world=kind)
+            self._by_world[kind] = CostPredictor(self.shipped, precision=self.predictor.precision, world=kind)
         return self._by_world[kind]
 
     def use_world(self, kind: str, franka: FrankaConfig | None = None) -> None:
@@ -164,4 +166,5 @@ def make_speaker(model: str | None, world: WorldConfig, precision: str = "auto")
     world's own)."""
     if model == ORACLE:
         return OracleSpeaker(world)
-    return ModelSpeaker(CostPredictor(model, precision=precision), world, shipped=not model)
+    shipped = (model or "default") if (not model or model in MODEL_NAMES) else None
+    return ModelSpeaker(CostPredictor(model, precision=precision), world, shipped=shipped)

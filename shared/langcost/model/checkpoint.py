@@ -23,13 +23,29 @@ FORMAT = "langcost-checkpoint/1"
 
 # world -> the checkpoint shipped for its camera (franka.pt: default.pt fine-tuned on the Franka camera's scenes)
 SHIPPED = {"2d": "weights/default.pt", "franka": "weights/franka.pt"}
+# the shared-trunk model, an eighth of the work an env (MODEL_CARD.md): the same pair of files
+SHIPPED_SMALL = {"2d": "weights/small.pt", "franka": "weights/franka-small.pt"}
+# what a checkpoint argument may name instead of a path: the shipped models, each world's own file
+MODEL_NAMES = {"default": SHIPPED, "small": SHIPPED_SMALL}
 
 
-def default_checkpoint(world: str = "2d") -> Path:
-    """The model shipped with the package for a world's camera."""
-    if world not in SHIPPED:
-        raise ValueError(f"world: {world!r} has no shipped model (one of {tuple(SHIPPED)})")
-    return Path(str(resources.files("langcost").joinpath(SHIPPED[world])))
+def default_checkpoint(world: str = "2d", name: str = "default") -> Path:
+    """The model shipped with the package under ``name`` for a world's camera."""
+    if name not in MODEL_NAMES:
+        raise ValueError(f"model: {name!r} is not a shipped model (one of {tuple(MODEL_NAMES)})")
+    files = MODEL_NAMES[name]
+    if world not in files:
+        raise ValueError(f"world: {world!r} has no shipped model (one of {tuple(files)})")
+    return Path(str(resources.files("langcost").joinpath(files[world])))
+
+
+def resolve_checkpoint(checkpoint: str | Path | None, world: str = "2d") -> Path:
+    """A checkpoint argument as a file: empty for the default shipped model, a shipped model's name, or a path."""
+    if not checkpoint:
+        return default_checkpoint(world)
+    if str(checkpoint) in MODEL_NAMES:
+        return default_checkpoint(world, str(checkpoint))
+    return Path(checkpoint)
 
 
 def save_checkpoint(
@@ -65,8 +81,9 @@ def _write(blob: dict, path: Path) -> Path:
 def load_checkpoint(
     path: str | Path | None = None, device: str = "cpu", world: str = "2d"
 ) -> tuple[LanguageCostModel, dict]:
-    """Load a checkpoint (default: the model shipped for ``world``); returns the model in eval mode and the blob."""
-    path = Path(path) if path else default_checkpoint(world)
+    """Load a checkpoint (a path, a shipped model's name, or None: the default shipped for ``world``); returns the
+    model in eval mode and the blob."""
+    path = resolve_checkpoint(path, world)
     if not path.exists():
         raise FileNotFoundError(f"checkpoint {path} does not exist")
     blob = torch.load(path, map_location=device, weights_only=False)

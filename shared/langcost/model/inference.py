@@ -20,7 +20,7 @@ from langcost.config import Algorithm1Config
 from langcost.encoders import CachedEncoder, make_encoder
 from langcost.language.grounding import resolve
 from langcost.language.intent import Intent, IntentReader, load_intent
-from langcost.model.checkpoint import default_checkpoint, load_checkpoint
+from langcost.model.checkpoint import MODEL_NAMES, load_checkpoint, resolve_checkpoint
 from langcost.model.precision import autocast, resolve_precision
 from langcost.planner.correction import LanguageCost, MaskReading, classify_mask
 from langcost.world.render import PixelMap, robot_state_map
@@ -112,7 +112,8 @@ class CostPredictor:
         world: str = "2d",
     ) -> None:
         self.model, self.blob = load_checkpoint(checkpoint, device, world)
-        self.loaded_from = str(checkpoint) if checkpoint else f"shipped {default_checkpoint(world).name}"
+        shipped = not checkpoint or str(checkpoint) in MODEL_NAMES
+        self.loaded_from = f"shipped {resolve_checkpoint(checkpoint, world).name}" if shipped else str(checkpoint)
         self.cfg = self.model.cfg
         self.device = torch.device(device)
         self.precision = resolve_precision(precision, self.device)
