@@ -146,6 +146,9 @@ class BatchedController:
         cached = self._goal_maps[env]
         if cached is not None and _same(cached[0], key):
             return cached[1]
+        job = self._building.get(env)
+        if self._pool is not None and job is not None and _same(job[0], key):
+            return None  # being built: asked again at every sync until it is in, so this answer must cost nothing
         px = corr.directive.position.shape[0]
         args = (
             corr.cfg,
@@ -157,10 +160,8 @@ class BatchedController:
             built = goal_map(corr.directive, self.collision[env], *args)
             self._goal_maps[env] = (key, built)
             return built
-        job = self._building.get(env)
-        if job is None or not _same(job[0], key):  # an older build still running is left to finish and dropped
-            job = (key, self._pool.submit(corr.directive, self.collision[env], *args))
-            self._building[env] = job
+        # an older build still running is left to finish and dropped
+        self._building[env] = (key, self._pool.submit(corr.directive, self.collision[env], *args))
         return None
 
     def _robot_cell(self, env: int, px: int) -> tuple[float, float] | None:
