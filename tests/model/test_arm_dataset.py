@@ -84,7 +84,8 @@ def test_fine_tuning_starts_from_the_checkpoint_and_keeps_its_whitening_and_read
         limit_samples=16,
     )
     tuned, blob = load_checkpoint(tmp_path / "ft.pt")
-    assert blob["model_config"] == start_blob["model_config"]
+    # compared as configs: a checkpoint written before a field existed lacks its key and reads as its default
+    assert ModelConfig(**blob["model_config"]) == ModelConfig(**start_blob["model_config"])
     assert meta["fine_tuned_from"]["data_fingerprint"] == start_blob["meta"]["data_fingerprint"]
     assert meta["mask_reading"] == start_blob["meta"]["mask_reading"]
     assert torch.equal(tuned.text_whiten, start.text_whiten) and torch.equal(tuned.text_mean, start.text_mean)
