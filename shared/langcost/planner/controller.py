@@ -198,7 +198,10 @@ class BatchedController:
             if corr.directive is not None and goal is None:
                 continue  # its goal map is being built: the planner keeps this env's previous maps meanwhile
             maps = corr.composed_maps(self.collision[i], goal)
-            cs.maps[i] = torch.from_numpy(maps).to(self.device)
+            if cs.maps.device.type == "cpu":  # a plain copy: torch's threaded one waits on its pool beside the planner
+                cs.maps[i].numpy()[...] = maps
+            else:
+                cs.maps[i] = torch.from_numpy(maps).to(self.device)
             self._channels[i] = used_channels(maps)
             if corr.task_goal is not None:
                 cs.goal[i] = torch.tensor(corr.task_goal, device=self.device)
