@@ -47,6 +47,7 @@ from typing import Any
 from langcost.config.stack import ClientConfig, ZenohConfig, load
 from langcost.stack import acl, exits, protocol, secure
 from langcost.stack.clientlib import Client, SayResult, StackError
+from langcost.stack.ready import wait_ready
 from langcost.stack.session import QueryFailed, open_session
 
 
@@ -284,7 +285,8 @@ NEEDS: dict[str, tuple[str, ...]] = {
 def run(cl: Client, a: argparse.Namespace) -> int:
     if a.cmd in NEEDS:
         cc = load(ClientConfig, "client", wait_s=a.wait_s)
-        cl.wait_ready(
+        wait_ready(
+            cl,
             NEEDS[a.cmd],
             cc.wait_s,
             cc.progress_every_s,

@@ -527,31 +527,22 @@ def test_control_killed_the_simulator_brakes(stack: LocalStack, client: Client) 
         r = run_client(stack, "--wait-s", "2", *cmd)
         assert r.returncode == 3 and "Traceback" not in r.stderr, (cmd, r.stderr)
         assert "waiting for control" in r.stderr.strip().splitlines()[-1], (cmd, r.stderr)
-    env = {k: v for k, v in os.environ.items() if not k.startswith("LC_")}
-    demo = subprocess.run(
-        [sys.executable, "-m", "langcost.checks.demo", "--text", "go slower", "--connect", stack.endpoint]
-        + ["--wait-s", "2"],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    demo = run_demo_briefly(stack)
     assert demo.returncode == 3 and "Traceback" not in demo.stderr, demo.stderr
     assert demo.stderr.strip().splitlines()[-1].startswith("demo: not ready after 2 s: waiting for control")
+
+
+def run_demo_briefly(stack: LocalStack) -> subprocess.CompletedProcess:
+    """The demo as a process that waits at most 2 s for the stack to be ready."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("LC_")}
+    argv = [sys.executable, "-m", "langcost.checks.demo", "--text", "go slower", "--connect", stack.endpoint]
+    return subprocess.run(argv + ["--wait-s", "2"], env=env, capture_output=True, text=True, timeout=60)
 
 
 @pytest.mark.parametrize("service", ["sim", "perception"])
 def test_a_command_names_the_service_that_is_down(stack: LocalStack, service: str) -> None:
     stack.kill(service)
-    env = {k: v for k, v in os.environ.items() if not k.startswith("LC_")}
-    demo = subprocess.run(
-        [sys.executable, "-m", "langcost.checks.demo", "--text", "go slower", "--connect", stack.endpoint]
-        + ["--wait-s", "2"],
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    demo = run_demo_briefly(stack)
     assert demo.returncode == 3 and "Traceback" not in demo.stderr, demo.stderr
     assert f"waiting for {service}" in demo.stderr.strip().splitlines()[-1], demo.stderr
     if service == "sim":

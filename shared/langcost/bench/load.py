@@ -33,8 +33,9 @@ from typing import Any
 from langcost.bench.timing import run_stack_bench
 from langcost.config import WorldConfig
 from langcost.config.stack import ClientConfig, load
-from langcost.stack.clientlib import CORRECTION_SERVICES, Client, StackError
+from langcost.stack.clientlib import Client, StackError
 from langcost.stack.launch import LocalStack
+from langcost.stack.ready import CORRECTION_SERVICES, wait_ready
 from langcost.stack.session import QueryFailed
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -215,7 +216,9 @@ def bench_load(
             stack.start_viewer()
         cl = Client(stack.session())
         cc = load(ClientConfig, "client")
-        cl.wait_ready(CORRECTION_SERVICES, cc.wait_s, report=lambda line: print(f"bench load: {line}", file=sys.stderr))
+        wait_ready(
+            cl, CORRECTION_SERVICES, cc.wait_s, report=lambda line: print(f"bench load: {line}", file=sys.stderr)
+        )
         statuses = cl.wait_observed(n, cc.wait_s)
         out["startup_s"] = round(time.monotonic() - t0, 1)
         out["goals_before"] = sum(st.goal is not None for st in statuses)

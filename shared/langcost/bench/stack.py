@@ -35,8 +35,9 @@ from typing import Any
 from langcost.bench.timing import run_stack_bench
 from langcost.config.stack import ClientConfig
 from langcost.stack import protocol
-from langcost.stack.clientlib import CORRECTION_SERVICES, Client, SayResult
+from langcost.stack.clientlib import Client, SayResult
 from langcost.stack.launch import LocalStack
+from langcost.stack.ready import CORRECTION_SERVICES, wait_ready
 
 # texts that apply in every scene (a text naming an object is refused where the object is not in view, and a
 # broadcast counts here only when every env applied it)
@@ -159,7 +160,7 @@ def bench_size(
         stack.up(timeout=max(120.0, 1.5 * n))  # 256 envs over 4 shards take minutes on 2 cores
         startup_s = time.monotonic() - t0
         cl = Client(stack.session())
-        cl.wait_ready(CORRECTION_SERVICES, wait_s, report=lambda line: print(f"bench stack: {line}", file=sys.stderr))
+        wait_ready(cl, CORRECTION_SERVICES, wait_s, report=lambda line: print(f"bench stack: {line}", file=sys.stderr))
         cl.wait_observed(n, wait_s)
         for text in TEXTS[:2]:  # warm-up: text encoder cache, first model call
             stack.check_running()

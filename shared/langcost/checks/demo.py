@@ -19,7 +19,8 @@ from collections import Counter
 
 from langcost.config.stack import ClientConfig, ZenohConfig, load
 from langcost.stack import exits
-from langcost.stack.clientlib import CORRECTION_SERVICES, Client
+from langcost.stack.clientlib import Client
+from langcost.stack.ready import CORRECTION_SERVICES, wait_ready
 from langcost.stack.session import open_session
 from langcost.world.scene import generate_scene
 
@@ -76,8 +77,12 @@ def run(a: argparse.Namespace) -> int:
     cc = load(ClientConfig, "client", wait_s=a.wait_s)
     with open_session(load(ZenohConfig, "zenoh", connect=a.connect)) as sess:
         client = Client(sess)
-        client.wait_ready(
-            CORRECTION_SERVICES, cc.wait_s, cc.progress_every_s, report=lambda line: print(f"demo: {line}", flush=True)
+        wait_ready(
+            client,
+            CORRECTION_SERVICES,
+            cc.wait_s,
+            cc.progress_every_s,
+            report=lambda line: print(f"demo: {line}", flush=True),
         )
         if not a.no_task_goals:
             set_task_goals(client, cc.query_timeout_s)
