@@ -105,7 +105,8 @@ class ControlService:
                 env = protocol.env_of("lcost", item.key)
                 lc = protocol.LanguageCostMsg.decode(item.payload)
                 runtime.check_env_matches("lcost", env, lc.env)
-                kind, new = core.on_lcost(lc, item.received)  # stored with the batch, before its status goes out
+                # stored with the batch, before its status goes out; its maps are started with the burst's
+                kind, new = core.on_lcost(lc, item.received, install=False)
                 if new:
                     svc.counters.inc("applied")
                     svc.log.info("env %d: applied %s %s %r", env, kind, lc.id, lc.text[:80])

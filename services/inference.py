@@ -70,15 +70,19 @@ class InferenceService:
             except (QueryFailed, protocol.ProtocolError) as e:
                 self.svc.log.debug("perception has no %s: %s", sel, e)
 
+    def publish_maps(self, lcosts: list[protocol.LanguageCostMsg]) -> None:
+        """Each env's maps on its lcost key (blocking: a dropped map would be a correction lost)."""
+        for lc in lcosts:
+            self.svc.publish(protocol.key("lcost", env=lc.env), lc, block=True)
+
     def serve_batch(self, pending: list[tuple[Pending, runtime.Item]]) -> None:
         svc, core = self.svc, self.core
         missing = core.missing(p for p, _ in pending)
         if missing:
             self.fetch(missing)
-        answers = core.answer([p for p, _ in pending])
+        answers = core.answer([p for p, _ in pending], publish=self.publish_maps)
         for ans, (_, item) in zip(answers, pending, strict=True):
-            for lc in ans.lcosts:  # maps first, so control may already hold them when the ack arrives
-                svc.publish(protocol.key("lcost", env=lc.env), lc, block=True)
+            self.publish_maps(ans.lcosts)  # maps first, so control may already hold them when the ack arrives
             svc.reply(item, protocol.key("correct"), ans.reply)
             ok = sum(a.ok for a in ans.reply.acks)
             svc.counters.inc("corrections")

@@ -39,3 +39,24 @@ def test_the_compiled_grid_dijkstra_gives_scipys_distances_exactly() -> None:
     np.testing.assert_array_equal(
         grid_distances(blocked, np.ones((8, 8)), (3, 3)), grid_distances_scipy(blocked, np.ones((8, 8)), (3, 3))
     )
+
+
+def test_a_batch_of_goal_maps_goes_out_as_one_job_per_worker_and_comes_back_in_order() -> None:
+    rng = np.random.default_rng(5)
+    coll = np.zeros((PX, PX), np.float32)
+    coll[8:14, 10:20] = 1.0
+    jobs = []
+    for k in range(5):
+        mask = np.zeros((PX, PX), np.float32)
+        mask[:, 3 * k : 3 * k + 6] = 1.0
+        d = LanguageCost(f"d{k}", "go left", rng.random((PX, PX), dtype=np.float32), np.ones((PX, PX)), mask)
+        jobs.append((d, coll, Algorithm1Config(), (28.0, 2.0 + k), np.array([[11.0, 15.0]]), 2.0))
+    workers = GoalMapWorkers(2)
+    try:
+        futures = workers.submit_many(jobs)
+        built = [m for f in futures for m in f.result(timeout=60)]
+    finally:
+        workers.close()
+    assert len(futures) == 2 and len(built) == 5
+    for job, m in zip(jobs, built, strict=True):
+        np.testing.assert_array_equal(m, goal_map(*job))

@@ -261,6 +261,29 @@ def test_one_model_call_per_text_over_the_union_of_envs() -> None:
     assert a.reply.batch == 3
 
 
+def test_a_broadcast_over_many_envs_is_published_part_by_part_as_the_model_reads_it() -> None:
+    """Over more than ``stream_envs`` envs the model runs in parts and each part's maps go out at once (so control
+    builds goal maps while the model reads the rest); every env is still acked, and nothing is published twice."""
+    fp = FakePredictor()
+    core = InferenceCore(fp, InferenceConfig(cost_px=24, stream_envs=2), clock=lambda: 100.0)
+    for e in range(5):
+        core.on_observation(obs(e))
+    sent: list[list[int]] = []
+    answers = core.answer(
+        [req("a", "go left"), req("p", "go left", (0, 1), preview=True), req("c", "go left, then go slower", (3,))],
+        publish=lambda msgs: sent.append([m.env for m in msgs if m.id == "a"]),
+    )
+    assert fp.calls[:3] == [("go left", 2), ("go left", 2), ("go left", 1)]
+    assert [envs for envs in sent if envs] == [[0, 1], [2, 3], [4]]
+    a, p, c = answers
+    assert [x.env for x in a.reply.acks] == [0, 1, 2, 3, 4] and all(x.ok for x in a.reply.acks)
+    assert a.lcosts == []  # every map of it went out as its part was read
+    assert not p.lcosts and len(p.reply.previews) == 2  # a preview publishes nothing
+    assert [(lc.id, lc.after) for lc in c.lcosts] == [("c.1", "c.0")]  # a later part waits for the goal: at the end
+    core2, fp2 = inference(5)
+    assert len(core2.answer([req("a", "go left")])[0].lcosts) == 5 and fp2.calls == [("go left", 5)]
+
+
 def test_every_targeted_env_gets_an_ack() -> None:
     core, fp = inference(2)
     core.on_state(protocol.EnvState(env=5, tick=1, stamp=1, position=(0.1, 0.1), velocity=(0, 0)))

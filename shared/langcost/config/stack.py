@@ -148,6 +148,9 @@ class InferenceConfig:
     cost_px: int = 128  # side of the published maps (the planner's map size)
     batch_window_ms: float = 3.0  # wait this long for more requests to share a model call
     max_batch_requests: int = 64
+    # a model call over more envs than this runs in parts of this many, each part's maps published when it is
+    # done, so control builds goal maps while the model reads the rest (0: one call, published at its end)
+    stream_envs: int = 16
     observation_queue: int = 1  # observations kept per env (1: only the latest)
     fetch_timeout_s: float = 1.0  # asking perception for observations it has not published yet
     max_preview_envs: int = 4
@@ -162,6 +165,7 @@ class InferenceConfig:
         _check(16 <= self.cost_px <= 1024, "cost_px", "must be in [16, 1024]")
         _check(0 <= self.batch_window_ms <= 1000, "batch_window_ms", "must be in [0, 1000]")
         _check(self.max_batch_requests >= 1, "max_batch_requests", "must be >= 1")
+        _check(self.stream_envs >= 0, "stream_envs", "must be >= 0")
         _check(1 <= self.observation_queue <= 64, "observation_queue", "must be in [1, 64]")
         _check(self.fetch_timeout_s > 0, "fetch_timeout_s", "must be positive")
         _check(1 <= self.max_preview_envs <= 16, "max_preview_envs", "must be in [1, 16]")

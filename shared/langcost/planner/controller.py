@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.planner.correction import CorrectionState, LanguageCost, goal_map
 from langcost.planner.costs import CH, CostState, RunningCost, sample_maps_at
-from langcost.planner.goal_maps import GoalMapWorkers
+from langcost.planner.goal_maps import GoalJob, GoalMapWorkers
 from langcost.planner.mppi import BatchedMPPI
 from langcost.world.render import PixelMap
 
@@ -41,7 +41,10 @@ def used_channels(maps: np.ndarray) -> int:
     return int(nz[-1]) + 1 if len(nz) else 1
 
 
-def _same(a: tuple[LanguageCost, int], b: tuple[LanguageCost, int]) -> bool:
+GoalKey = tuple[LanguageCost, int]  # a directive and the collision version its goal map is built over
+
+
+def _same(a: GoalKey, b: GoalKey) -> bool:
     """The same directive object over the same collision mask (ids can repeat; the object cannot)."""
     return a[0] is b[0] and a[1] == b[1]
 
@@ -79,8 +82,8 @@ class BatchedController:
         self._installed = [0] * n  # how many history entries the planner's maps hold, per env
         self._collision_version = [0] * n
         # per env: (the directive, the collision version) a goal map was built for, and the map / the build
-        self._goal_maps: list[tuple[tuple[LanguageCost, int], np.ndarray] | None] = [None] * n
-        self._building: dict[int, tuple[tuple[LanguageCost, int], Future]] = {}
+        self._goal_maps: list[tuple[GoalKey, np.ndarray] | None] = [None] * n
+        self._building: dict[int, tuple[GoalKey, Future, int]] = {}  # env -> (key, its batch's future, index in it)
         self._events: list[tuple[int, list[str]]] = []
         self._robot_xy: np.ndarray | None = None  # (N, 2) positions of the last step, where goal maps are built from
         self._pool = GoalMapWorkers(map_workers, map_processes) if map_workers > 0 else None
@@ -139,8 +142,9 @@ class BatchedController:
         out, self._events = self._events, []
         return out
 
-    def _goal_for(self, env: int, corr: CorrectionState) -> np.ndarray | None:
-        """The directive's goal channel: cached, built now (no workers), or None while a worker builds it."""
+    def _goal_for(self, env: int, corr: CorrectionState, jobs: list[tuple[int, GoalKey, GoalJob]]) -> np.ndarray | None:
+        """The directive's goal channel: cached, built now (no workers), or None while a worker builds it (a new
+        build is added to ``jobs``, which the caller hands to the workers together)."""
         assert corr.directive is not None
         key = (corr.directive, self._collision_version[env])
         cached = self._goal_maps[env]
@@ -150,19 +154,28 @@ class BatchedController:
         if self._pool is not None and job is not None and _same(job[0], key):
             return None  # being built: asked again at every sync until it is in, so this answer must cost nothing
         px = corr.directive.position.shape[0]
-        args = (
+        args: GoalJob = (
+            corr.directive,
+            self.collision[env],
             corr.cfg,
             self._robot_cell(env, px),
             self._object_cells(env, px),
             self.world.goal_offset_m / self.world.size_m * px,
         )
         if self._pool is None:
-            built = goal_map(corr.directive, self.collision[env], *args)
+            built = goal_map(*args)
             self._goal_maps[env] = (key, built)
             return built
-        # an older build still running is left to finish and dropped
-        self._building[env] = (key, self._pool.submit(corr.directive, self.collision[env], *args))
+        jobs.append((env, key, args))  # an older build still running is left to finish and dropped
         return None
+
+    def _submit(self, jobs: list[tuple[int, GoalKey, GoalJob]]) -> None:
+        """Hand the goal maps one sync found missing to the workers, as one batch per worker."""
+        assert self._pool is not None
+        futures = self._pool.submit_many([job for _, _, job in jobs])
+        step = -(-len(jobs) // len(futures))
+        for k, (env, key, _) in enumerate(jobs):
+            self._building[env] = (key, futures[k // step], k % step)
 
     def _robot_cell(self, env: int, px: int) -> tuple[float, float] | None:
         """The robot's (row, col) in a px-sided map, from the last step's states (None before the first)."""
@@ -177,10 +190,10 @@ class BatchedController:
         return colrow[:, ::-1]
 
     def _harvest(self) -> None:
-        for env, (key, fut) in list(self._building.items()):
+        for env, (key, fut, k) in list(self._building.items()):
             if fut.done():
                 del self._building[env]
-                self._goal_maps[env] = (key, fut.result())
+                self._goal_maps[env] = (key, fut.result()[k])
 
     def _holds(self, env: int, corr: CorrectionState) -> bool:
         """The planner's maps of ``env`` are this state's, at its current version."""
@@ -191,10 +204,11 @@ class BatchedController:
         self._harvest()
         cs = self.cost_state
         installed = []
+        jobs: list[tuple[int, GoalKey, GoalJob]] = []
         for i, corr in enumerate(self.corrections):
             if self._holds(i, corr):
                 continue
-            goal = self._goal_for(i, corr) if corr.directive is not None else None
+            goal = self._goal_for(i, corr, jobs) if corr.directive is not None else None
             if corr.directive is not None and goal is None:
                 continue  # its goal map is being built: the planner keeps this env's previous maps meanwhile
             maps = corr.composed_maps(self.collision[i], goal)
@@ -213,6 +227,8 @@ class BatchedController:
             new = [h["id"] for h in corr.history[self._installed[i] :]]
             self._installed[i] = len(corr.history)
             installed.append((i, new))
+        if jobs:
+            self._submit(jobs)
         if installed:  # one env's maps at a time, not the whole (N, C, H, W) stack per install
             cs.channels_used = int(self._channels.max())
             self._events += installed

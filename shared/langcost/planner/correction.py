@@ -264,11 +264,14 @@ def outward_goal(
 def soft_minimum(cost: np.ndarray, on: np.ndarray, cell: tuple[int, int]) -> np.ndarray:
     """(row, col) between pixel centres: the mean of the mask's cells near ``cell``, weighted toward low C."""
     h, w = cost.shape
-    rr, cc = np.mgrid[0:h, 0:w]
-    near = on & (np.hypot(rr - cell[0], cc - cell[1]) <= SOFT_GOAL_RADIUS_PX)
+    r0, c0 = max(cell[0] - SOFT_GOAL_RADIUS_PX, 0), max(cell[1] - SOFT_GOAL_RADIUS_PX, 0)
+    r1, c1 = min(cell[0] + SOFT_GOAL_RADIUS_PX + 1, h), min(cell[1] + SOFT_GOAL_RADIUS_PX + 1, w)
+    rr, cc = np.mgrid[r0:r1, c0:c1]  # the window the radius reaches, not the whole map
+    near = on[r0:r1, c0:c1] & (np.hypot(rr - cell[0], cc - cell[1]) <= SOFT_GOAL_RADIUS_PX)
     if not near.any():  # the cell was moved off the mask onto the nearest free cell
         return np.array(cell, np.float64)
-    wts = np.exp(-(cost[near] - cost[near].min()) / SOFT_GOAL_TEMPERATURE)
+    window = cost[r0:r1, c0:c1]
+    wts = np.exp(-(window[near] - window[near].min()) / SOFT_GOAL_TEMPERATURE)
     return np.array([np.sum(wts * rr[near]), np.sum(wts * cc[near])]) / wts.sum()
 
 

@@ -52,12 +52,27 @@ def _ready() -> bool:
     return True
 
 
+GoalJob = tuple[LanguageCost, np.ndarray, Algorithm1Config, tuple[float, float] | None, np.ndarray, float]
+"""The arguments of one :func:`~langcost.planner.correction.goal_map` call."""
+
+
+def goal_maps(jobs: list[GoalJob]) -> list[np.ndarray]:
+    """:func:`~langcost.planner.correction.goal_map` of each job, in order (a worker's batch)."""
+    return [goal_map(*job) for job in jobs]
+
+
+def copied(jobs: list[GoalJob]) -> list[GoalJob]:
+    """The jobs with their collision and centre arrays copied: a thread worker must not see them change."""
+    return [(d, np.array(c), cfg, robot, np.array(centres), past) for d, c, cfg, robot, centres, past in jobs]
+
+
 class GoalMapWorkers:
     """A pool building goal maps: ``processes`` (default) or threads, ``workers`` of them."""
 
     def __init__(self, workers: int, processes: bool = True) -> None:
         if workers < 1:
             raise ValueError(f"workers: must be >= 1, got {workers}")
+        self.workers = workers
         self.processes = processes
         self._pool: Executor
         if processes:
@@ -83,6 +98,15 @@ class GoalMapWorkers:
     ) -> Future[Any]:
         """A future of ``goal_map(directive, collision, cfg, robot, centres, past_px)``; the arrays are copied."""
         return self._pool.submit(goal_map, directive, np.array(collision), cfg, robot, np.array(centres), past_px)
+
+    def submit_many(self, jobs: list[GoalJob]) -> list[Future[list[np.ndarray]]]:
+        """Futures of the goal maps of ``jobs``, split into one batch per worker: a broadcast's maps cost one
+        round trip per worker, not one per env."""
+        if not jobs:
+            return []
+        n = min(self.workers, len(jobs))
+        step = -(-len(jobs) // n)
+        return [self._pool.submit(goal_maps, copied(jobs[i : i + step])) for i in range(0, len(jobs), step)]
 
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)

@@ -73,6 +73,7 @@ class ControlCore:
         self.observed = np.zeros(n, bool)
         self.language_cost = np.ones(n)
         self.meta: list[dict[str, dict[str, float]]] = [{} for _ in range(n)]
+        self._infos: list[dict[str, tuple[tuple, protocol.CorrectionInfo]]] = [{} for _ in range(n)]
         self.changed: set[int] = set()
         self.steps = 0
         self.waiting: list[list[tuple[LanguageCost, str]]] = [[] for _ in range(n)]  # (cost, the id it waits for)
@@ -124,8 +125,14 @@ class ControlCore:
         self.observed[r] = True
         return True
 
-    def on_lcost(self, msg: protocol.LanguageCostMsg, received: float | None = None) -> tuple[str, bool]:
-        """Apply a language cost; returns (kind, newly applied). A repeated id changes nothing."""
+    def on_lcost(
+        self, msg: protocol.LanguageCostMsg, received: float | None = None, install: bool = True
+    ) -> tuple[str, bool]:
+        """Apply a language cost; returns (kind, newly applied). A repeated id changes nothing.
+
+        ``install=False`` leaves its maps to the next :meth:`install_ready`, so a burst of them (a broadcast)
+        goes to the goal-map workers as one batch instead of one job per env.
+        """
         r = self._row(msg.env)
         corr = self.ctrl.corrections[r]
         px = self.cfg.map_px
@@ -156,7 +163,8 @@ class ControlCore:
             self.waiting[r].append((lc, msg.after))
             return lc.kind(corr.cfg), True
         kind = self.ctrl.apply(r, lc)
-        self.install_ready()  # builds its maps now (or starts building them, with workers)
+        if install:
+            self.install_ready()  # builds its maps now (or starts building them, with workers)
         return kind, True
 
     def _holds(self, r: int, goal_id: str) -> bool:
@@ -408,21 +416,31 @@ class ControlCore:
         )
 
     def _info(self, r: int, cid: str, text: str, kind: str, state: str) -> protocol.CorrectionInfo:
+        """One correction's entry in a status, made once per change: a status lists every correction of its env,
+        and building and checking each entry again at every status would cost more than planning."""
         m = self.meta[r].get(cid, {})
         kept = self.kept[r].get(cid)
-        return protocol.CorrectionInfo(
+        note = kept["note"] if kept is not None and state == "held" else ""
+        stamps = tuple(m.get(k, 0.0) for k in ("said", "received", "applied", "inference_ms", "published"))
+        key = (text, kind, state, kept is not None, note, stamps)
+        cached = self._infos[r].get(cid)
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        info = protocol.CorrectionInfo(
             kept=kept is not None,
-            note=kept["note"] if kept is not None and state == "held" else "",
+            note=note,
             id=cid,
             text=text,
             kind=kind,
             state=state,
-            said_stamp=m.get("said", 0.0),
-            received_stamp=m.get("received", 0.0),
-            applied_stamp=m.get("applied", 0.0),
-            inference_ms=m.get("inference_ms", 0.0),
-            published_stamp=m.get("published", 0.0),
+            said_stamp=stamps[0],
+            received_stamp=stamps[1],
+            applied_stamp=stamps[2],
+            inference_ms=stamps[3],
+            published_stamp=stamps[4],
         )
+        self._infos[r][cid] = (key, info)
+        return info
 
     def costmaps(self, env: int) -> protocol.CostMaps:
         r = self._row(env)

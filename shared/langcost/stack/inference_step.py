@@ -61,6 +61,9 @@ class PredictorLike(Protocol):
     ) -> list[Prediction]: ...
 
 
+Publish = Callable[[list[protocol.LanguageCostMsg]], None]  # sends maps to control as soon as they are made
+
+
 @dataclass
 class Pending:
     request: protocol.CorrectRequest
@@ -158,9 +161,15 @@ class InferenceCore:
 
         return split_parts(text, reads)
 
-    def answer(self, batch: list[Pending]) -> list[Answer]:
-        """Every request's parts answered together (one model call per distinct part text); an Answer per request."""
+    def answer(self, batch: list[Pending], publish: Publish | None = None) -> list[Answer]:
+        """Every request's parts answered together (one model call per distinct part text); an Answer per request.
+
+        With ``publish``, a call over more than ``cfg.stream_envs`` envs runs in parts and hands each part's maps
+        to ``publish`` as they are ready (a compound text's first part only: a later part's maps say which goal
+        they wait for, known once every part is answered); those maps are not in the Answers' ``lcosts``.
+        """
         expanded: list[Pending] = []
+        streamed: list[bool] = []  # per expanded entry: its maps may go out before the answer
         owners: list[tuple[int, int, str]] = []  # (request, part, part text) per expanded entry
         intents: dict[str, Intent | None] = {}
         for i, p in enumerate(batch):
@@ -178,7 +187,8 @@ class InferenceCore:
                 else:
                     expanded.append(Pending(p.request.replace(id=cid, text=part, keep=keep), p.received))
                 owners.append((i, k, part))
-        answers = self._answer_texts(expanded, intents)
+                streamed.append(publish is not None and k == 0 and not p.request.preview)
+        answers = self._answer_texts(expanded, intents, streamed, publish)
         mine: list[list[tuple[int, str, Answer]]] = [[] for _ in batch]
         for (i, k, part), ans in zip(owners, answers, strict=True):
             mine[i].append((k, part, ans))
@@ -220,10 +230,17 @@ class InferenceCore:
             self.questions.popitem(last=False)
         return wording
 
-    def _answer_texts(self, batch: list[Pending], intents: dict[str, Intent | None]) -> list[Answer]:
+    def _answer_texts(
+        self,
+        batch: list[Pending],
+        intents: dict[str, Intent | None],
+        streamed: list[bool] | None = None,
+        publish: Publish | None = None,
+    ) -> list[Answer]:
         """One model call per distinct text over all envs the batch targets; an Answer per request.
 
-        ``intents`` holds the readings already made (by validated text) and gains the new ones.
+        ``intents`` holds the readings already made (by validated text) and gains the new ones; entries marked
+        in ``streamed`` have their maps handed to ``publish`` part by part (see :meth:`answer`).
         """
         acks: list[dict[int, protocol.Ack]] = [{} for _ in batch]
         texts: list[str | None] = []
@@ -281,21 +298,27 @@ class InferenceCore:
         preds: dict[tuple[str, float, int], Prediction] = {}
         failures: dict[tuple[str, float], str] = {}
         model_ms = 0.0
+        step = self.cfg.stream_envs if publish is not None and self.cfg.stream_envs > 0 else 0
         for (text, size_m), envs in groups.items():
-            t0 = time.perf_counter()
-            try:
-                images = np.stack([self.observations[e].image for e in envs])
-                xy = np.array([self.robot_xy(e) for e in envs], np.float32)
-                seen = [self.observations[e].seen() for e in envs]
-                out = self.predictor.predict(text, images, xy, size_m, intent=intents.get(text), object_xy=seen)
-                if len(out) != len(envs):
-                    raise RuntimeError(f"model returned {len(out)} predictions for {len(envs)} envs")
-                for e, pr in zip(envs, out, strict=True):
-                    preds[(text, size_m, e)] = pr
-            except Exception as exc:  # the model must not take the service down; every env hears why
-                failures[(text, size_m)] = f"model failed: {type(exc).__name__}: {exc}"[:1000]
-            model_ms += (time.perf_counter() - t0) * 1e3
-            self.model_calls += 1
+            for part in [envs] if not step else [envs[k : k + step] for k in range(0, len(envs), step)]:
+                t0 = time.perf_counter()
+                try:
+                    images = np.stack([self.observations[e].image for e in part])
+                    xy = np.array([self.robot_xy(e) for e in part], np.float32)
+                    seen = [self.observations[e].seen() for e in part]
+                    out = self.predictor.predict(text, images, xy, size_m, intent=intents.get(text), object_xy=seen)
+                    if len(out) != len(part):
+                        raise RuntimeError(f"model returned {len(out)} predictions for {len(part)} envs")
+                    for e, pr in zip(part, out, strict=True):
+                        preds[(text, size_m, e)] = pr
+                except Exception as exc:  # the model must not take the service down; every env hears why
+                    failures[(text, size_m)] = f"model failed: {type(exc).__name__}: {exc}"[:1000]
+                model_ms += (time.perf_counter() - t0) * 1e3
+                self.model_calls += 1
+                if (text, size_m) in failures:
+                    break
+                if publish is not None and streamed is not None and step and len(envs) > step:
+                    self._stream(batch, texts, acks, streamed, intents, preds, (text, size_m), part, publish)
         answers = []
         for i, p in enumerate(batch):
             answers.append(
@@ -312,6 +335,59 @@ class InferenceCore:
             )
         return answers
 
+    def _stream(
+        self,
+        batch: list[Pending],
+        texts: list[str | None],
+        acks: list[dict[int, protocol.Ack]],
+        streamed: list[bool],
+        intents: dict[str, Intent | None],
+        preds: dict[tuple[str, float, int], Prediction],
+        group: tuple[str, float],
+        part: list[int],
+        publish: Publish,
+    ) -> None:
+        """Publish the maps of one part of a model call for every streamed entry of its text; their acks noted."""
+        text, size_m = group
+        msgs = []
+        for i, p in enumerate(batch):
+            if not streamed[i] or texts[i] != text:
+                continue
+            targets = set(self.targets(p.request))
+            intent = intents.get(text)
+            reading = describe(intent) if intent is not None else ""
+            for e in part:
+                if e in targets and e not in acks[i] and self.observations[e].size_m == size_m:
+                    msg, ack = self._lcost(p, text, e, preds[(text, size_m, e)], reading)
+                    msgs.append(msg)
+                    acks[i][e] = ack
+        if msgs:
+            publish(msgs)
+
+    def _lcost(
+        self, p: Pending, text: str, env: int, pr: Prediction, reading: str
+    ) -> tuple[protocol.LanguageCostMsg, protocol.Ack]:
+        """One env's maps for control, and its ack."""
+        req = p.request
+        now = self.clock()
+        latency = max(0.0, (now - p.received) * 1e3)
+        lc = pr.language_cost(req.id, text, self.cfg.cost_px)
+        msg = protocol.LanguageCostMsg(
+            env=env,
+            id=req.id,
+            text=text,
+            kind=pr.kind,
+            position=lc.position.astype(np.float32),
+            velocity=lc.velocity.astype(np.float32),
+            mask=(lc.mask > 0.5).astype(np.uint8),
+            said_stamp=req.stamp,
+            received_stamp=p.received,
+            published_stamp=now,
+            inference_ms=latency,
+            keep=req.keep and pr.kind == KIND_CONSTRAINT,
+        )
+        return msg, protocol.Ack(env=env, ok=True, kind=pr.kind, latency_ms=latency, reading=reading)
+
     def _answer_one(
         self,
         p: Pending,
@@ -327,7 +403,6 @@ class InferenceCore:
         reading = describe(intent) if intent is not None else ""
         lcosts: list[protocol.LanguageCostMsg] = []
         previews: list[protocol.Preview] = []
-        px = self.cfg.cost_px
         if text is not None:
             for e in self.targets(req):
                 if e in acks:
@@ -361,24 +436,8 @@ class InferenceCore:
                             env=e, ok=False, error=f"preview is limited to {self.cfg.max_preview_envs} envs"
                         )
                     continue
-                lc = pr.language_cost(req.id, text, px)
-                lcosts.append(
-                    protocol.LanguageCostMsg(
-                        env=e,
-                        id=req.id,
-                        text=text,
-                        kind=pr.kind,
-                        position=lc.position.astype(np.float32),
-                        velocity=lc.velocity.astype(np.float32),
-                        mask=(lc.mask > 0.5).astype(np.uint8),
-                        said_stamp=req.stamp,
-                        received_stamp=p.received,
-                        published_stamp=now,
-                        inference_ms=latency,
-                        keep=req.keep and pr.kind == KIND_CONSTRAINT,
-                    )
-                )
-                acks[e] = protocol.Ack(env=e, ok=True, kind=pr.kind, latency_ms=latency, reading=reading)
+                msg, acks[e] = self._lcost(p, text, e, pr, reading)
+                lcosts.append(msg)
         ack_list = tuple(acks[e] for e in self.targets(req) if e in acks)
         published = self.clock()
         reply = protocol.CorrectReply(

@@ -181,6 +181,14 @@ class CorrectionInfo(Message):
     kept: bool = fld(Bool(), default=False, doc="said with keep: survives a reset, re-grounded in the new scene")
     note: str = fld(Str(1024), default="", doc="why a kept constraint is held (not acting) in this scene")
 
+    def to_wire(self) -> dict[str, Any]:
+        """Made once: every status of its env carries it, and it holds nothing that can change."""
+        wire = self.__dict__.get("_wire")
+        if wire is None:
+            wire = super().to_wire()
+            object.__setattr__(self, "_wire", wire)
+        return wire
+
 
 @dataclass(frozen=True, eq=False, kw_only=True)
 class Status(Message):
