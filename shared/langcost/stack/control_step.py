@@ -313,8 +313,8 @@ class ControlCore:
         return now - first >= self.cfg.step_timeout * self.world.dt
 
     def step(self, now: float | None = None) -> list[protocol.Command]:
-        """One MPPI call for the envs with somewhere to go; commands for the envs that sent a new state (and
-        those just given somewhere to go): planned, braking, or parked once at rest."""
+        """One MPPI call for the envs with somewhere to go that sent a new state (and those just given somewhere
+        to go); commands for them: planned, braking, or parked once at rest."""
         now = self.clock() if now is None else now
         states = np.zeros((len(self.envs), 4), np.float64)
         for r, st in enumerate(self.states):
@@ -322,7 +322,9 @@ class ControlCore:
                 states[r] = (*st.position, *st.velocity)
         plan = self.to_plan()
         answer = self.fresh | self._woken(plan)
-        out = self.ctrl.step(states, [int(r) for r in np.flatnonzero(plan)] if self.ctrl.fused else None)
+        # only the robots answered now are planned: one whose state has not come yet keeps its plan and is planned
+        # when it comes, so a step taken on the timeout costs what it answers, not every env's planning again
+        out = self.ctrl.step(states, [int(r) for r in np.flatnonzero(plan & answer)] if self.ctrl.fused else None)
         self.install_ready()
         self.language_cost = np.asarray(out.language_cost, np.float64)
         for r in np.flatnonzero(out.directive_done):
