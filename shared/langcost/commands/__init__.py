@@ -1,0 +1,1 @@
+"""``langcost``'s subcommands, one module per group; ``langcost.cli`` puts them on one parser."""
