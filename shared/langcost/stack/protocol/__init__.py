@@ -1,7 +1,7 @@
 """The wire protocol of the service stack: every key expression and every message, in one place.
 
 ``keys`` builds and parses the key expressions, ``codec`` holds the strict field specs and the msgpack
-decoding, ``messages`` the messages and which key carries which. Import from here: the names are the same
+decoding, ``messages`` the messages, ``registry`` which key carries which. Import from here: the names are the same
 whichever module defines them.
 """
 
@@ -47,11 +47,9 @@ from langcost.stack.protocol.messages import (  # noqa: F401
     CORRECTION_ID,
     CORRECTION_STATES,
     ENV,
-    KEY_MESSAGES,
     KINDS,
     MAP_F32,
     MAP_U8,
-    MESSAGES,
     MODES,
     RGB,
     SEED,
@@ -84,6 +82,10 @@ from langcost.stack.protocol.messages import (  # noqa: F401
     SceneObject,
     Stats,
     Status,
+)
+from langcost.stack.protocol.registry import (  # noqa: F401
+    KEY_MESSAGES,
+    MESSAGES,
     decode_any,
     expect_empty,
     to_plain,
