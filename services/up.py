@@ -48,10 +48,9 @@ from typing import Any
 from honcho.manager import KILL_WAIT, Manager
 
 from langcost.config.stack import DEFAULT_PORT, WORLDS, RestartConfig, env_var, load
-from langcost.stack.launch import (
+from langcost.stack.compose import (
     SERVICE_PROCESS_ENV,
     SHARDED,
-    gate_argv,
     load_compose,
     local_argv,
     local_endpoint,
@@ -60,6 +59,7 @@ from langcost.stack.launch import (
     shard_name,
     shard_ranges,
 )
+from langcost.stack.gate import gate_argv
 from langcost.stack.restart import RestartPolicy, RestartTracker
 from langcost.stack.secure import TrustError, ensure
 

@@ -227,7 +227,7 @@ def test_the_former_rules_draw_the_same_tasks_and_only_reorder_them(tmp_path: Pa
 
 
 def test_the_report_counts_each_cause_before_and_after() -> None:
-    from langcost.evaluation.report import causes_before_after
+    from langcost.evaluation.report_render import causes_before_after
 
     former = {
         "episodes": 10,

@@ -413,7 +413,8 @@ def test_perception_recognises_the_objects_in_the_camera_frame(world: FrankaWorl
 
 def test_the_simulated_user_names_goals_where_the_arm_fits() -> None:
     from langcost.franka.fit import ArmFit
-    from langcost.rollout.corrector import CorrectorConfig, Grid, choose_instruction
+    from langcost.rollout.corrector import CorrectorConfig, choose_instruction
+    from langcost.rollout.routes import Grid
 
     fit = ArmFit(FCFG, WCFG)
     scene = generate_scene(0, WCFG)

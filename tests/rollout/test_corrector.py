@@ -13,19 +13,16 @@ import pytest
 from langcost.config import WorldConfig
 from langcost.language.templates import load_phrasings
 from langcost.rollout import corrector as corrector_mod
+from langcost.rollout import routes as routes_mod
 from langcost.rollout.corrector import (
     Corrector,
     CorrectorConfig,
-    Grid,
     RouteUser,
     StuckDetector,
-    astar,
-    basin_share,
     candidate_goals,
     choose_instruction,
-    goal_basin,
-    path_to_world,
 )
+from langcost.rollout.routes import Grid, astar, basin_share, goal_basin, path_to_world
 from langcost.world.scene import GOAL_TYPES, PlacedObject, Scene
 
 BOX = PlacedObject("cheezit", 0.25, 0.25, 0)  # 15.8 cm along x, 6 cm along y
@@ -186,9 +183,11 @@ def test_corrector_is_silent_when_the_robot_progresses() -> None:
 
 def test_corrector_never_reads_the_model() -> None:
     """Only the scene, the robot position and the goal reach the user: no model or planner imports."""
-    tree = ast.parse(Path(inspect.getfile(corrector_mod)).read_text())
-    imported = [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module]
-    imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    imported: list[str] = []
+    for mod in (corrector_mod, routes_mod):
+        tree = ast.parse(Path(inspect.getfile(mod)).read_text())
+        imported += [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module]
+        imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
     assert not [m for m in imported if m.startswith(("langcost.model", "langcost.planner"))]
     assert list(inspect.signature(Corrector.observe).parameters) == ["self", "pos", "t"]
 

@@ -20,7 +20,7 @@ from langcost.config.stack import (
     load,
     parse_env_list,
 )
-from langcost.stack.launch import ServiceSpec, load_compose, local_argv, localize, start_order
+from langcost.stack.compose import ServiceSpec, load_compose, local_argv, localize, start_order
 from langcost.stack.session import config_dict, zenoh_config
 
 ROOT = Path(__file__).resolve().parents[2]

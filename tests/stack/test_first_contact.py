@@ -13,7 +13,7 @@ import pytest
 from conftest import run_client
 
 from langcost.stack import exits
-from langcost.stack.launch import free_port
+from langcost.stack.compose import free_port
 
 pytestmark = pytest.mark.stack
 

@@ -1,6 +1,7 @@
 """Every service process gets the allocator setting that keeps a long run's memory flat, unless the user set one."""
 
-from langcost.stack.launch import SERVICE_PROCESS_ENV, LocalStack
+from langcost.stack.compose import SERVICE_PROCESS_ENV
+from langcost.stack.launch import LocalStack
 
 
 def test_local_services_get_two_malloc_arenas_unless_told_otherwise(tmp_path, monkeypatch) -> None:

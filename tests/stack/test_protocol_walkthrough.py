@@ -20,7 +20,7 @@ from test_docs import CODE, TEXT, run_block
 from langcost.config.stack import ZenohConfig
 from langcost.stack import protocol
 from langcost.stack.clientlib import Client
-from langcost.stack.launch import free_port
+from langcost.stack.compose import free_port
 from langcost.stack.runtime import query_envs
 from langcost.stack.session import zenoh_config
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from langcost.config.stack import RestartConfig
-from langcost.stack.launch import load_compose
+from langcost.stack.compose import load_compose
 from langcost.stack.restart import RestartPolicy, RestartTracker
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -16,7 +16,7 @@ from cryptography.x509.oid import ExtensionOID
 
 from langcost.config.stack import ZenohConfig
 from langcost.stack import acl, protocol, secure
-from langcost.stack.launch import ServiceSpec, localize
+from langcost.stack.compose import ServiceSpec, localize
 from langcost.stack.session import config_dict, zenoh_config
 
 

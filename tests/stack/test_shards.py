@@ -14,7 +14,8 @@ import pytest
 from conftest import running_stack
 
 from langcost.stack.clientlib import Client
-from langcost.stack.launch import LocalStack, shard_env, shard_name, shard_ranges
+from langcost.stack.compose import shard_env, shard_name, shard_ranges
+from langcost.stack.launch import LocalStack
 from langcost.stack.runtime import foreign_env, shard_envs
 from langcost.stack.session import QueryFailed
 

@@ -21,7 +21,8 @@ from conftest import N_ENVS, collect, run_client, say_json, states_now
 
 from langcost.stack import protocol
 from langcost.stack.clientlib import Client
-from langcost.stack.launch import LocalStack, free_port
+from langcost.stack.compose import free_port
+from langcost.stack.launch import LocalStack
 
 BLOCK = zenoh.CongestionControl.BLOCK
 

@@ -17,7 +17,7 @@ import pytest
 import yaml
 from conftest import run_client
 
-from langcost.stack.launch import free_port
+from langcost.stack.compose import free_port
 
 pytestmark = pytest.mark.stack
 ROOT = Path(__file__).resolve().parents[2]

@@ -21,7 +21,8 @@ from starlette.testclient import TestClient
 
 from langcost.config.stack import ViewerConfig, ZenohConfig
 from langcost.stack import protocol
-from langcost.stack.launch import LocalStack, free_port
+from langcost.stack.compose import free_port
+from langcost.stack.launch import LocalStack
 from langcost.viewer.app import make_app
 from langcost.viewer.feed import Feed
 

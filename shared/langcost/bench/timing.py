@@ -43,7 +43,7 @@ def run_stack_bench(
 ) -> int:
     """A benchmark over real stacks: ``body(workdir)`` in ``workdir`` (or a temporary one, removed after), its
     result emitted; exit 1 when a stack failed (the reason printed) or ``passed`` says the result failed."""
-    from langcost.stack.launch import workdir_or_temp
+    from langcost.stack.compose import workdir_or_temp
 
     where, tmp = workdir_or_temp(workdir, f"lc-bench-{name}-")
     try:

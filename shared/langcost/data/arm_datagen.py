@@ -32,8 +32,9 @@ from langcost.data.datagen import DATASET_VERSION, Samples, write_sheet
 from langcost.data.targets import VELOCITY_NONE, constant_map, path_targets, stay_away_cost, velocity_code
 from langcost.instructions import VELOCITY_TYPES, of_family
 from langcost.language.templates import Phrasings, load_phrasings
-from langcost.rollout.corrector import CorrectorConfig, Grid, candidate_goals, route
+from langcost.rollout.corrector import CorrectorConfig, candidate_goals
 from langcost.rollout.planner_sweep import scene_seed, split_of_scenes
+from langcost.rollout.routes import Grid, route
 from langcost.world.render import PixelMap
 from langcost.world.scene import Goal, Scene, generate_scene
 

@@ -42,9 +42,10 @@ from langcost.data.targets import (
 )
 from langcost.instructions import VELOCITY_TYPES, of_family
 from langcost.language.templates import Phrasings, load_phrasings
-from langcost.rollout.corrector import CorrectorConfig, Grid, candidate_goals, choose_instruction, route
+from langcost.rollout.corrector import CorrectorConfig, candidate_goals, choose_instruction
 from langcost.rollout.episodes import EpisodeSpec, run_episodes
 from langcost.rollout.planner_sweep import evaluate_planner, length_class, save_trajectories
+from langcost.rollout.routes import Grid, route
 from langcost.world.render import PixelMap, render_frame
 from langcost.world.scene import Goal, Scene
 

@@ -32,8 +32,9 @@ from langcost.instructions import STAY_AWAY_REACH_M
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.planner.correction import CorrectionState
 from langcost.planner.grid_paths import grid_distances
-from langcost.rollout.corrector import CorrectorConfig, Grid, RouteUser, basin_share, goal_basin
+from langcost.rollout.corrector import CorrectorConfig, RouteUser
 from langcost.rollout.episodes import EpisodeResult, EpisodeSpec, run_episodes
+from langcost.rollout.routes import Grid, basin_share, goal_basin
 from langcost.world.scene import Goal, Scene
 
 

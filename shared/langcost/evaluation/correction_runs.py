@@ -28,8 +28,9 @@ from langcost.evaluation.speakers import ORACLE, ModelSpeaker, Speaker, Spoken
 from langcost.geometry import path_segment_distances
 from langcost.language.templates import Phrasings
 from langcost.planner.correction import CorrectionState
-from langcost.rollout.corrector import Corrector, CorrectorConfig, Grid
+from langcost.rollout.corrector import Corrector, CorrectorConfig
 from langcost.rollout.episodes import EpisodeResult, EpisodeSpec, run_episodes
+from langcost.rollout.routes import Grid
 from langcost.world.scene import Scene
 
 

@@ -33,8 +33,9 @@ from langcost.evaluation.speakers import ModelSpeaker, OracleSpeaker
 from langcost.geometry import footprint_distance
 from langcost.instructions import OBJECT_RELATIVE_TYPES
 from langcost.language.templates import Phrasings, load_phrasings
-from langcost.rollout.corrector import CorrectorConfig, Grid, astar, path_to_world
+from langcost.rollout.corrector import CorrectorConfig
 from langcost.rollout.episodes import EpisodeSpec, run_episodes
+from langcost.rollout.routes import Grid, astar, path_to_world
 from langcost.world.objects import NOVEL_OBJECT_KEYS, OBJECT_KEYS, ORIENTATIONS_DEG
 from langcost.world.scene import PlacedObject, Scene
 

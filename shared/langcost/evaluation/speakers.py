@@ -28,7 +28,8 @@ from langcost.language.templates import Instruction
 from langcost.model.checkpoint import MODEL_NAMES
 from langcost.model.inference import CostPredictor, Prediction
 from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL, LanguageCost
-from langcost.rollout.corrector import CorrectorConfig, Grid, route
+from langcost.rollout.corrector import CorrectorConfig
+from langcost.rollout.routes import Grid, route
 from langcost.world.render import PixelMap, render_frame
 from langcost.world.scene import CONSTRAINT_TYPES, Scene
 

@@ -1,280 +1,40 @@
-"""Running the stack as local processes: compose.yaml parsing, start order, the liveliness gate, LocalStack.
+"""LocalStack: the compose.yaml services as plain subprocesses, for the tests and the benchmarks.
 
-``langcost up`` reads the same compose.yaml docker compose uses, rewrites its
-endpoints to loopback on the chosen port, and starts each service behind a
-*gate* (``python -m langcost.stack.launch gate --after sim,router -- CMD``)
-that waits for its dependencies' liveliness tokens and then ``exec``s the
-service, so honcho can start every process at once while dependents still
-come up in order. :class:`LocalStack` does the same with plain subprocesses
-for the tests and the benchmark.
+It reads compose.yaml as ``langcost up`` does (``stack/compose.py``: services, start order, loopback endpoints,
+shards), starts each service once its dependencies' liveliness tokens are up, and restarts one that dies as
+compose's ``restart:`` says (``stack/restart.py``). ``langcost up`` starts the same services behind the gate
+(``stack/gate.py``) under honcho.
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import os
 import shlex
 import signal
-import socket
 import subprocess
 import sys
-import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from langcost.config.stack import RestartConfig, ZenohConfig, env_var
 from langcost.stack import protocol
-from langcost.stack.acl import principal_of
+from langcost.stack.compose import (
+    LOCAL_HOST,
+    SERVICE_PROCESS_ENV,
+    SHARDED,
+    free_port,
+    local_endpoint,
+    shard_env,
+    shard_name,
+    shard_ranges,
+    trust_env,
+)
 from langcost.stack.restart import RestartPolicy, RestartTracker
-from langcost.stack.secure import TrustDir, ensure
-
-LOCAL_HOST = "127.0.0.1"
-# what every service process gets unless its environment says otherwise: glibc gives each thread that allocates
-# a malloc arena of its own, and a service whose zenoh callbacks, planner and encoder threads allocate in turn
-# keeps growing by the arenas' fragments; two arenas keep a long-running service's memory flat
-SERVICE_PROCESS_ENV = {"MALLOC_ARENA_MAX": "2"}
-
-
-@dataclass
-class ServiceSpec:
-    """One compose service as a local process."""
-
-    name: str
-    command: list[str]
-    environment: dict[str, str] = field(default_factory=dict)
-    depends_on: list[str] = field(default_factory=list)
-    restart: RestartPolicy = field(default_factory=RestartPolicy)  # compose's ``restart:`` (default "no")
-
-
-def load_compose(path: str | Path) -> list[ServiceSpec]:
-    """compose.yaml -> service specs in start order (dependencies first); ValueError naming the problem."""
-    path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as e:
-        raise ValueError(f"{path}: not valid YAML: {e}") from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("services"), dict):
-        raise ValueError(f"{path}: expected a top-level 'services:' mapping")
-    specs = {}
-    for name, svc in doc["services"].items():
-        if not isinstance(svc, dict):
-            raise ValueError(f"{path}: services.{name} must be a mapping")
-        cmd = svc.get("command")
-        if isinstance(cmd, str):
-            cmd = shlex.split(cmd)
-        if not isinstance(cmd, list) or not cmd or not all(isinstance(c, (str, int, float)) for c in cmd):
-            raise ValueError(f"{path}: services.{name}.command must be a non-empty list or string")
-        env = svc.get("environment") or {}
-        if isinstance(env, list):
-            env = dict(e.split("=", 1) if "=" in e else (e, os.environ.get(e, "")) for e in env)
-        if not isinstance(env, dict):
-            raise ValueError(f"{path}: services.{name}.environment must be a mapping or a list of K=V")
-        deps = svc.get("depends_on") or []
-        deps = list(deps) if isinstance(deps, (list, dict)) else None
-        if deps is None:
-            raise ValueError(f"{path}: services.{name}.depends_on must be a list or a mapping")
-        try:
-            restart = RestartPolicy.parse(svc.get("restart"))
-        except ValueError as e:
-            raise ValueError(f"{path}: services.{name}.{e}") from None
-        specs[name] = ServiceSpec(
-            str(name),
-            [str(c) for c in cmd],
-            {str(k): "" if v is None else str(v) for k, v in env.items()},
-            [str(d) for d in deps],
-            restart,
-        )
-    for s in specs.values():
-        for d in s.depends_on:
-            if d not in specs:
-                raise ValueError(f"{path}: services.{s.name}.depends_on names {d!r}, which is not a service")
-    return start_order(list(specs.values()))
-
-
-def start_order(specs: list[ServiceSpec]) -> list[ServiceSpec]:
-    by_name = {s.name: s for s in specs}
-    out: list[ServiceSpec] = []
-    state: dict[str, int] = {}
-
-    def visit(n: str, trail: list[str]) -> None:
-        if state.get(n) == 2:
-            return
-        if state.get(n) == 1:
-            raise ValueError(f"depends_on cycle: {' -> '.join(trail + [n])}")
-        state[n] = 1
-        for d in by_name[n].depends_on:
-            visit(d, trail + [n])
-        state[n] = 2
-        out.append(by_name[n])
-
-    for s in specs:
-        visit(s.name, [])
-    return out
-
-
-def local_argv(command: list[str]) -> list[str]:
-    """Compose's ``langcost ...`` / ``lc-client ...`` -> this interpreter's module invocation."""
-    head, rest = command[0], command[1:]
-    if head == "langcost":
-        return [sys.executable, "-m", "langcost.cli", *rest]
-    if head == "lc-client":
-        return [sys.executable, "-m", "services.client", *rest]
-    return list(command)
-
-
-def local_endpoint(port: int, secure: bool = False) -> str:
-    return f"{'tls' if secure else 'tcp'}/{LOCAL_HOST}:{port}"
-
-
-def trust_env(trust: TrustDir, service: str) -> dict[str, str]:
-    """The TLS variables of ``service`` (a compose name, or a shard's ``sim-2``) in a secure stack."""
-    return trust.router_env() if service == "router" else trust.credentials(principal_of(service)).env()
-
-
-def localize(
-    spec: ServiceSpec, port: int, overrides: dict[str, str] | None = None, trust: TrustDir | None = None
-) -> dict[str, str]:
-    """The spec's environment with endpoints on loopback ``port`` (compose's ``router`` host means nothing here).
-
-    With ``trust`` the endpoints are TLS and the service connects with its own certificate (the router
-    also gets the access control)."""
-    env = dict(spec.environment)
-    ep = local_endpoint(port, trust is not None)
-    if "LC_ZENOH_LISTEN" in env or spec.name == "router":
-        env["LC_ZENOH_LISTEN"] = ep
-    env["LC_ZENOH_CONNECT"] = ep
-    if trust is not None:
-        env.update(trust_env(trust, spec.name))
-    if "LC_VIEWER_HOST" in env:  # compose's 0.0.0.0 is for a container; a local process stays on loopback
-        env["LC_VIEWER_HOST"] = LOCAL_HOST
-    env.update(overrides or {})
-    return env
-
-
-SHARDED = ("sim", "perception", "control")  # one of each per shard; router, inference and viewer serve every env
-
-
-def shard_ranges(envs: int, shards: int) -> list[tuple[int, int]]:
-    """(first env, count) of each shard: ``envs`` split into ``shards`` contiguous ranges, sizes within one."""
-    if not 1 <= shards <= envs:
-        raise ValueError(f"shards: must be in [1, envs={envs}], got {shards}")
-    base, extra = divmod(envs, shards)
-    out, first = [], 0
-    for k in range(shards):
-        n = base + (k < extra)
-        out.append((first, n))
-        first += n
-    return out
-
-
-def shard_env(service: str, shard: int, first: int, count: int) -> dict[str, str]:
-    """The variables that make ``service`` the one of shard ``shard`` (envs ``first`` .. ``first + count - 1``)."""
-    ids = f"{first}-{first + count - 1}"
-    over = {env_var(service, "instance"): str(shard)}
-    if service == "sim":
-        over |= {env_var("sim", "first_env"): str(first), env_var("sim", "envs"): str(count)}
-    elif service == "perception":
-        over[env_var("perception", "envs")] = ids
-    elif service == "control":
-        over[env_var("control", "envs")] = ids
-    return over
-
-
-def shard_name(service: str, shard: int, shards: int) -> str:
-    """``control`` with one shard, ``control-2`` for shard 2 of several."""
-    return service if shards == 1 else f"{service}-{shard}"
-
-
-def workdir_or_temp(path: str | None, prefix: str) -> tuple[Path, tempfile.TemporaryDirectory | None]:
-    """The given log directory, or a temporary one (returned so the caller can clean it up)."""
-    if path:
-        return Path(path), None
-    tmp = tempfile.TemporaryDirectory(prefix=prefix)
-    return Path(tmp.name), tmp
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((LOCAL_HOST, 0))
-        return int(s.getsockname()[1])
-
-
-# ---- the gate ---------------------------------------------------------------
-
-
-def gate_argv(after: list[str], connect: str, timeout: float, command: list[str]) -> list[str]:
-    return [
-        sys.executable,
-        "-m",
-        "langcost.stack.launch",
-        "gate",
-        "--after",
-        ",".join(after),
-        "--connect",
-        connect,
-        "--timeout",
-        str(timeout),
-        "--",
-        *command,
-    ]
-
-
-def gate_main(argv: list[str]) -> int:
-    """Wait for ``lc/alive/<dep>/*`` of every dependency, then exec the command."""
-    p = argparse.ArgumentParser(prog="langcost.stack.launch gate")
-    p.add_argument("--after", default="")
-    p.add_argument("--connect", required=True)
-    p.add_argument("--timeout", type=float, default=120.0)
-    p.add_argument("command", nargs=argparse.REMAINDER)
-    a = p.parse_args(argv)
-    cmd = a.command[1:] if a.command and a.command[0] == "--" else a.command
-    deps = [d for d in a.after.split(",") if d]
-    if deps:
-        from langcost.config.stack import load
-        from langcost.stack.session import NoRouterError, alive, open_session
-
-        zc = load(ZenohConfig, "zenoh", connect=a.connect)
-        deadline = time.monotonic() + a.timeout
-        sess = None
-        try:
-            while sess is None:  # the router itself may still be starting
-                try:
-                    sess = open_session(zc)
-                except NoRouterError:
-                    if "router" not in deps or time.monotonic() > deadline:
-                        raise
-                    time.sleep(0.2)
-            waiting = [d for d in deps if d != "router"]
-            while waiting:
-                waiting = [d for d in waiting if not alive(sess, d, timeout=1.0)]
-                if not waiting:
-                    break
-                if time.monotonic() > deadline:
-                    print(
-                        f"gave up after {a.timeout:.0f} s waiting for {', '.join(waiting)} "
-                        "(no lc/alive/<service>/* token)",
-                        file=sys.stderr,
-                    )
-                    return 3
-                time.sleep(0.2)
-        except NoRouterError as e:
-            print(str(e), file=sys.stderr)
-            return 2
-        finally:
-            if sess is not None:
-                sess.close()
-    sys.stdout.flush()
-    os.execvp(cmd[0], cmd)
-    return 127  # not reached
-
-
-# ---- LocalStack ---------------------------------------------------------------
+from langcost.stack.secure import ensure
 
 
 @dataclass
@@ -619,10 +379,3 @@ class LocalStack:
 
     def __exit__(self, *exc: Any) -> None:
         self.stop_all()
-
-
-if __name__ == "__main__":
-    if len(sys.argv) > 1 and sys.argv[1] == "gate":
-        sys.exit(gate_main(sys.argv[2:]))
-    print("usage: python -m langcost.stack.launch gate --after A,B --connect EP -- COMMAND...", file=sys.stderr)
-    sys.exit(2)
