@@ -10,9 +10,9 @@ from langcost.config import Algorithm1Config, WorldConfig
 from langcost.drawing import PANEL_PX, caption, colorize, draw_path, draw_point, grid, save_png, upscale
 from langcost.perception.objects import objects_seen
 from langcost.rollout.episodes import EpisodeSpec, run_episodes
-from langcost.world.interface import make_world
 from langcost.world.render import PixelMap, collision_mask, render_frame
 from langcost.world.scene import generate_scene
+from langcost.worlds import make_world
 
 GOAL_RGB = (40, 220, 40)
 START_RGB = (255, 255, 255)

@@ -305,7 +305,7 @@ def test_the_arm_cannot_pass_through_an_object_and_the_object_stays() -> None:
 
 
 def test_the_arm_footprint_is_measured_by_height() -> None:
-    from langcost.franka.footprint import measure_footprint
+    from langcost.franka.env import measure_footprint
 
     fp = measure_footprint(FCFG, WCFG)
     assert fp.half_extent(OBJECTS["spam"].height_m) == (0.0, 0.0)  # an 8 cm can passes under the fingers

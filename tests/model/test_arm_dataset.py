@@ -14,12 +14,12 @@ from langcost.config import WorldConfig
 from langcost.config.model import ModelConfig, TrainConfig
 from langcost.data.arm_datagen import generate_arm_dataset
 from langcost.encoders import make_encoder
-from langcost.evaluation.language_eval import SceneCamera
 from langcost.franka.fit import ArmFit
 from langcost.model.checkpoint import default_checkpoint, load_checkpoint, save_checkpoint
 from langcost.model.data import load_dataset, load_mixture, parse_source
 from langcost.model.train import train
 from langcost.model.unet import LanguageCostModel
+from langcost.perception.scene_camera import SceneCamera
 from langcost.rollout.planner_sweep import split_of_scenes
 from langcost.world.render import PixelMap
 from langcost.world.scene import Scene

@@ -542,7 +542,7 @@ def test_a_robot_beside_the_end_of_the_corridor_has_arrived() -> None:
 
 
 def test_narrow_cells_are_slits_not_the_edges_of_open_space() -> None:
-    from langcost.planner.correction import narrow_cells
+    from langcost.world.render import narrow_cells
 
     free = np.ones((12, 12), bool)
     free[1:6, 3:9] = False  # a block one cell below the table's top edge: row 0 above it is a one-cell slit

@@ -34,8 +34,8 @@ def bench_franka(
     """
     import time
 
+    from langcost.franka.env import measure_footprint
     from langcost.franka.fit import ArmFit
-    from langcost.franka.footprint import measure_footprint
 
     wcfg = world_cfg or WorldConfig()
     fcfg = franka_cfg or FrankaConfig()

@@ -195,7 +195,7 @@ def cmd_eval(a: argparse.Namespace) -> int:
         )
         keys = ["episodes", "success_rate", "seconds"]
         if a.mode == "generalisation" and not a.json:
-            from langcost.evaluation.report import table4_what
+            from langcost.evaluation.report_render import table4_what
 
             for name, v in res["table4"].items():
                 got = f"{v['successes']}/{v['episodes']}" if v["episodes"] else "not run"

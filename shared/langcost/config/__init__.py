@@ -15,6 +15,8 @@ from typing import Any, TypeVar
 
 T = TypeVar("T")
 
+WORLDS = ("2d", "franka")  # the worlds a sim runs (``langcost.world.interface`` makes them)
+
 PAPER_IMAGE_PX = 2048  # the paper's renders are 2048 x 2048
 
 

@@ -12,9 +12,8 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-from langcost.config import _check, from_env
+from langcost.config import WORLDS, _check, from_env
 from langcost.config.model import PRECISIONS
-from langcost.world.interface import WORLDS  # noqa: F401  (the choices of SimConfig.world)
 
 T = TypeVar("T")
 

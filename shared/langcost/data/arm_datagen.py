@@ -84,8 +84,8 @@ def generate_arm_dataset(
     """Write the arm's dataset for ``envs`` scenes of ``seed`` to ``out``; returns its summary."""
     from tqdm import tqdm
 
-    from langcost.evaluation.language_eval import SceneCamera
     from langcost.franka.fit import ArmFit
+    from langcost.perception.scene_camera import SceneCamera
 
     t0 = time.time()
     phr = phrasings or load_phrasings()

@@ -16,10 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from langcost.config import WorldConfig
-from langcost.evaluation.language_eval import SceneCamera, load_tasks, predict_tasks, sample_tasks
+from langcost.evaluation.language_eval import load_tasks, predict_tasks, sample_tasks
 from langcost.language.templates import load_phrasings
 from langcost.model.checkpoint import update_meta
 from langcost.model.inference import CostPredictor
+from langcost.perception.scene_camera import SceneCamera
 from langcost.rollout.episodes import EpisodeSpec, run_episodes
 from langcost.world.scene import CONSTRAINT_TYPES
 

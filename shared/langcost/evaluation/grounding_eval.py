@@ -25,12 +25,12 @@ import numpy as np
 
 from langcost.config import WorldConfig
 from langcost.evaluation.asking import AskBack, converse, meant, summarise_asking
-from langcost.evaluation.language_eval import SceneCamera
 from langcost.instructions import OBJECT_TYPES
 from langcost.language.grounding import ground
 from langcost.language.intent import Intent
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor
+from langcost.perception.scene_camera import SceneCamera
 from langcost.world.objects import OBJECT_KEYS
 from langcost.world.scene import INSTRUCTION_TYPES, Scene
 

@@ -27,14 +27,14 @@ from pathlib import Path
 import numpy as np
 
 from langcost.config import WorldConfig
-from langcost.evaluation import composition, generalisation, speakers, table1
 from langcost.evaluation import correction_runs as runs
+from langcost.evaluation import report_sections, speakers, table1
 from langcost.evaluation.correction_runs import RunSettings
 from langcost.evaluation.report_render import (
+    PAPER_TABLE1,
     Section,
     bar_plot,
-    causes_before_after,
-    composition_panels,
+    command_line,
     episode_panels,
     line_plot,
     md_table,
@@ -47,13 +47,6 @@ from langcost.rollout.planner_sweep import SPLITS
 
 SHIPPED_LABEL = "shipped (langcost/weights/default.pt; the Franka section franka.pt)"
 
-# The paper's numbers (Sharma et al., RSS 2022)
-PAPER_TABLE1 = {
-    "planner": (0.00, 0.94),
-    "single_correction": (0.81, 0.98),
-    "two_corrections": (0.93, 0.99),
-    "goal_as_language": (0.29, 0.65),
-}
 PAPER_TABLE3 = {  # all, short, medium, long
     "Above": (0.77, 0.86, 0.83, 0.40),
     "Below": (0.66, 0.70, 0.77, 0.46),
@@ -66,22 +59,6 @@ PAPER_TABLE3 = {  # all, short, medium, long
     "Stay Away": (0.95, None, None, None),
 }
 TABLE3_TYPES = report_groups()
-PAPER_TABLE4 = {"new_language": (17, 20), "unseen_objects": (4, 10), "clutter": (15, 15), "unseen_poses": (14, 15)}
-TABLE4_LABELS = {
-    "reference": "Reference (training phrasings)",
-    "new_language": "New language instructions",
-    "unseen_references": "New names for known objects",
-    "unseen_objects": "Reference to unseen objects",
-    "clutter": "New objects in background; clutter",
-    "unseen_poses": "Unseen poses for known objects",
-}
-
-
-def table4_what(row: dict) -> str:
-    """A Table IV row's description, with what happened to the corrections that were not reached."""
-    if "refused" not in row or not row["episodes"]:
-        return row["what"]
-    return f"{row['what']}; refused {row['refused']}, taken to another object {row['other_object']}"
 
 
 @dataclass(frozen=True)
@@ -146,10 +123,6 @@ class ReportConfig:
             threads=a.threads,
             **sizes,
         )
-
-
-def _cmd(*parts: object) -> str:
-    return "langcost " + " ".join(shlex.quote(str(p)) for p in parts if p is not None and p != "")
 
 
 # ---- the report ------------------------------------------------------------------------------
@@ -219,7 +192,7 @@ class Report:
             "Planner evaluation (the hard set)",
             body,
             [
-                _cmd(
+                command_line(
                     "datagen",
                     "--envs",
                     top.get("envs", "N"),
@@ -296,8 +269,12 @@ class Report:
         return Section(
             "Goal-as-language by instruction type (Table III)",
             body,
-            [_cmd("eval", "--mode", "goal-as-language", "--suite", s, *flags) for s in ("solvable", "hard")]
-            + [_cmd("eval", "--mode", "goal-as-language", "--suite", "solvable", "--phrasings", "heldout", *flags)],
+            [command_line("eval", "--mode", "goal-as-language", "--suite", s, *flags) for s in ("solvable", "hard")]
+            + [
+                command_line(
+                    "eval", "--mode", "goal-as-language", "--suite", "solvable", "--phrasings", "heldout", *flags
+                )
+            ],
             time.time() - t0,
         )
 
@@ -333,7 +310,7 @@ class Report:
             ]
             if n:
                 flags += ["--max-episodes", n]
-            cmds.append(_cmd("eval", "--mode", "two-corrections", *flags, "--json", f"table1-{suite}.json"))
+            cmds.append(command_line("eval", "--mode", "two-corrections", *flags, "--json", f"table1-{suite}.json"))
         hard, every = runs["hard"]["table1"], runs["all"]["table1"]
         gal = getattr(self, "gal_row", {"hard": None, "solvable_plus_hard": None})
         rows = []
@@ -388,241 +365,6 @@ class Report:
             f"said per episode: {rh['corrections_said']}.\n"
         )
         return Section("Goal reaching with corrections (Table I)", body, cmds, time.time() - t0)
-
-    def composition(self, speaker: object) -> Section:
-        t0 = time.time()
-        n = self.cfg.composition_episodes
-        kept: list[tuple] = []
-        res = composition.evaluate_composition(  # type: ignore[arg-type]
-            speaker, self.data, self.cfg.split, run=RunSettings(seed=self.cfg.seed, max_episodes=n), keep=kept
-        )
-        self.save_json("composition", res)
-        self.figure(
-            "composed_episodes.png",
-            composition_panels(kept, self.cfg.panels, self.world),
-            "Composed episodes: the scene and the constraint's predicted map (slower: flat; stay_away: the push away "
-            "from the object), the trajectory (white), each directive's goal (yellow where reached, red where not), "
-            "the start (grey) and the task goal (green).",
-        )
-        rows = [
-            [
-                "all",
-                str(res["episodes"]),
-                pct(res["success_rate"]),
-                pct(res["sequence_success_rate"]),
-                pct(res["constraint_effect_rate"]),
-                pct(res["sequence_success_rate_without_constraint"]),
-            ]
-        ]
-        for c, v in res["by_constraint"].items():
-            rows.append(
-                [
-                    c,
-                    str(v["episodes"]),
-                    pct(v["success_rate"]),
-                    pct(v["sequence_success_rate"]),
-                    pct(v["constraint_effect_rate"]),
-                    "",
-                ]
-            )
-        body = (
-            res["definition"]
-            + ". The paper shows this qualitatively (Fig. 7, Discussion); it reports no number.\n\n"
-            + md_table(
-                [
-                    "constraint",
-                    "episodes",
-                    "success",
-                    "directives in order + goal",
-                    "constraint effect",
-                    "in order without the constraint",
-                ],
-                rows,
-            )
-        )
-        former = composition.evaluate_composition(  # type: ignore[arg-type]
-            speaker,
-            self.data,
-            self.cfg.split,
-            run=RunSettings(seed=self.cfg.seed, max_episodes=n),
-            rules=composition.FORMER_RULES,
-        )
-        self.save_json("composition-former-rules", former)
-        body += "\n\n" + causes_before_after(former, res)
-        flags = self.eval_flags(n)
-        return Section(
-            "Composition in time with a constraint (Fig. 7)",
-            body,
-            [
-                _cmd("eval", "--mode", "composition", *flags, *extra, "--json", f"{name}.json")
-                for name, extra in (("composition", []), ("composition-former-rules", ["--former-rules"]))
-            ],
-            time.time() - t0,
-        )
-
-    def grounding(self, predictor: object) -> Section:
-        from langcost.evaluation.grounding_eval import evaluate_grounding
-
-        t0 = time.time()
-        n = self.cfg.grounding_pairs
-        rows, cmds = [], []
-        flags = self.eval_flags(n)
-        for label, name in (("training", None), ("held-out", "heldout")):
-            res = evaluate_grounding(
-                predictor,  # type: ignore[arg-type]
-                self.data,
-                self.cfg.split,
-                phrasings=load_phrasings(name) if name else None,
-                seed=self.cfg.seed,
-                max_episodes=n,
-            )
-            self.save_json(f"grounding-{name or 'training'}", res)
-            cases = res["by_case"]
-            rows.append(
-                [
-                    label,
-                    str(res["episodes"]),
-                    f"{pct(res['present_accepted'])} of {cases.get('present', 0)}",
-                    f"{pct(res['absent_refused'])} of {cases.get('absent', 0)}",
-                    f"{pct(res['out_of_scope_refused'])} of {cases.get('out_of_scope', 0)}",
-                    f"{pct(res['no_object_accepted'])} of {cases.get('no_object', 0)}",
-                ]
-            )
-            cmds.append(_cmd("eval", "--mode", "grounding", *flags, *(["--phrasings", name] if name else [])))
-        body = (
-            "Each (scene, text) pair is read as a broadcast would read it in one env: a text naming an object the "
-            "scene holds must be applied, one naming an object it does not hold must be refused, and so must a "
-            "text that is no correction (the shipped out-of-scope list). Decided from the rendered image and the "
-            "text, never from the scene's object list.\n\n"
-            + md_table(
-                [
-                    "phrasings",
-                    "pairs",
-                    "named object present: applied",
-                    "named object absent: refused",
-                    "out of scope: refused",
-                    "no object named: applied",
-                ],
-                rows,
-            )
-        )
-        return Section("Grounding: which envs a correction applies in", body, cmds, time.time() - t0)
-
-    def generalisation(self, speaker: object) -> Section:
-        t0 = time.time()
-        res = generalisation.evaluate_generalisation(
-            speaker,  # type: ignore[arg-type]
-            self.data,
-            self.cfg.split,
-            RunSettings(seed=self.cfg.seed, max_episodes=self.cfg.generalisation_episodes),
-        )
-        self.save_json("generalisation", res)
-        rows = []
-        for key, v in res["table4"].items():
-            paper = PAPER_TABLE4.get(key)
-            ours = "not run" if not v["episodes"] else f"{v['successes']}/{v['episodes']} ({pct(v['success_rate'])})"
-            rows.append([TABLE4_LABELS[key], ours, f"{paper[0]}/{paper[1]}" if paper else "–", table4_what(v)])
-            held = self.gal_heldout
-            if key == "new_language" and held is not None and held["episodes"]:
-                wins = sum(r["success"] for r in held["rows"])
-                rows.append(
-                    [
-                        "New language, goal-as-language",
-                        f"{wins}/{held['episodes']} ({pct(held['success_rate'])})",
-                        f"{paper[0]}/{paper[1]}" if paper else "–",
-                        "held-out phrasings said from the start, no corrector's waypoint (the Table III section)",
-                    ]
-                )
-        body = (
-            f"Protocol: {res['protocol']} (the paper's Table IV is on the real robot). Unseen poses: "
-            f"{res['table4']['unseen_poses']['note']}; the Franka section below has them.\n\n"
-            + md_table(["generalisation", "ours", "paper", "what"], rows)
-        )
-        flags = self.eval_flags(self.cfg.generalisation_episodes)
-        return Section(
-            "Generalisation (Table IV, 2-D)", body, [_cmd("eval", "--mode", "generalisation", *flags)], time.time() - t0
-        )
-
-    def franka(self, speaker: object) -> Section:
-        """The same protocols in the pybullet Panda world: the model sees its camera, the planner its height mask."""
-        from langcost.evaluation.language_eval import evaluate_goal_as_language
-
-        t0 = time.time()
-        n = self.cfg.franka_episodes
-        base = [
-            "--split",
-            self.cfg.split,
-            "--data",
-            self.data,
-            "--seed",
-            self.cfg.seed,
-            "--world",
-            "franka",
-            *self.model_flag(),
-        ]
-        flags = [*base, "--max-episodes", n] if n else base
-        cmds, parts = [], []
-        # the model for this camera: a shipped speaker's franka.pt, else the speaker's own checkpoint
-        predictor = speaker.predictor_for("franka") if isinstance(speaker, speakers.ModelSpeaker) else None
-        if predictor is not None:
-            gal = evaluate_goal_as_language(
-                predictor,
-                self.data,
-                self.cfg.split,
-                "solvable",
-                seed=self.cfg.seed,  # type: ignore[arg-type]
-                max_episodes=n or 60,
-                world_kind="franka",
-            )
-            self.save_json("franka-goal-as-language", gal)
-            two_d = self.json.get("goal-as-language-solvable")
-            parts.append(
-                f"Goal-as-language on the Franka camera, {gal['episodes']} seeded solvable episodes: "
-                f"**{pct(gal['success_rate'])}** (2-D, this report: {pct(two_d['success_rate']) if two_d else '–'})."
-            )
-            cmds.append(
-                _cmd("eval", "--mode", "goal-as-language", "--suite", "solvable", *base, "--max-episodes", n or 60)
-            )
-        franka = RunSettings(seed=self.cfg.seed, max_episodes=n, world_kind="franka")
-        t1 = table1.evaluate_corrections(speaker, self.data, 2, self.cfg.split, "hard", run=franka)  # type: ignore[arg-type]
-        self.save_json("franka-table1-hard", t1)
-        cmds.append(_cmd("eval", "--mode", "two-corrections", "--suite", "hard", *flags))
-        tab = t1["table1"]
-        rows = [
-            [label, pct(tab.get(key, {}).get("hard")), pct(PAPER_TABLE1.get(key, (None,))[0])]
-            for key, label in (
-                ("planner_rerun", "Planner (Franka, no correction)"),
-                ("single_correction", "Single-correction"),
-                ("two_corrections", "Two-corrections"),
-            )
-        ]
-        parts.append(
-            f"Table I on {t1['episodes']} hard episodes (the 2-D planner's failures, so the planner row is the Franka "
-            "planner's own rate on them); the arm is solid against the objects: episodes with a link inside an object "
-            f"{pct(t1['entered_object_rate'])}, episodes in which a step was refused for touching one "
-            f"{pct(t1['contact_rate'])}.\n\n" + md_table(["", "Hard (Franka)", "paper Hard"], rows)
-        )
-        gen = generalisation.evaluate_generalisation(speaker, self.data, self.cfg.split, franka)  # type: ignore[arg-type]
-        self.save_json("franka-generalisation", gen)
-        cmds.append(_cmd("eval", "--mode", "generalisation", *flags))
-        grows = []
-        for key, v in gen["table4"].items():
-            paper = PAPER_TABLE4.get(key)
-            grows.append(
-                [
-                    TABLE4_LABELS[key],
-                    f"{v['successes']}/{v['episodes']} ({pct(v['success_rate'])})" if v["episodes"] else "none",
-                    f"{paper[0]}/{paper[1]}" if paper else "–",
-                    table4_what(v),
-                ]
-            )
-        parts.append(
-            "Table IV in the Franka world (single correction on the hard episodes):\n\n"
-            + md_table(["generalisation", "ours", "paper", "what"], grows)
-        )
-        return Section(
-            "The Franka world (goal-as-language, Table I, Table IV)", "\n\n".join(parts), cmds, time.time() - t0
-        )
 
     # -- output ---------------------------------------------------------------------------------
     def write(self, argv: list[str], total: float) -> Path:
@@ -725,15 +467,15 @@ def main(argv: list[str] | None = None) -> int:
     if predictor is not None and "goal-as-language" not in a.skip:
         steps.append(("goal-as-language", lambda: rep.goal_as_language(predictor)))
     if predictor is not None and predictor.intents is not None and "grounding" not in a.skip:
-        steps.append(("grounding", lambda: rep.grounding(predictor)))
+        steps.append(("grounding", lambda: report_sections.grounding_section(rep, predictor)))
     if "table1" not in a.skip:
         steps.append(("table1", lambda: rep.table1(speaker)))
     if "composition" not in a.skip:
-        steps.append(("composition", lambda: rep.composition(speaker)))
+        steps.append(("composition", lambda: report_sections.composition_section(rep, speaker)))
     if "generalisation" not in a.skip:
-        steps.append(("generalisation", lambda: rep.generalisation(speaker)))
+        steps.append(("generalisation", lambda: report_sections.generalisation_section(rep, speaker)))
     if "franka" not in a.skip:
-        steps.append(("franka", lambda: rep.franka(speaker)))
+        steps.append(("franka", lambda: report_sections.franka_section(rep, speaker)))
     for name, fn in tqdm(steps, desc="report", unit="section"):
         tqdm.write(f"report: {name}")
         rep.sections.append(fn())

@@ -3,6 +3,7 @@ composition panels."""
 
 from __future__ import annotations
 
+import shlex
 from dataclasses import dataclass, field
 
 import cv2
@@ -182,3 +183,32 @@ def composition_panels(kept: list[tuple], n: int, world: WorldConfig) -> np.ndar
         verdict = f"{got}/{len(task.directives)} directives, goal {'reached' if result.success else 'missed'}"
         panels += [caption(scene, said[:60]), caption(on_map, f"{task.constraint}: {verdict}")]
     return grid(panels, 4)
+
+
+# The paper's numbers (Sharma et al., RSS 2022)
+PAPER_TABLE1 = {
+    "planner": (0.00, 0.94),
+    "single_correction": (0.81, 0.98),
+    "two_corrections": (0.93, 0.99),
+    "goal_as_language": (0.29, 0.65),
+}
+PAPER_TABLE4 = {"new_language": (17, 20), "unseen_objects": (4, 10), "clutter": (15, 15), "unseen_poses": (14, 15)}
+TABLE4_LABELS = {
+    "reference": "Reference (training phrasings)",
+    "new_language": "New language instructions",
+    "unseen_references": "New names for known objects",
+    "unseen_objects": "Reference to unseen objects",
+    "clutter": "New objects in background; clutter",
+    "unseen_poses": "Unseen poses for known objects",
+}
+
+
+def table4_what(row: dict) -> str:
+    """A Table IV row's description, with what happened to the corrections that were not reached."""
+    if "refused" not in row or not row["episodes"]:
+        return row["what"]
+    return f"{row['what']}; refused {row['refused']}, taken to another object {row['other_object']}"
+
+
+def command_line(*parts: object) -> str:
+    return "langcost " + " ".join(shlex.quote(str(p)) for p in parts if p is not None and p != "")

@@ -22,11 +22,11 @@ from langcost.data.targets import (
     velocity_code,
 )
 from langcost.evaluation.asking import AskBack, converse, meant
-from langcost.evaluation.language_eval import SceneCamera
 from langcost.language.grounding import ground
 from langcost.language.templates import Instruction
 from langcost.model.checkpoint import MODEL_NAMES
 from langcost.model.inference import CostPredictor, Prediction
+from langcost.perception.scene_camera import SceneCamera
 from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL, LanguageCost
 from langcost.rollout.corrector import CorrectorConfig
 from langcost.rollout.routes import Grid, route

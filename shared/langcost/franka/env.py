@@ -26,6 +26,7 @@ hand stops at the edge of its reach and ``step`` reports the move as blocked.
 from __future__ import annotations
 
 import contextlib
+import functools
 
 import numpy as np
 import pybullet as p
@@ -33,6 +34,7 @@ import pybullet as p
 from langcost.config import FrankaConfig, WorldConfig
 from langcost.franka.assets import SceneBodies, SceneBuilder, check_scene
 from langcost.franka.camera import ObliqueCamera, TopDownCamera
+from langcost.franka.footprint import ArmFootprint, probe_footprint
 from langcost.franka.kinematics import DOWN, PandaKinematics
 from langcost.world.render import Frame
 from langcost.world.scene import Scene
@@ -305,8 +307,14 @@ class FrankaWorld:
         (:mod:`langcost.franka.footprint`): a tall bottle keeps it off by the hand's half-width, a low can only
         by the fingers', or not at all if it passes under them.
         """
-        from langcost.franka.footprint import measure_footprint
-
         frame = self.frame(env)
         pixel_m = frame.pixel_map.size_m / frame.pixel_map.px
         return measure_footprint(self.franka_cfg, self.config, pixel_m).blocked(frame.height)
+
+
+@functools.lru_cache(maxsize=8)
+def measure_footprint(franka: FrankaConfig, world: WorldConfig, pixel_m: float | None = None) -> ArmFootprint:
+    """The Panda's cross-section round the hand (:func:`~langcost.franka.footprint.probe_footprint`), measured
+    once per configuration in an arm over an empty table."""
+    arm = FrankaWorld([Scene(seed=0, objects=[], starts=[], config=world)], world, franka)
+    return probe_footprint(arm, franka, world, pixel_m)

@@ -7,7 +7,7 @@ until the arm fits there (by the measured cross-section below the object's top,
 :mod:`langcost.franka.footprint`) and then the 2-D goal offset further, so it lies as far off the arm's edge
 as a 2-D goal lies off the footprint; the success radius stays the paper's. A start, or a goal with no object,
 where the arm does not fit, a goal that would leave the table, or one the arm's blocked regions wall off from
-the start (no way to it for the hand wider than a slit, :func:`~langcost.planner.correction.narrow_cells`: a
+the start (no way to it for the hand wider than a slit, :func:`~langcost.world.render.narrow_cells`: a
 way that is one or two pixels of the map wide is within the map's own error of closed, and the camera's map
 often closes it), drops the task. The fit is judged on the
 simulator's own bodies: their height map from the top-down camera (the bodies' shapes differ from the 2-D
@@ -24,8 +24,7 @@ import cv2
 import numpy as np
 
 from langcost.config import FrankaConfig, WorldConfig
-from langcost.planner.correction import narrow_cells
-from langcost.world.render import PixelMap
+from langcost.world.render import PixelMap, narrow_cells
 from langcost.world.scene import Goal, Scene
 
 if TYPE_CHECKING:

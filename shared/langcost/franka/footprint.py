@@ -13,8 +13,8 @@ what the camera sees.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -73,21 +73,17 @@ def _probe_body(client: int, half: tuple[float, float, float]) -> int:
     return body
 
 
-@functools.lru_cache(maxsize=8)
-def measure_footprint(franka: FrankaConfig, world: WorldConfig, pixel_m: float | None = None) -> ArmFootprint:
+def probe_footprint(arm: Any, franka: FrankaConfig, world: WorldConfig, pixel_m: float | None = None) -> ArmFootprint:
     """Probe the Panda's collision geometry round the hand on a grid of ``pixel_m`` (default: the world's pixel).
 
-    About a second; cached per configuration.
+    ``arm`` is a one-env Franka world over an empty table (``FrankaWorld``; it places the hand), closed here when
+    done. About a second: :func:`langcost.franka.env.measure_footprint` keeps one per configuration.
     """
-    from langcost.franka.env import FrankaWorld
-    from langcost.world.scene import Scene
-
     px = pixel_m or world.pixel_m
     n = int(np.ceil(REACH_M / px))
     offsets = (np.arange(-n, n + 1)) * px
     bottoms = tuple(float(b) for b in np.arange(0.0, TOP_M, BAND_M))
     occupied = np.zeros((len(bottoms), 2 * n + 1, 2 * n + 1), np.uint8)
-    arm = FrankaWorld([Scene(seed=0, objects=[], starts=[], config=world)], world, franka)
     try:
         client, robot = arm.clients[0], arm.bodies[0].robot
         probe = _probe_body(client, (px / 2, px / 2, BAND_M / 2))

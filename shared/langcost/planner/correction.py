@@ -25,6 +25,7 @@ import numpy as np
 
 from langcost.config import Algorithm1Config
 from langcost.planner.grid_paths import grid_distances
+from langcost.world.render import narrow_cells
 
 KIND_CONSTRAINT = "constraint"
 KIND_GOAL = "goal"
@@ -152,21 +153,6 @@ def geodesic_goal_cost(
     out = np.sqrt(np.clip(r / scale, 0.0, 1.0))
     out[~np.isfinite(r)] = 1.0
     return out.astype(np.float32)
-
-
-def narrow_cells(free: np.ndarray) -> np.ndarray:
-    """(H, W) bool: free cells in a passage under three cells wide, the ones no fully free 3 x 3 window covers.
-
-    Beyond the map counts as blocked: the planner's workspace ends at the table's edge.
-    """
-    kernel = np.ones((3, 3), np.uint8)
-    opened = cv2.dilate(
-        cv2.erode(free.astype(np.uint8), kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0),
-        kernel,
-        borderType=cv2.BORDER_CONSTANT,
-        borderValue=0,
-    )
-    return free & (opened == 0)
 
 
 def reachable_goal(

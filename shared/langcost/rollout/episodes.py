@@ -17,9 +17,9 @@ from langcost.geometry import footprint_distance, segment_distance
 from langcost.perception.objects import objects_seen
 from langcost.planner.controller import BatchedController
 from langcost.planner.correction import CorrectionState, LanguageCost
-from langcost.world.interface import make_world
 from langcost.world.render import Frame, collision_mask
 from langcost.world.scene import Scene
+from langcost.worlds import make_world
 
 
 @dataclass

@@ -5,16 +5,13 @@ from __future__ import annotations
 import heapq
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import cv2
 import numpy as np
 
 from langcost.world.render import PixelMap, collision_mask
 from langcost.world.scene import Scene
-
-if TYPE_CHECKING:  # the corrector's config; the corrector imports this module
-    from langcost.rollout.corrector import CorrectorConfig
 
 _NEIGHBOURS = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
 
@@ -155,7 +152,14 @@ def path_to_world(grid: Grid, path: list[tuple[int, int]]) -> np.ndarray:
     return np.stack([grid.centre(rc) for rc in path])
 
 
-def route(grid: Grid, robot: tuple[float, float], goal: tuple[float, float], cfg: CorrectorConfig) -> np.ndarray:
+class Clearance(Protocol):
+    """How far a route keeps off objects (the corrector's config has both)."""
+
+    clearance_m: float
+    clearance_weight: float
+
+
+def route(grid: Grid, robot: tuple[float, float], goal: tuple[float, float], cfg: Clearance) -> np.ndarray:
     """(M, 2) metres: the clearance-weighted A* path from the robot to a goal, ending exactly on both.
 
     The straight segment when no free path exists. This is the ground truth of a goal directive said from

@@ -31,7 +31,7 @@ def observe(
     """
     height = np.asarray(frame.height)
     if cfg.arm == "franka":
-        from langcost.franka.footprint import measure_footprint
+        from langcost.franka.env import measure_footprint
 
         world = WorldConfig(size_m=frame.size_m)
         footprint = measure_footprint(franka or FrankaConfig(), world, frame.size_m / height.shape[0])

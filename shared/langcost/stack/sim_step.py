@@ -25,9 +25,10 @@ from langcost.config import FrankaConfig, WorldConfig
 from langcost.config.stack import SimConfig
 from langcost.stack import protocol
 from langcost.stack.trajectory import TrajectoryRing
-from langcost.world.interface import World, make_world
+from langcost.world.interface import World
 from langcost.world.render import Frame, PixelMap
 from langcost.world.scene import generate_scene
+from langcost.worlds import make_world
 
 MOVED_M = 1e-5  # a robot whose position or velocity changed more than this (m, m/s) since its last state moved
 

@@ -1,9 +1,9 @@
-"""The one interface both worlds implement, and the one place that picks a world by name.
+"""The one interface both worlds implement.
 
 The planner, the episode runner, the simulator service and the evaluations see a world only
 through :class:`World`: physics for N environments at once, each one's overhead camera frame
-and collision mask. ``make_world("2d" | "franka", ...)`` is the only code that knows which
-classes stand behind the names.
+and collision mask. ``langcost.worlds.make_world("2d" | "franka", ...)`` is the only code that knows
+which classes stand behind the names.
 """
 
 from __future__ import annotations
@@ -12,11 +12,8 @@ from typing import Protocol
 
 import numpy as np
 
-from langcost.config import FrankaConfig, WorldConfig
 from langcost.world.render import Frame
 from langcost.world.scene import Scene
-
-WORLDS = ("2d", "franka")
 
 
 class World(Protocol):
@@ -37,30 +34,3 @@ class World(Protocol):
     def frame(self, env: int) -> Frame: ...
     def collision(self, env: int) -> np.ndarray: ...
     def close(self) -> None: ...
-
-
-def check_world(name: str) -> str:
-    if name not in WORLDS:
-        raise ValueError(f"world: {name!r} is not one of {WORLDS}")
-    return name
-
-
-def make_world(
-    name: str,
-    scenes: list[Scene],
-    world: WorldConfig | None = None,
-    franka: FrankaConfig | None = None,
-    image_px: int | None = None,
-) -> World:
-    """The 2-D world or the pybullet Franka world over ``scenes``.
-
-    ``franka`` carries the Franka world's clutter and pose options; ``image_px`` the 2-D camera's
-    resolution (None: the scene's own), since the Franka camera has its own.
-    """
-    if check_world(name) == "franka":
-        from langcost.franka.env import FrankaWorld
-
-        return FrankaWorld(scenes, world, franka or FrankaConfig())
-    from langcost.world.sim2d import World2D
-
-    return World2D(scenes, world, image_px=image_px)

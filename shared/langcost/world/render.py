@@ -154,3 +154,18 @@ def robot_state_map(xy: np.ndarray, pixel_map: PixelMap, sigma_px: float = 1.5) 
     gx = np.exp(-0.5 * ((idx[None, :] - cr[:, 0:1]) / sigma_px) ** 2)  # (N, W)
     gy = np.exp(-0.5 * ((idx[None, :] - cr[:, 1:2]) / sigma_px) ** 2)  # (N, H)
     return (gy[:, :, None] * gx[:, None, :]).astype(np.float32)
+
+
+def narrow_cells(free: np.ndarray) -> np.ndarray:
+    """(H, W) bool: free cells in a passage under three cells wide, the ones no fully free 3 x 3 window covers.
+
+    Beyond the map counts as blocked: the planner's workspace ends at the table's edge.
+    """
+    kernel = np.ones((3, 3), np.uint8)
+    opened = cv2.dilate(
+        cv2.erode(free.astype(np.uint8), kernel, borderType=cv2.BORDER_CONSTANT, borderValue=0),
+        kernel,
+        borderType=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
+    return free & (opened == 0)
