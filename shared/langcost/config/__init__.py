@@ -143,7 +143,7 @@ class Algorithm1Config:
     # when the map's goal sits a pixel off the meant one (0.15 would hand back at 1.6 cm)
     eps: float = 0.10
     # eps is counted from the directive's own lowest cost: a training target is 0 at its goal, but a
-    # predicted map's minimum sits above 0 (median 0.15 on the hard test set's corrections), and with the
+    # predicted map's minimum sits above 0 (often above eps itself), and with the
     # literal L(s) < eps a robot parked on the directive's goal never handed back to the task. False: the
     # paper's literal test.
     eps_from_floor: bool = True

@@ -19,7 +19,7 @@ and ``entered`` records an arm whose volume was inside an object by more than
 ``PENETRATION_M`` after a step (which refusing makes impossible; it is measured,
 not assumed). With the default ``table_origin`` the arm
 cannot reach the two far corners of the workspace with the hand pointing
-down (base distance above about 0.81 m, some 3 % of the square); there the
+down (base distance above about 0.81 m); there the
 hand stops at the edge of its reach and ``step`` reports the move as blocked.
 """
 
