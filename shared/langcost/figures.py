@@ -8,6 +8,7 @@ import numpy as np
 
 from langcost.config import Algorithm1Config, WorldConfig
 from langcost.drawing import PANEL_PX, caption, colorize, draw_path, draw_point, grid, save_png, upscale
+from langcost.instructions import Kind
 from langcost.perception.objects import objects_seen
 from langcost.rollout.episodes import EpisodeSpec, run_episodes
 from langcost.world.render import PixelMap, collision_mask, render_frame
@@ -55,7 +56,7 @@ def predict_png(predictor, seed: int, start_index: int, text: str, out: str | Pa
     pred = predictor.predict(text, frame.rgb[None], np.array([start]), cfg.size_m, object_xy=seen)[0]
     lc = pred.language_cost("predict", text, cfg.image_px)
     pm = PixelMap(cfg.size_m, cfg.image_px)
-    goal = scene.edge_goals()[0] if pred.kind == "constraint" and scene.edge_goals() else None
+    goal = scene.edge_goals()[0] if pred.kind == Kind.CONSTRAINT and scene.edge_goals() else None
     spec = EpisodeSpec(
         scene,
         start,
@@ -66,7 +67,7 @@ def predict_png(predictor, seed: int, start_index: int, text: str, out: str | Pa
     )
     traj = run_episodes([spec], budget=120)[0].trajectory
     img = draw_point(draw_path(upscale(frame.rgb), traj, pm), start, pm, START_RGB)
-    cm = lc.masked_cost(algo) if pred.kind == "goal" else lc.position
+    cm = lc.masked_cost(algo) if pred.kind == Kind.GOAL else lc.position
     panels = [
         caption(img, text),
         caption(upscale(colorize(pred.position)), "C (position)"),
@@ -127,7 +128,7 @@ def franka_strip_png(
         lc = pred.language_cost("strip", text, cfg.image_px)
         ctl = BatchedController(world.collision(0)[None], world=cfg)
         goals = [g for g in (fit.fit_goal(scene, g) for g in scene.edge_goals()) if g is not None]
-        if pred.kind == "constraint" and goals:
+        if pred.kind == Kind.CONSTRAINT and goals:
             ctl.set_goal(0, (goals[0].x, goals[0].y))
         ctl.apply(0, lc)
         pm = frame.pixel_map
@@ -143,7 +144,7 @@ def franka_strip_png(
                 break
             world.step(ctl.step(world.states).actions)
             path.append(world.states[0, :2].copy())
-        cm = lc.masked_cost(Algorithm1Config()) if pred.kind == "goal" else lc.position
+        cm = lc.masked_cost(Algorithm1Config()) if pred.kind == Kind.GOAL else lc.position
         shots.append(
             caption(draw_path(upscale(colorize(cm)), np.array(path), pm, (255, 80, 80)), f"{pred.kind}: {text}")
         )

@@ -20,9 +20,17 @@ map made in ``world/scene.py`` / ``data/targets.py``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
-GOAL = "goal"
-CONSTRAINT = "constraint"
+
+class Kind(StrEnum):
+    """Algorithm 1's two cases, the only place they are spelt: a constraint stays (its mask is all ones), a goal
+    directive switches the task cost off until it is reached. A member is its string, on the wire and in JSON."""
+
+    CONSTRAINT = "constraint"
+    GOAL = "goal"
+
+
 FAMILIES = ("edge", "robot_relative", "directional", "velocity", "stay_away")
 # how an episode of the type succeeds in goal-as-language (language_eval)
 SCORING = ("reach", "speed_up", "slow_down", "clearance")
@@ -44,9 +52,9 @@ class InstructionType:
     faces: int = 0  # robot_relative: +1 the edge facing away from the robot (behind), -1 the edge facing it
 
     @property
-    def kind(self) -> str:
+    def kind(self) -> Kind:
         """Goal directive or constraint (Algorithm 1's two cases)."""
-        return CONSTRAINT if self.family in ("velocity", "stay_away") else GOAL
+        return Kind.CONSTRAINT if self.family in ("velocity", "stay_away") else Kind.GOAL
 
     @property
     def names_object(self) -> bool:
@@ -103,8 +111,8 @@ DIRECTIONAL_TYPES: dict[str, tuple[float, float]] = {
 ROBOT_RELATIVE_TYPES = of_family("robot_relative")
 OBJECT_RELATIVE_TYPES = of_family("edge", "robot_relative")
 VELOCITY_TYPES = of_family("velocity")
-CONSTRAINT_TYPES = tuple(t.name for t in _DECLARED if t.kind == CONSTRAINT)
-GOAL_TYPES = tuple(t.name for t in _DECLARED if t.kind == GOAL)
+CONSTRAINT_TYPES = tuple(t.name for t in _DECLARED if t.kind == Kind.CONSTRAINT)
+GOAL_TYPES = tuple(t.name for t in _DECLARED if t.kind == Kind.GOAL)
 OBJECT_TYPES = tuple(t.name for t in _DECLARED if t.names_object)
 INSTRUCTION_TYPES = tuple(TYPES)
 

@@ -5,9 +5,16 @@ It stands above both worlds (``world/`` and ``franka/``), so neither imports the
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, TypeVar
+
 from langcost.config import WORLDS, FrankaConfig, WorldConfig
 from langcost.world.interface import World
 from langcost.world.scene import Scene
+
+if TYPE_CHECKING:
+    from langcost.franka.fit import ArmFit
+
+T = TypeVar("T")  # a task with scene, start, goal and object fields
 
 
 def check_world(name: str) -> str:
@@ -35,3 +42,22 @@ def make_world(
     from langcost.world.sim2d import World2D
 
     return World2D(scenes, world, image_px=image_px)
+
+
+def arm_fit(name: str, franka: FrankaConfig | None = None, world: WorldConfig | None = None) -> ArmFit | None:
+    """Where the robot's body fits, in a world whose body is more than the planning point's disc: the Panda's
+    :class:`~langcost.franka.fit.ArmFit` in the Franka world; None in 2-D, where the footprints grown by the
+    robot's radius already are the fit."""
+    if check_world(name) != "franka":
+        return None
+    from langcost.franka.fit import ArmFit
+
+    return ArmFit(franka, world)
+
+
+def fitted_tasks(
+    name: str, tasks: list[T], franka: FrankaConfig | None = None, world: WorldConfig | None = None
+) -> tuple[list[T], int]:
+    """The tasks the world's robot can do, goals moved to where it fits, and how many were dropped (none in 2-D)."""
+    fit = arm_fit(name, franka, world)
+    return (tasks, 0) if fit is None else fit.tasks(tasks)

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
+from langcost.instructions import Kind
 from langcost.planner.controller import BatchedController
-from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL, CorrectionState, LanguageCost, classify_mask
+from langcost.planner.correction import CorrectionState, LanguageCost, classify_mask
 from langcost.planner.costs import CH
 from langcost.rollout.episodes import EpisodeSpec, run_episodes
 from langcost.world.scene import PlacedObject, Scene
@@ -31,17 +32,17 @@ def path_mask() -> np.ndarray:
 
 
 def test_mask_of_ones_is_a_constraint_anything_else_a_goal() -> None:
-    assert classify_mask(ONES, ALGO) == KIND_CONSTRAINT
-    assert classify_mask(path_mask(), ALGO) == KIND_GOAL
+    assert classify_mask(ONES, ALGO) == Kind.CONSTRAINT
+    assert classify_mask(path_mask(), ALGO) == Kind.GOAL
     almost = ONES.copy()
     almost[0, 0] = 0  # one pixel off: still "all ones" within the tolerance
-    assert classify_mask(almost, ALGO) == KIND_CONSTRAINT
+    assert classify_mask(almost, ALGO) == Kind.CONSTRAINT
 
 
 def test_constraints_only_accumulate_and_stay() -> None:
     st = CorrectionState(task_goal=(0.4, 0.4))
-    assert st.apply(lc("slower", velocity=0.5)) == KIND_CONSTRAINT
-    assert st.apply(lc("away", position=0.7)) == KIND_CONSTRAINT
+    assert st.apply(lc("slower", velocity=0.5)) == Kind.CONSTRAINT
+    assert st.apply(lc("away", position=0.7)) == Kind.CONSTRAINT
     assert [c.id for c in st.constraints] == ["slower", "away"]
     assert st.task_active and st.mode == "task"
     assert not st.update(0.0)  # L under eps ends directives, never constraints
@@ -58,7 +59,7 @@ def path_cost(lowest: float) -> np.ndarray:
 def test_goal_directive_switches_task_off_until_reached() -> None:
     st = CorrectionState(task_goal=(0.4, 0.4))
     st.apply(lc("c1"))
-    assert st.apply(lc("left", mask=path_mask(), position=path_cost(0.0))) == KIND_GOAL
+    assert st.apply(lc("left", mask=path_mask(), position=path_cost(0.0))) == Kind.GOAL
     assert not st.task_active and st.mode == "directive"
     assert not st.update(ALGO.eps * 2)  # not there yet
     assert st.directive is not None

@@ -43,6 +43,7 @@ from typing import Any
 
 from langcost.bench.timing import run_stack_bench
 from langcost.config.stack import RestartConfig, ZenohConfig
+from langcost.instructions import Kind
 from langcost.stack import protocol
 from langcost.stack.clientlib import Client, StackError
 from langcost.stack.launch import LocalStack
@@ -53,7 +54,7 @@ KILLABLE = ("router", "perception", "inference", "control", "sim")
 DEFAULT_SERVICES = "router,perception,inference,control"
 SILENCE_S = 0.5  # no state from any env for this long: a new epoch (router or sim away)
 SETTLE_S = 1.0  # states are judged this long after they arrive, once the commands before them are in
-ALLOWED = {"constraint": {"active", "pending"}, "goal": {"active", "pending", "done", "replaced"}}
+ALLOWED = {Kind.CONSTRAINT: {"active", "pending"}, Kind.GOAL: {"active", "pending", "done", "replaced"}}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -191,7 +192,7 @@ def lost_pairs(client: Client, acked: dict[tuple[int, str], str]) -> list[dict[s
         st = by_env.get(env)
         info = st.correction(cid) if st is not None else None
         state = info.state if info is not None else None
-        if state not in ALLOWED.get(kind, ALLOWED["goal"]):
+        if state not in ALLOWED.get(kind, ALLOWED[Kind.GOAL]):
             out.append({"env": env, "id": cid, "kind": kind, "state": state})
     return out
 

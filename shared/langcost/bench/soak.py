@@ -32,6 +32,7 @@ from typing import Any
 from langcost.bench.chaos import ALLOWED, TEXTS
 from langcost.bench.timing import run_stack_bench
 from langcost.config.stack import RestartConfig
+from langcost.instructions import Kind
 from langcost.stack import protocol
 from langcost.stack.clientlib import Client, StackError
 from langcost.stack.launch import LocalStack
@@ -117,7 +118,7 @@ def missing_from_status(client: Client, pairs: dict[tuple[int, str], str]) -> in
     for (env, cid), kind in pairs.items():
         st = by_env.get(env)
         info = st.correction(cid) if st is not None else None
-        n += info is None or info.state not in ALLOWED.get(kind, ALLOWED["goal"])
+        n += info is None or info.state not in ALLOWED.get(kind, ALLOWED[Kind.GOAL])
     return n
 
 

@@ -67,6 +67,7 @@ from langcost.stack.launch import LocalStack
 from langcost.stack.session import QueryFailed
 from langcost.world.objects import OBJECT_KEYS
 from langcost.world.scene import GOAL_TYPES, generate_scene
+from langcost.worlds import arm_fit
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -146,10 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
 def directive_rounds(
     stack: LocalStack, cl: Client, watcher: Watcher, a: argparse.Namespace, wcfg: WorldConfig, rows: list[dict]
 ) -> None:
-    if a.world == "franka":  # the goal where the Panda's hand fits beside the object (franka/fit.py)
-        from langcost.franka.fit import ArmFit
-
-        fit = ArmFit(world=wcfg)
+    fit = arm_fit(a.world, world=wcfg)  # the goal where the Panda's hand fits beside the object (franka/fit.py)
+    if fit is not None:
         goals: dict[int, tuple[float, float] | None] = {}
         for s in acceptance.choose_scenes(8 * a.scenes, a.seed, a.goal_type, a.object, wcfg):
             scene = generate_scene(s, wcfg)

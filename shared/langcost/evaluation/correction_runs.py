@@ -32,6 +32,7 @@ from langcost.rollout.corrector import Corrector, CorrectorConfig
 from langcost.rollout.episodes import EpisodeResult, EpisodeSpec, run_episodes
 from langcost.rollout.routes import Grid
 from langcost.world.scene import Scene
+from langcost.worlds import arm_fit
 
 
 @dataclass(frozen=True)
@@ -168,10 +169,8 @@ def run_corrections(
     ccfg = dataclasses.replace(corrector or CorrectorConfig(), max_corrections=max_corrections)
     grids: list[Grid | None] = [None] * len(tasks)
     fit_goal = None
-    if world_kind == "franka":  # the user plans the way home, and names goals, where the arm fits
-        from langcost.franka.fit import ArmFit
-
-        fit = ArmFit(franka, wcfg)
+    fit = arm_fit(world_kind, franka, wcfg)  # the user plans the way home, and names goals, where the arm fits
+    if fit is not None:
         grids = [Grid.from_blocked(fit.blocked(t.scene), wcfg.size_m) for t in tasks]
         fit_goal = fit.fit_goal
     users = [

@@ -38,6 +38,7 @@ from langcost.rollout.episodes import EpisodeSpec, run_episodes
 from langcost.rollout.routes import Grid, astar, path_to_world
 from langcost.world.objects import NOVEL_OBJECT_KEYS, OBJECT_KEYS, ORIENTATIONS_DEG
 from langcost.world.scene import PlacedObject, Scene
+from langcost.worlds import fitted_tasks
 
 UNSEEN_POSES_NOTE = (
     "not run in the 2-D world: PlacedObject.yaw_deg is an int whose half_extents, contains() and the renderer "
@@ -280,11 +281,7 @@ def evaluate_generalisation(
     default, unseen = load_phrasings("default"), load_phrasings("unseen")
     tasks, counts = load_planner_tasks(data_dir, split, "hard")
     tasks = subset(tasks, run.max_episodes, run.seed)
-    dropped_for_arm = 0
-    if run.world_kind == "franka":  # starts and goals where the Panda's whole arm fits
-        from langcost.franka.fit import ArmFit
-
-        tasks, dropped_for_arm = ArmFit(world=wcfg).tasks(tasks)
+    tasks, dropped_for_arm = fitted_tasks(run.world_kind, tasks, world=wcfg)  # where the Panda's whole arm fits
     for i, t in enumerate(tasks):
         t.index = i
     variants = {
@@ -314,7 +311,7 @@ def evaluate_generalisation(
             ("unseen_poses", FrankaConfig(unseen_poses=True), "object yaws off the four training ones"),
         ):
             ts, skipped = franka_variant_tasks(tasks, fcfg)
-            ts, unfit = ArmFit(fcfg, wcfg).tasks(ts)  # the arm fits the turned objects and the clutter too
+            ts, unfit = fitted_tasks(run.world_kind, ts, fcfg, wcfg)  # the arm fits the turned objects, the clutter
             ts = [dataclasses.replace(t, index=i) for i, t in enumerate(ts)]
             variants[name] = (
                 ts,

@@ -29,15 +29,15 @@ import numpy as np
 from langcost.config import PlannerConfig, WorldConfig
 from langcost.evaluation.asking import AskBack, converse, meant, summarise_asking
 from langcost.geometry import footprint_distance, footprint_distances
-from langcost.instructions import STAY_AWAY_REACH_M, instruction_type
+from langcost.instructions import STAY_AWAY_REACH_M, Kind, instruction_type
 from langcost.language.grounding import ground
 from langcost.language.intent import Intent
 from langcost.language.templates import Phrasings, load_phrasings
 from langcost.model.inference import CostPredictor, Prediction
 from langcost.perception.scene_camera import SceneCamera
-from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL
 from langcost.rollout.episodes import EpisodeResult, EpisodeSpec, run_episodes
 from langcost.world.scene import CONSTRAINT_TYPES, Goal, Scene
+from langcost.worlds import arm_fit
 
 SPEED_MARGIN = 0.2
 
@@ -195,7 +195,7 @@ def predict_tasks(
         )
         for i, p in zip(idx, out, strict=True):
             if predictor.cfg.ablation == "no-mask":  # no mask to read the kind from: use the instruction's
-                p = dataclasses.replace(p, kind=KIND_CONSTRAINT if tasks[i].type in CONSTRAINT_TYPES else KIND_GOAL)
+                p = dataclasses.replace(p, kind=Kind.CONSTRAINT if tasks[i].type in CONSTRAINT_TYPES else Kind.GOAL)
             preds[i] = p
     return preds, refused
 
@@ -229,12 +229,9 @@ def evaluate_goal_as_language(
     phr = phrasings or load_phrasings()
     tasks = sample_tasks(tasks, max_episodes, phr, rng)
 
-    arm = None
     dropped_for_arm = 0
-    if world_kind == "franka":  # starts and goals where the Panda's whole arm fits
-        from langcost.franka.fit import ArmFit
-
-        arm = ArmFit(world=wcfg)
+    arm = arm_fit(world_kind, world=wcfg)  # starts and goals where the Panda's whole arm fits
+    if arm is not None:
         tasks, dropped_for_arm = arm.tasks(tasks)
     camera = SceneCamera(world_kind, wcfg)
     asking = AskBack(phr, np.random.default_rng([seed, 1])) if ask_back else None

@@ -11,6 +11,7 @@ import numpy as np
 
 from langcost.config import Algorithm1Config, WorldConfig
 from langcost.evaluation import correction_runs as runs
+from langcost.instructions import Kind
 
 
 @dataclass
@@ -142,7 +143,7 @@ def episode_panels(eps: list[runs.CorrectedEpisode], n: int, world: WorldConfig)
         img = draw_point(upscale(s.image), u.robot, pm, (255, 255, 255))
         img = draw_point(img, u.goal, pm, (255, 200, 0), 4)
         assert s.cost is not None
-        cm = s.cost.masked_cost(algo) if s.kind == "goal" else s.cost.position
+        cm = s.cost.masked_cost(algo) if s.kind == Kind.GOAL else s.cost.position
         traj = draw_path(upscale(s.image), e.result.trajectory, pm, (255, 255, 255))
         traj = draw_point(draw_point(traj, e.task.start, pm, (200, 200, 200), 4), e.task.goal, pm, (40, 220, 40))
         ok = e.success_with(e.user.cfg.max_corrections, world.success_radius_m)

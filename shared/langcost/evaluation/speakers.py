@@ -22,16 +22,18 @@ from langcost.data.targets import (
     velocity_code,
 )
 from langcost.evaluation.asking import AskBack, converse, meant
+from langcost.instructions import Kind
 from langcost.language.grounding import ground
 from langcost.language.templates import Instruction
 from langcost.model.checkpoint import MODEL_NAMES
 from langcost.model.inference import CostPredictor, Prediction
 from langcost.perception.scene_camera import SceneCamera
-from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL, LanguageCost
+from langcost.planner.correction import LanguageCost
 from langcost.rollout.corrector import CorrectorConfig
 from langcost.rollout.routes import Grid, route
 from langcost.world.render import PixelMap, render_frame
 from langcost.world.scene import CONSTRAINT_TYPES, Scene
+from langcost.worlds import arm_fit
 
 if TYPE_CHECKING:
     from langcost.franka.fit import ArmFit
@@ -44,7 +46,7 @@ class Spoken:
     """A correction's language cost with what it came from (for figures); ``cost`` is None when it was refused."""
 
     cost: LanguageCost | None
-    kind: str  # "constraint", "goal" or "refused"
+    kind: str  # a Kind, or "refused"
     image: np.ndarray  # the render the model saw
     position: np.ndarray  # C at the model's resolution
     mask: np.ndarray  # M
@@ -108,7 +110,7 @@ class ModelSpeaker:
         seen = [self.camera.seen(scene)]
         p = self.predictor.predict(ins.text, image[None], np.array([robot]), self.world.size_m, intent, seen)[0]
         if self.predictor.cfg.ablation == "no-mask":  # no mask to read the kind from: use the instruction's
-            p = dataclasses.replace(p, kind=KIND_CONSTRAINT if ins.type in CONSTRAINT_TYPES else KIND_GOAL)
+            p = dataclasses.replace(p, kind=Kind.CONSTRAINT if ins.type in CONSTRAINT_TYPES else Kind.GOAL)
         return Spoken(p.language_cost(cid, ins.text, self.world.image_px), p.kind, image, p.position, p.mask)
 
 
@@ -126,9 +128,7 @@ class OracleSpeaker:
         """Ground truth routes where the robot can be: round the footprints in 2-D, on the arm's map of the
         simulator's own bodies in the Franka world (:class:`~langcost.franka.fit.ArmFit`). It never reads
         perception's output."""
-        from langcost.franka.fit import ArmFit
-
-        self._arm = ArmFit(franka, self.world) if kind == "franka" else None
+        self._arm = arm_fit(kind, franka, self.world)
         self._grids.clear()
 
     def _grid(self, scene: Scene) -> Grid:
@@ -152,12 +152,12 @@ class OracleSpeaker:
                 if ins.object
                 else constant_map(0.0, self.px)
             )
-            p = Prediction(position=c, velocity=constant_map(vel, self.px), mask=ones, kind=KIND_CONSTRAINT)
+            p = Prediction(position=c, velocity=constant_map(vel, self.px), mask=ones, kind=Kind.CONSTRAINT)
         else:
             if goal is None:
                 raise ValueError("the oracle needs the instruction's true goal")
             c, m = path_targets(route(self._grid(scene), robot, goal, self.cfg), pm)
-            p = Prediction(position=c, velocity=ones, mask=m, kind=KIND_GOAL)
+            p = Prediction(position=c, velocity=ones, mask=m, kind=Kind.GOAL)
         image = render_frame(scene, px=self.world.image_px).rgb
         return Spoken(p.language_cost(cid, ins.text, self.world.image_px), p.kind, image, p.position, p.mask)
 

@@ -29,6 +29,7 @@ from langcost.evaluation.correction_runs import (
 )
 from langcost.evaluation.speakers import ModelSpeaker, OracleSpeaker
 from langcost.language.templates import Phrasings, load_phrasings
+from langcost.worlds import fitted_tasks
 
 
 def table1_rows(
@@ -89,11 +90,7 @@ def evaluate_corrections(
     phr = phrasings or load_phrasings()
     tasks, counts = load_planner_tasks(data_dir, split, suite)
     tasks = subset(tasks, run.max_episodes, run.seed)
-    dropped_for_arm = 0
-    if run.world_kind == "franka":  # starts and goals where the Panda's whole arm fits
-        from langcost.franka.fit import ArmFit
-
-        tasks, dropped_for_arm = ArmFit(world=wcfg).tasks(tasks)
+    tasks, dropped_for_arm = fitted_tasks(run.world_kind, tasks, world=wcfg)  # where the Panda's whole arm fits
     for i, t in enumerate(tasks):
         t.index = i
     speaker.use_world(run.world_kind)

@@ -18,6 +18,7 @@ import torch
 
 from langcost.config import Algorithm1Config
 from langcost.encoders import CachedEncoder, make_encoder
+from langcost.instructions import Kind
 from langcost.language.grounding import resolve
 from langcost.language.intent import Intent, IntentReader, load_intent
 from langcost.model.checkpoint import MODEL_NAMES, load_checkpoint, resolve_checkpoint
@@ -35,7 +36,7 @@ class Prediction:
     position: np.ndarray
     velocity: np.ndarray
     mask: np.ndarray  # probability that a state is on the path
-    kind: str  # "constraint" (mask all ones) or "goal"
+    kind: Kind
     reading: MaskReading = MaskReading()
 
     def language_cost(self, id: str, text: str, px: int) -> LanguageCost:
@@ -49,7 +50,7 @@ class Prediction:
             return cv2.resize(m.astype(np.float32), (px, px), interpolation=cv2.INTER_LINEAR)
 
         position = rs(self.position)
-        if self.kind == "goal":
+        if self.kind == Kind.GOAL:
             prob = rs(self.mask)
             mask = (self.reading.weight(prob) > 0).astype(np.float32)
             position = self.reading.cost(position, prob)
@@ -226,7 +227,7 @@ class CostPredictor:
             mask = np.ones_like(prob[i]) if self.cfg.ablation == "no-mask" else prob[i]
             kind = classify_mask(mask, self.algo)
             position = cost[i, 0]
-            if kind == "goal" and self.map_offset_px:
+            if kind == Kind.GOAL and self.map_offset_px:
                 position, mask = shift_map(position, -self.map_offset_px), shift_map(mask, -self.map_offset_px)
             out.append(Prediction(position=position, velocity=cost[i, 1], mask=mask, kind=kind, reading=self.reading))
         return out

@@ -24,11 +24,10 @@ import cv2
 import numpy as np
 
 from langcost.config import Algorithm1Config
+from langcost.instructions import Kind
 from langcost.planner.grid_paths import grid_distances
 from langcost.world.render import narrow_cells
 
-KIND_CONSTRAINT = "constraint"
-KIND_GOAL = "goal"
 # the geodesic reading's goal: a soft minimum of C over this many pixels round its lowest cell, each weighted by
 # exp(-(C - C_min) / temperature); a wider, warmer window places the goal in the open rather than on one noisy cell
 SOFT_GOAL_RADIUS_PX = 5
@@ -276,10 +275,10 @@ def constraint_cost(position: np.ndarray, length: float) -> np.ndarray:
     return np.exp(-(1.0 - stretched) / length).astype(np.float32)
 
 
-def classify_mask(mask: np.ndarray, cfg: Algorithm1Config) -> str:
+def classify_mask(mask: np.ndarray, cfg: Algorithm1Config) -> Kind:
     """``constraint`` when the mask is all ones (up to a tolerance), else ``goal``."""
     frac = float((np.asarray(mask) > 0.5).mean())
-    return KIND_CONSTRAINT if frac >= cfg.constraint_mask_fraction else KIND_GOAL
+    return Kind.CONSTRAINT if frac >= cfg.constraint_mask_fraction else Kind.GOAL
 
 
 @dataclass
@@ -304,7 +303,7 @@ class CorrectionState:
         kind = lc.kind(self.cfg)
         if lc.id in self.applied_ids:
             return kind
-        if kind == KIND_CONSTRAINT:
+        if kind == Kind.CONSTRAINT:
             self.constraints.append(lc)
         else:
             self.directive = lc

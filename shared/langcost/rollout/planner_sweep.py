@@ -20,6 +20,7 @@ from langcost.config import PlannerConfig, WorldConfig
 from langcost.geometry import footprint_distance
 from langcost.rollout.episodes import EpisodeResult, EpisodeSpec, run_episodes
 from langcost.world.scene import Scene, generate_scene
+from langcost.worlds import arm_fit
 
 if TYPE_CHECKING:  # the Franka world is imported only when it is used
     from langcost.franka.fit import ArmFit
@@ -155,11 +156,7 @@ def evaluate_planner(
     """
     from tqdm import tqdm
 
-    fit = None
-    if world_kind == "franka":
-        from langcost.franka.fit import ArmFit
-
-        fit = ArmFit(world=world or WorldConfig(starts_per_scene=starts))
+    fit = arm_fit(world_kind, world=world or WorldConfig(starts_per_scene=starts))
 
     wcfg = world or WorldConfig(starts_per_scene=starts)
     if wcfg.starts_per_scene != starts:

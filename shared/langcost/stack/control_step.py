@@ -23,8 +23,9 @@ import numpy as np
 
 from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.config.stack import ControlConfig, fmt_envs
+from langcost.instructions import Kind
 from langcost.planner.controller import BatchedController
-from langcost.planner.correction import KIND_CONSTRAINT, LanguageCost
+from langcost.planner.correction import LanguageCost
 from langcost.stack import protocol
 from langcost.stack.sim_step import StepError
 
@@ -154,7 +155,7 @@ class ControlCore:
             "published": msg.published_stamp,
         }
         self.changed.add(msg.env)
-        if msg.keep and lc.kind(corr.cfg) == KIND_CONSTRAINT:
+        if msg.keep and lc.kind(corr.cfg) == Kind.CONSTRAINT:
             self.kept[r][msg.id] = {"text": msg.text, "note": ""}
             old = self.regrounding[r].pop(msg.id, None)
             if old is not None:

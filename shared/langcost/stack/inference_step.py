@@ -34,11 +34,11 @@ from typing import Protocol
 import numpy as np
 
 from langcost.config.stack import InferenceConfig, fmt_envs
+from langcost.instructions import Kind
 from langcost.language.compound import split_parts, standing_order
 from langcost.language.grounding import describe, ground
 from langcost.language.intent import Intent
 from langcost.model.inference import Prediction, validate_text
-from langcost.planner.correction import KIND_CONSTRAINT, KIND_GOAL
 from langcost.stack import protocol
 
 
@@ -384,7 +384,7 @@ class InferenceCore:
             received_stamp=p.received,
             published_stamp=now,
             inference_ms=latency,
-            keep=req.keep and pr.kind == KIND_CONSTRAINT,
+            keep=req.keep and pr.kind == Kind.CONSTRAINT,
         )
         return msg, protocol.Ack(env=env, ok=True, kind=pr.kind, latency_ms=latency, reading=reading)
 
@@ -472,7 +472,7 @@ def merge_parts(p: Pending, parts: list[tuple[int, str, Answer]]) -> Answer:
             acks.append(a.replace(id=cid, part=k, part_text=text, waits_for=after))
             if a.env in maps:
                 lcosts.append(maps[a.env].replace(after=after))
-            if a.ok and a.kind == KIND_GOAL:
+            if a.ok and a.kind == Kind.GOAL:
                 last_goal[a.env] = cid
         previews.extend(ans.reply.previews)
     first = parts[0][2].reply

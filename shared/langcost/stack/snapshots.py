@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from langcost import drawing
+from langcost.instructions import Kind
 from langcost.planner.correction import MaskReading
 from langcost.stack import protocol
 from langcost.world.render import PixelMap, render_frame
@@ -33,7 +34,8 @@ def preview_image(pv: protocol.Preview, text: str, kind: str) -> np.ndarray:
         _panel(drawing.colorize(c), "C (position cost)"),
         _panel(drawing.colorize(m), f"M (mask), kind: {kind}"),
         _panel(
-            drawing.colorize(MaskReading(low=pv.mask_low, high=pv.mask_high).cost(c, m) if kind == "goal" else c), "C*M"
+            drawing.colorize(MaskReading(low=pv.mask_low, high=pv.mask_high).cost(c, m) if kind == Kind.GOAL else c),
+            "C*M",
         ),
     ]
     return drawing.grid(panels, 4)

@@ -7,6 +7,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from langcost.instructions import Kind
 from langcost.language.compound import MAX_PARTS
 from langcost.stack.protocol.codec import (
     MAX_ENV_ID,
@@ -34,7 +35,7 @@ STAMP = Float(0.0)
 SEED = Int(0, 2**32 - 1)
 SIZE_M = Float(0.0, 100.0, lo_open=True)
 CORRECTION_ID = Str(64, 1, regex=r"^[A-Za-z0-9_.:-]+$")
-KINDS = ("constraint", "goal")
+KINDS = tuple(Kind)
 MODES = ("idle", "task", "directive", "language_goal")
 CORRECTION_STATES = ("active", "done", "cleared", "replaced", "removed", "waiting", "held", "pending")
 RGB = Arr(("uint8",), 3, fixed={2: 3}, square=True)
