@@ -107,6 +107,8 @@ class ControlService:
                 runtime.check_env_matches("lcost", env, lc.env)
                 # stored with the batch, before its status goes out; its maps are started with the burst's
                 kind, new = core.on_lcost(lc, item.received, install=False)
+                if new and self.journal is not None:
+                    self.journal.arrived(lc)  # the store keeps its maps as they came
                 if new:
                     svc.counters.inc("applied")
                     svc.log.info("env %d: applied %s %s %r", env, kind, lc.id, lc.text[:80])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import sqlite3
 from pathlib import Path
 
@@ -12,7 +13,7 @@ from langcost.config import Algorithm1Config, PlannerConfig, WorldConfig
 from langcost.config.stack import ControlConfig
 from langcost.stack import protocol
 from langcost.stack.control_step import ControlCore
-from langcost.stack.journal import ControlJournal, JournalError
+from langcost.stack.journal import ControlJournal, JournalError, unpack_maps
 
 WORLD = WorldConfig()
 
@@ -189,3 +190,34 @@ def test_a_bad_store_is_an_error_naming_the_file(tmp_path: Path) -> None:
     db.commit()
     with pytest.raises(JournalError, match="schema 7"):
         ControlJournal(other)
+
+
+def test_maps_stored_as_they_arrived_restore_to_what_control_built_and_old_npz_blobs_still_read(tmp_path: Path) -> None:
+    old = control(px=64)
+    old.on_state(state(0))
+    j = ControlJournal(tmp_path)
+    for msg in (lcost(0, "c1", "constraint", px=16), lcost(0, "d1", "goal", px=16)):  # the model's size, under 64
+        old.on_lcost(msg)
+        j.arrived(msg)
+    j.save(old, [0])
+    j.close()
+    blobs = sqlite3.connect(tmp_path / "control.sqlite3").execute("SELECT maps FROM cost").fetchall()
+    assert len(blobs) == 2 and max(len(b) for (b,) in blobs) < 2 * 16 * 16 * 4 + 200  # 16 px maps, not 64 px
+    new = control(px=64)
+    ControlJournal(tmp_path).restore(new)
+    (s_new, m_new), (s_old, m_old) = view(new, 0), view(old, 0)
+    assert s_new == s_old and [(m[0], m[4]) for m in m_new] == [(m[0], m[4]) for m in m_old] == [
+        ("c1", "constraint"),
+        ("d1", "goal"),
+    ]
+    for a, b in zip(m_new, m_old, strict=True):
+        for x, y in zip(a[1:4], b[1:4], strict=True):
+            np.testing.assert_array_equal(x, y)  # resized on restore exactly as on arrival
+    # a blob in the .npz form of stores written before reads as the same maps
+    lc = old.ctrl.corrections[0].constraints[0]
+    buf = io.BytesIO()
+    bits = np.packbits(np.asarray(lc.mask) > 0.5)
+    np.savez(buf, position=lc.position, velocity=lc.velocity, mask=bits, mask_shape=np.asarray(lc.mask.shape))
+    back = unpack_maps(buf.getvalue(), lc.id, lc.text, lc.assigned_kind, 64)
+    for x, y in ((back.position, lc.position), (back.velocity, lc.velocity), (back.mask, lc.mask)):
+        np.testing.assert_array_equal(x, y)

@@ -1,7 +1,8 @@
 """``langcost bench stack``: time from ``say`` to every targeted env's control having applied the cost.
 
 For each size in --envs it starts a real stack (router, sim, perception,
-inference, control as processes on a free loopback port), waits until
+inference, control as processes on a free loopback port; control with its
+store, as ``langcost up`` runs it), waits until
 control has a collision mask for every env, then says --repeats corrections
 to all envs and reports medians. All stamps come from one machine's clock:
 
@@ -155,7 +156,9 @@ def bench_size(
     if inference_threads is not None:
         env["LC_INFERENCE_THREADS"] = str(inference_threads)
     # a size smaller than the shard count (the 1-env reference of a sharded run) runs on as many shards as envs
-    with LocalStack(workdir / f"envs-{n}", envs=n, env=env, shards=min(shards, n)) as stack:
+    # control keeps its store, as `langcost up` runs it: what a correction costs includes writing it down
+    store = workdir / f"envs-{n}" / "control-state"
+    with LocalStack(workdir / f"envs-{n}", envs=n, env=env, shards=min(shards, n), state_dir=store) as stack:
         t0 = time.monotonic()
         stack.up(timeout=max(120.0, 1.5 * n))  # 256 envs over 4 shards take minutes on 2 cores
         startup_s = time.monotonic() - t0

@@ -11,9 +11,12 @@ out: a correction a client saw applied is on disk. What is written:
   the directive and whether it was reached), the waiting later parts and the goal each waits for, kept
   constraints with their notes, regrounds in flight, the stamps a status reports, and the last robot
   state (whose scene seed tells a reset that happened while control was away);
-* ``cost``: the language-cost maps of every correction that acts or waits (position and velocity as
-  float32, the mask as bits, at control's map size, in an ``.npz``; lossless, so a restart plans exactly
-  as before), written once per id and deleted once nothing refers to it.
+* ``cost``: the language-cost maps of every correction that acts or waits, as they arrived from inference
+  (position and velocity as float32, the mask as bits, at the model's size, in one msgpack map): a restart
+  resizes them to control's map size as their arrival did, so it plans exactly as before, and a 64-env
+  broadcast writes a quarter of what control's own 128 px copies would be. Written once per id and deleted
+  once nothing refers to it; a store written when the maps were kept at control's size as ``.npz`` reads
+  the same.
 
 Writing the state an env ends in, rather than a log of operations to replay, makes a restart exact (a
 directive that was done stays done, a removal stays removed) and keeps the file bounded by what acts now.
@@ -32,6 +35,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+import msgpack
 import numpy as np
 
 from langcost.planner.correction import LanguageCost
@@ -46,26 +50,44 @@ class JournalError(ValueError):
     """The store cannot be opened or read; the message names the file and what is wrong."""
 
 
-def pack_maps(lc: LanguageCost) -> bytes:
-    """The maps as an .npz: float32 as they are (lossless; zlib on a predicted map costs milliseconds for a
-    2.5x gain), the binary mask as bits."""
-    buf = io.BytesIO()
-    mask = np.asarray(lc.mask) > 0.5
-    np.savez(
-        buf,
-        position=np.asarray(lc.position, np.float32),
-        velocity=np.asarray(lc.velocity, np.float32),
-        mask=np.packbits(mask),
-        mask_shape=np.asarray(mask.shape, np.int64),
+Maps = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""(position, velocity, mask) of one language cost."""
+
+
+def pack_maps(maps: Maps) -> bytes:
+    """The maps in one msgpack map: float32 as they are (lossless; zlib on a predicted map costs milliseconds
+    for a 2.5x gain), the binary mask as bits."""
+    position, velocity, mask = (np.asarray(m) for m in maps)
+    return msgpack.packb(
+        {
+            "position": np.ascontiguousarray(position, "<f4").tobytes(),
+            "velocity": np.ascontiguousarray(velocity, "<f4").tobytes(),
+            "mask": np.packbits(mask > 0.5).tobytes(),
+            "shapes": [list(position.shape), list(velocity.shape), list(mask.shape)],
+        }
     )
-    return buf.getvalue()
+
+
+def _read_maps(blob: bytes) -> Maps:
+    """:func:`pack_maps`'s maps back, or those of the ``.npz`` a store kept before (it starts as a zip does)."""
+    if blob[:2] == b"PK":
+        with np.load(io.BytesIO(blob)) as z:
+            shape = tuple(int(x) for x in z["mask_shape"])
+            mask = np.unpackbits(z["mask"], count=int(np.prod(shape))).reshape(shape)
+            return z["position"], z["velocity"], mask.astype(np.float32)
+    d = msgpack.unpackb(blob)
+    ps, vs, ms = (tuple(int(x) for x in sh) for sh in d["shapes"])
+    mask = np.unpackbits(np.frombuffer(d["mask"], np.uint8), count=int(np.prod(ms))).reshape(ms)
+    return (
+        np.frombuffer(d["position"], "<f4").reshape(ps).astype(np.float32),
+        np.frombuffer(d["velocity"], "<f4").reshape(vs).astype(np.float32),
+        mask.astype(np.float32),
+    )
 
 
 def unpack_maps(blob: bytes, cid: str, text: str, kind: str | None, px: int) -> LanguageCost:
-    with np.load(io.BytesIO(blob)) as z:
-        position, velocity = z["position"], z["velocity"]
-        shape = tuple(int(x) for x in z["mask_shape"])
-        mask = np.unpackbits(z["mask"], count=int(np.prod(shape))).reshape(shape).astype(np.float32)
+    """A stored correction as control builds it on arrival (:meth:`ControlCore.on_lcost`): resized to ``px``."""
+    position, velocity, mask = _read_maps(blob)
     return LanguageCost(
         id=cid,
         text=text,
@@ -106,6 +128,7 @@ class ControlJournal:
             raise JournalError(f"{self.path}: cannot open the control store: {e}") from None
         self._written: dict[int, str] = {}  # env -> the record last written (a save that changes nothing skips)
         self._stored: dict[int, set[str]] = {}  # env -> cost ids whose maps are stored
+        self._arrived: dict[tuple[int, str], Maps] = {}  # (env, id) -> its maps as inference sent them, to store
         self.writes = 0
         self.write_s = 0.0  # time spent in committed writes, for the stats and the bench
 
@@ -113,6 +136,11 @@ class ControlJournal:
         self.db.close()
 
     # ---- writing ------------------------------------------------------------------
+    def arrived(self, msg: protocol.LanguageCostMsg) -> None:
+        """A language cost as it came: the next :meth:`save` of its env stores these maps, not control's
+        resized copies (the same correction after the resize; a quarter of the bytes at 64 -> 128 px)."""
+        self._arrived[(msg.env, msg.id)] = (msg.position, msg.velocity, msg.mask)
+
     @staticmethod
     def record(core: ControlCore, r: int) -> dict[str, Any]:
         """The JSON-able bookkeeping of row ``r`` (maps excluded)."""
@@ -148,7 +176,7 @@ class ControlJournal:
             acting.update({lc.id: lc for lc, _ in core.waiting[r]})
             stored = self._stored.setdefault(e, set())
             new = [(cid, lc) for cid, lc in acting.items() if cid not in stored]
-            costs += [(e, cid, lc.text, lc.assigned_kind, pack_maps(lc)) for cid, lc in new]
+            costs += [(e, cid, lc.text, lc.assigned_kind, pack_maps(self._maps_of(e, lc))) for cid, lc in new]
             drop += [(e, cid) for cid in stored - set(acting)]
             st = core.states[r]
             rows.append((e, rec, st.encode() if st is not None else None, set(acting)))
@@ -167,9 +195,16 @@ class ControlJournal:
         for e, rec, _, acting_ids in rows:
             self._written[e] = rec
             self._stored[e] = acting_ids
+        saved = {row[0] for row in rows}
+        for key in [k for k in self._arrived if k[0] in saved]:  # stored, or not acting: either way done with
+            del self._arrived[key]
         self.writes += 1
         self.write_s += time.perf_counter() - t0
         return len(rows)
+
+    def _maps_of(self, env: int, lc: LanguageCost) -> Maps:
+        """The maps to store for ``lc``: as they arrived where that was seen, else control's own."""
+        return self._arrived.get((env, lc.id)) or (lc.position, lc.velocity, lc.mask)
 
     # ---- reading --------------------------------------------------------------------
     def restore(self, core: ControlCore) -> dict[int, int]:
