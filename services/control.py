@@ -88,8 +88,6 @@ class ControlService:
 
     def handle(self, item: runtime.Item) -> None:
         svc, core = self.svc, self.core
-        if item.query is not None and self.foreign(item):
-            return
         try:
             if item.tag == "state":
                 env = protocol.env_of("state", item.key)
@@ -240,8 +238,10 @@ def main(argv: list[str] | None = None) -> int:
                 ("lcost", cfg.lcost_queue, True),
             ):
                 svc.subscribe(name, depth=depth, lossless=lossless, envs=envs)  # its own envs' keys only
+            service = ControlService(svc, core, journal)
+            service.live = LiveEnvs(svc.session)
             for name in ("goal", "clear", "remove", "status", "costmap"):
-                svc.serve(name)
+                svc.serve(name, skip=service.foreign)  # another shard's env: left to it at once
             try:
                 for obs in query(svc.session, protocol.pattern("latest"), None, protocol.Observation, timeout=2.0):
                     if obs.env in core.row:
@@ -254,8 +254,6 @@ def main(argv: list[str] | None = None) -> int:
                 envs if len(envs) <= 8 else f"{envs[0]}-{envs[-1]}",
                 planner_cfg.particles,
             )
-            service = ControlService(svc, core, journal)
-            service.live = LiveEnvs(svc.session)
             service.run()
         return 0
 

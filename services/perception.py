@@ -29,10 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def handle(svc: runtime.Service, core: PerceptionCore, item: runtime.Item, mine: list[int] | None = None) -> None:
-    """One camera frame, state or ``latest`` query; a shard (``mine``) leaves other envs' queries to theirs."""
-    if mine is not None and item.tag == "latest" and runtime.foreign_env("latest", item.key, mine, None):
-        return
+def handle(svc: runtime.Service, core: PerceptionCore, item: runtime.Item) -> None:
+    """One camera frame, state or ``latest`` query."""
     try:
         if item.tag == "camera":
             env = protocol.env_of("camera", item.key)
@@ -78,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
         with runtime.Service("perception", cfg.instance, zc, log) as svc:
             svc.subscribe("camera", depth=cfg.camera_queue, envs=mine)
             svc.subscribe("state", depth=1, envs=mine)
-            svc.serve("latest")
+            foreign = (lambda item: runtime.foreign_env("latest", item.key, mine, None)) if mine else None
+            svc.serve("latest", skip=foreign)  # one env's query a shard does not run: left to its shard at once
             svc.announce()
             try:  # frames now rather than at the simulator's next camera step
                 req = protocol.CaptureRequest(envs=tuple(mine or ()))
@@ -87,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
                 log.warning("capture request failed: %s", e)
             while not svc.stop.is_set():
                 for item in svc.inbox.take(0.2):
-                    handle(svc, core, item, mine)
+                    handle(svc, core, item)
         return 0
 
     return runtime.run_main(log, body)

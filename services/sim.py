@@ -69,6 +69,19 @@ class SimService:
     def elsewhere(self) -> set[int]:
         return self.live.ids() if self.live is not None else set()
 
+    def foreign(self, item: runtime.Item) -> bool:
+        """A query this shard leaves to another: one env's scene it does not run, or only other shards' envs."""
+        if item.tag == "scene":
+            return runtime.foreign_env("scene", item.key, self.core.env_ids, self.elsewhere())
+        if item.tag in ("reset", "capture"):
+            cls = protocol.ResetRequest if item.tag == "reset" else protocol.CaptureRequest
+            try:
+                envs = cls.decode(item.payload).envs
+            except protocol.ProtocolError:
+                return False  # refused in handle, naming the field
+            return runtime.shard_envs(envs, self.core.env_ids, self.elsewhere()) is None
+        return False
+
     def handle(self, item: runtime.Item) -> None:
         core, svc = self.core, self.svc
         try:
@@ -78,8 +91,6 @@ class SimService:
                 runtime.check_env_matches("cmd", env, cmd.env)
                 core.command(cmd)
             elif item.tag == "scene":
-                if runtime.foreign_env("scene", item.key, core.env_ids, self.elsewhere()):
-                    return
                 protocol.expect_empty(item.payload, protocol.KEY_TEMPLATES["scene"])
                 envs = runtime.query_envs("scene", item.key, core.env_ids)
                 for e in envs:
@@ -184,11 +195,12 @@ def main(argv: list[str] | None = None) -> int:
         rate = cfg.rate_hz or 1.0 / world_cfg.dt
         with runtime.Service("sim", cfg.instance, zc, log) as svc:
             svc.subscribe("cmd", depth=1, envs=core.env_ids)
+            live = LiveEnvs(svc.session)
+            service = SimService(svc, core, live)
             for name in ("scene", "reset", "capture"):
-                svc.serve(name)
+                svc.serve(name, skip=service.foreign)  # another shard's envs: left to it at once
             for e in core.env_ids:
                 svc.announce("env", str(e))
-            live = LiveEnvs(svc.session)
             if cfg.brake_without:
                 watch_uplink(svc, core, cfg.brake_without)
             svc.announce()
@@ -201,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
                 cfg.seed + core.first + core.n - 1,
                 rate,
             )
-            SimService(svc, core, live).run(rate, cfg.max_ticks)
+            service.run(rate, cfg.max_ticks)
         return 0
 
     return runtime.run_main(log, body)

@@ -53,3 +53,35 @@ def test_a_valid_superseded_sample_is_not_bad_input_and_unchecked_slots_decode_n
     assert len(inbox.take(0.1)) == 2
     assert counters.get("bad_input:state") == 0
     assert counters.get("bad_input:camera") == 0  # left to the worker, which sees only the latest
+
+
+class _Query:
+    """What the inbox reads of a zenoh query, and whether it was finished (the ``with`` block's exit)."""
+
+    def __init__(self, key_expr: str) -> None:
+        self.key_expr, self.payload, self.finished = key_expr, None, False
+
+    def __enter__(self) -> _Query:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.finished = True
+
+
+def test_another_shards_query_is_finished_at_once_and_a_failing_check_keeps_the_query() -> None:
+    inbox, _ = _inbox()
+    mine = {protocol.key("status", env=1)}
+    cb = inbox.query_callback("status", skip=lambda item: item.key not in mine)
+    theirs, ours = _Query(protocol.key("status", env=7)), _Query(protocol.key("status", env=1))
+    cb(theirs)
+    cb(ours)
+    assert theirs.finished and not ours.finished  # env 7's caller hears its own shard without waiting for this loop
+    assert [item.key for item in inbox.take(0.0)] == [protocol.key("status", env=1)]
+
+    def broken(item: object) -> bool:
+        raise RuntimeError("no live envs yet")
+
+    cb = inbox.query_callback("status", skip=broken)
+    kept = _Query(protocol.key("status", env=7))
+    cb(kept)
+    assert not kept.finished and [item.query for item in inbox.take(0.0)] == [kept]  # the worker answers it

@@ -15,6 +15,7 @@ import sys
 import threading
 import time
 from collections import defaultdict, deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -88,6 +89,14 @@ class Item:
     query: Any = None  # zenoh Query for queryables; the worker replies and drops it
 
 
+def _skipped(skip: Callable[[Item], bool], item: Item) -> bool:
+    """``skip(item)``; a check that fails keeps the query, for the worker to answer or refuse naming why."""
+    try:
+        return bool(skip(item))
+    except Exception:
+        return False
+
+
 class Inbox:
     """Per-(tag, key) bounded queues filled by zenoh callbacks; ``take`` returns what arrived, in order."""
 
@@ -140,10 +149,17 @@ class Inbox:
 
         return cb
 
-    def query_callback(self, tag: str) -> Any:
+    def query_callback(self, tag: str, skip: Callable[[Item], bool] | None = None) -> Any:
+        """A queryable callback queueing each query for the worker. ``skip(item)`` True: the query is another
+        shard's, and is finished here with no reply, so the caller hears the shard it is for without waiting
+        for this worker's loop to come round (which, on a loaded host, is what a sharded query waited on)."""
+
         def cb(query: Any) -> None:
             payload = query.payload.to_bytes() if query.payload is not None else b""
             item = Item(tag, str(query.key_expr), payload, time.time(), query)
+            if skip is not None and _skipped(skip, item):
+                with query:  # finished, unanswered: another shard answers it
+                    return
             with self._lock:
                 full = len(self._queries) >= self.max_queries
                 if not full:
@@ -259,9 +275,11 @@ class Service:
         starting with those already there."""
         self._decls.append(self.session.liveliness().declare_subscriber(key_expr, callback, history=True))
 
-    def serve(self, name: str, key_expr: str | None = None) -> None:
+    def serve(self, name: str, key_expr: str | None = None, skip: Callable[[Item], bool] | None = None) -> None:
+        """Answer ``name``'s queries from the loop; ``skip``: which are another shard's (run on zenoh's thread,
+        so it must be quick and thread-safe)."""
         self._decls.append(
-            self.session.declare_queryable(key_expr or protocol.pattern(name), self.inbox.query_callback(name))
+            self.session.declare_queryable(key_expr or protocol.pattern(name), self.inbox.query_callback(name, skip))
         )
 
     def publish(self, key_expr: str, msg: protocol.Message, block: bool = False) -> None:
