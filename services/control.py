@@ -79,11 +79,7 @@ class ControlService:
             return runtime.foreign_env(item.tag, item.key, self.core.envs, elsewhere)
         if item.tag in ("clear", "remove"):
             cls = protocol.ClearRequest if item.tag == "clear" else protocol.RemoveRequest
-            try:
-                envs = cls.decode(item.payload).envs
-            except protocol.ProtocolError:
-                return False  # refused in handle, naming the field
-            return runtime.shard_envs(envs, self.core.envs, elsewhere) is None
+            return runtime.foreign_request(cls, item.payload, self.core.envs, elsewhere)
         return False
 
     def handle(self, item: runtime.Item) -> None:

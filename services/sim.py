@@ -75,11 +75,7 @@ class SimService:
             return runtime.foreign_env("scene", item.key, self.core.env_ids, self.elsewhere())
         if item.tag in ("reset", "capture"):
             cls = protocol.ResetRequest if item.tag == "reset" else protocol.CaptureRequest
-            try:
-                envs = cls.decode(item.payload).envs
-            except protocol.ProtocolError:
-                return False  # refused in handle, naming the field
-            return runtime.shard_envs(envs, self.core.env_ids, self.elsewhere()) is None
+            return runtime.foreign_request(cls, item.payload, self.core.env_ids, self.elsewhere())
         return False
 
     def handle(self, item: runtime.Item) -> None:

@@ -271,8 +271,9 @@ def test_the_viewer_rides_out_a_router_restart(api: TestClient, stack: LocalStac
         stack.kill("router")
         r = api.post("/api/say", json={"text": "go slower"})
         assert r.status_code == 503 and "router" in r.json()["error"], r.text  # the client library's reason
-        notes = notes_until(ws, lambda n: any("no state from the simulator for" in x for x in n), 15)
-        assert any("no status from control for" in x for x in notes), notes
+        # both streams named, each once it has been silent for STALE_S (a status can come a moment after a state)
+        gone = ("no state from the simulator for", "no status from control for")
+        notes_until(ws, lambda n: all(any(g in x for x in n) for g in gone), 15)  # raises when they are not
         assert "router" in api.get("/api/envs").json()["error"]  # it names what is missing
         stack.start("router")
         stack.wait_alive(list(protocol.SERVICES), 60)

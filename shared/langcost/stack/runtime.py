@@ -358,6 +358,16 @@ def query_envs(name: str, key_expr: str, known: list[int]) -> list[int]:
     return [e for e in known if q.intersects(zenoh.KeyExpr(protocol.key(name, env=e)))]
 
 
+def foreign_request(cls: type[protocol.Message], payload: bytes, mine: list[int], elsewhere: set[int]) -> bool:
+    """True for a request every shard hears (``cls``: a clear, a reset ...) that names only other shards' envs. A
+    payload that does not decode is this shard's too: its worker refuses it, naming the field."""
+    try:
+        envs = cls.decode(payload).envs  # type: ignore[attr-defined]
+    except protocol.ProtocolError:
+        return False
+    return shard_envs(envs, mine, elsewhere) is None
+
+
 def shard_envs(requested: tuple[int, ...], mine: list[int], elsewhere: set[int]) -> tuple[int, ...] | None:
     """What this shard does with a request that every shard hears (lc/control/clear, lc/sim/reset).
 
