@@ -19,7 +19,7 @@ import sys
 import time
 from typing import Any
 
-from langcost.config import FrankaConfig, WorldConfig
+from langcost.config import WORLDS, FrankaConfig, WorldConfig
 from langcost.config.stack import SimConfig, fmt_envs, load, parse_env_list
 from langcost.stack import protocol, runtime
 from langcost.stack.session import LiveEnvs
@@ -30,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="langcost sim", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--world", choices=["2d", "franka"], default=None, help="LC_SIM_WORLD (default 2d)")
+    p.add_argument("--world", choices=WORLDS, default=None, help="LC_SIM_WORLD (default 2d)")
     p.add_argument("--envs", type=int, default=None, help="number of environments (LC_SIM_ENVS, default 4)")
     p.add_argument(
         "--envs-range",

@@ -62,6 +62,7 @@ from langcost.stack.compose import (
 from langcost.stack.gate import gate_argv
 from langcost.stack.restart import RestartPolicy, RestartTracker
 from langcost.stack.secure import TrustError, ensure
+from langcost.worlds import perception_arm
 
 REPO_COMPOSE = Path(__file__).resolve().parents[1] / "compose.yaml"
 
@@ -253,8 +254,8 @@ def main(argv: list[str] | None = None) -> int:
     for s, shard in plan:
         env = dict(os.environ)
         over = sim_over if s.name == "sim" else None
-        if s.name == "perception" and a.world == "franka":  # the mask keeps the Panda's whole arm off objects
-            over = {env_var("perception", "arm"): "franka"}
+        if s.name == "perception" and a.world is not None:  # in the Franka world, the Panda's whole arm off objects
+            over = {env_var("perception", "arm"): perception_arm(a.world)}
         if s.name == "inference" and a.world is not None:  # the model shipped for that world's camera
             over = {env_var("inference", "world"): a.world}
         if s.name == "viewer":

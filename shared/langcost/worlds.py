@@ -44,6 +44,12 @@ def make_world(
     return World2D(scenes, world, image_px=image_px)
 
 
+def perception_arm(name: str) -> str:
+    """The arm perception grows the collision mask by (``PerceptionConfig.arm``): the Panda's cross-section in the
+    Franka world, the point robot's disc in 2-D."""
+    return "franka" if check_world(name) == "franka" else "point"
+
+
 def arm_fit(name: str, franka: FrankaConfig | None = None, world: WorldConfig | None = None) -> ArmFit | None:
     """Where the robot's body fits, in a world whose body is more than the planning point's disc: the Panda's
     :class:`~langcost.franka.fit.ArmFit` in the Franka world; None in 2-D, where the footprints grown by the

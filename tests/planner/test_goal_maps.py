@@ -22,7 +22,7 @@ def test_goal_maps_built_in_worker_processes_are_the_ones_built_in_place() -> No
     args = (Algorithm1Config(), (25.0, 5.0), np.array([[15.0, 14.0]]), 2.0)
     workers = GoalMapWorkers(1)
     try:
-        built = workers.submit(d, coll, *args).result(timeout=60)
+        [built] = workers.submit_many([(d, coll, *args)])[0].result(timeout=60)
     finally:
         workers.close()
     np.testing.assert_array_equal(built, goal_map(d, coll, *args))

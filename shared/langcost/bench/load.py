@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from langcost.bench.timing import run_stack_bench
-from langcost.config import WorldConfig
+from langcost.config import WORLDS, WorldConfig
 from langcost.config.stack import ClientConfig, load
 from langcost.stack.clientlib import Client, StackError
 from langcost.stack.launch import LocalStack
@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--envs", type=int, default=16, help="environments (default 16)")
     p.add_argument("--seconds", type=float, default=5.0, help="length of each measuring window (default 5)")
     p.add_argument("--shards", type=int, default=1, help="split the envs over this many sim + perception + control")
-    p.add_argument("--world", default="2d", choices=["2d", "franka"], help="the simulated world (default 2d)")
+    p.add_argument("--world", default="2d", choices=WORLDS, help="the simulated world (default 2d)")
     p.add_argument("--viewer", action="store_true", help="start the web viewer too and measure it")
     p.add_argument("--goal-timeout", type=float, default=10.0, help="per task goal set, seconds (default 10)")
     p.add_argument("--json", dest="json_out", default=None, metavar="OUT", help="write the result here")

@@ -59,7 +59,7 @@ import numpy as np
 
 from langcost.checks import acceptance
 from langcost.checks.stack_watch import Watcher, ack_of, place, predicted_goal, row_start, watch
-from langcost.config import WorldConfig
+from langcost.config import WORLDS, WorldConfig
 from langcost.instructions import STAY_AWAY_REACH_M
 from langcost.stack.clientlib import Client, StackError
 from langcost.stack.compose import workdir_or_temp
@@ -74,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="langcost stack-eval", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    p.add_argument("--world", choices=["2d", "franka"], default="franka", help="simulated world (default franka)")
+    p.add_argument("--world", choices=WORLDS, default="franka", help="simulated world (default franka)")
     p.add_argument("--envs", type=int, default=2, help="environments the stack runs (default 2)")
     p.add_argument("--scenes", type=int, default=10, help="scenes for the directive (default 10)")
     p.add_argument("--seed", type=int, default=0, help="first scene seed considered (default 0)")

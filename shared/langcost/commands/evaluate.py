@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from langcost.commands import common
+from langcost.config import WORLDS
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -62,7 +63,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     e.add_argument(
         "--world",
         default="2d",
-        choices=["2d", "franka"],
+        choices=WORLDS,
         help="franka: run the episodes in the pybullet Panda world, the model fed its camera; with --mode planner the "
         "Franka planner alone on the tasks the arm fits (the arm's own hard set)",
     )

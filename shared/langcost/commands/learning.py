@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from langcost.commands import common
+from langcost.config import WORLDS
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -28,7 +29,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     d.add_argument(
         "--world",
         default="2d",
-        choices=["2d", "franka"],
+        choices=WORLDS,
         help="franka: no planner runs; the Franka camera's images and A* routes on the arm's map, goals where the "
         "hand fits (a fine-tuning set, see `langcost train --init`)",
     )

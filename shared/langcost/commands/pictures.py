@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from langcost.commands import common
+from langcost.config import WORLDS
 
 
 def add_parsers(sub: argparse._SubParsersAction) -> None:
@@ -21,9 +22,7 @@ def add_parsers(sub: argparse._SubParsersAction) -> None:
     pr.add_argument("--start", type=int, default=0)
     pr.add_argument("--text", required=True)
     pr.add_argument("--model", default=None)
-    pr.add_argument(
-        "--world", default="2d", choices=["2d", "franka"], help="franka: a strip of camera frames of the run"
-    )
+    pr.add_argument("--world", default="2d", choices=WORLDS, help="franka: a strip of camera frames of the run")
     pr.add_argument("--steps", type=int, default=150, help="franka: control steps to run")
     pr.add_argument("--out", required=True)
     pr.set_defaults(func=cmd_predict)

@@ -20,7 +20,6 @@ import signal
 import threading
 import time
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
-from typing import Any
 
 import numpy as np
 
@@ -86,18 +85,6 @@ class GoalMapWorkers:
                 f.result(timeout=120)
         else:
             self._pool = ThreadPoolExecutor(workers, thread_name_prefix="goal-map")
-
-    def submit(
-        self,
-        directive: LanguageCost,
-        collision: np.ndarray,
-        cfg: Algorithm1Config,
-        robot: tuple[float, float] | None,
-        centres: np.ndarray,
-        past_px: float,
-    ) -> Future[Any]:
-        """A future of ``goal_map(directive, collision, cfg, robot, centres, past_px)``; the arrays are copied."""
-        return self._pool.submit(goal_map, directive, np.array(collision), cfg, robot, np.array(centres), past_px)
 
     def submit_many(self, jobs: list[GoalJob]) -> list[Future[list[np.ndarray]]]:
         """Futures of the goal maps of ``jobs``, split into one batch per worker: a broadcast's maps cost one

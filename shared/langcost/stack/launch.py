@@ -35,6 +35,7 @@ from langcost.stack.compose import (
 )
 from langcost.stack.restart import RestartPolicy, RestartTracker
 from langcost.stack.secure import ensure
+from langcost.worlds import perception_arm
 
 
 @dataclass
@@ -146,8 +147,8 @@ class LocalStack:
             env.update(trust_env(self.trust, name))
         if name == "sim":
             env.update({"LC_SIM_ENVS": str(self.n_envs), "LC_SIM_WORLD": self.world})
-        if name == "perception" and self.world == "franka":
-            env["LC_PERCEPTION_ARM"] = "franka"
+        if name == "perception":
+            env[env_var("perception", "arm")] = perception_arm(self.world)
         if name == "inference":  # the model shipped for the sim's camera
             env["LC_INFERENCE_WORLD"] = self.world
         if name == "control":
